@@ -205,3 +205,17 @@ def _zip_member(name: str, payload: bytes) -> bytes:
     with zipfile.ZipFile(buffer, "w") as zf:
         zf.writestr(name, payload)
     return buffer.getvalue()
+
+
+def test_an_empty_shape_with_huge_dimensions_is_a_data_error() -> None:
+    """Found by the forged-header property: zero elements, other dimensions past numpy's index."""
+    header = "{'descr': '<f4', 'fortran_order': False, 'shape': (0, 688, 36273, 46198494773), }"
+    raw = b"\x93NUMPY\x01\x00" + len(header + "\n").to_bytes(2, "little") + header.encode() + b"\n"
+    try:
+        read_npy(raw, "forged.npy", LIMITS)
+    except DataError as exc:
+        assert "forged.npy" in str(exc) and "nonzero dimensions" in str(exc)
+    else:
+        raise AssertionError("a forged empty shape was accepted")
+    empty = read_npy(npy_bytes(np.zeros((0, 25), np.float32)), "empty.npy", LIMITS)
+    assert empty.shape == (0, 25)

@@ -124,14 +124,16 @@ def _check_header(
         )
     if any(not isinstance(n, int) or n < 0 for n in header.shape):
         raise DataError("array shape is invalid", file=file, key=key, found=header.shape)
-    elements = math.prod(header.shape)
-    if elements > limits.max_elements:
+    # The product of the nonzero dimensions: a zero dimension makes the array empty, but numpy
+    # still rejects shapes whose other dimensions overflow its index type.
+    extent = math.prod(n for n in header.shape if n)
+    if extent > limits.max_elements:
         raise DataError(
             "array header claims too many elements (data.max_array_elements)",
             file=file,
             key=key,
-            expected=f"<= {limits.max_elements}",
-            found=f"{elements} {header.shape}",
+            expected=f"<= {limits.max_elements} (product of the nonzero dimensions)",
+            found=f"{extent} {header.shape}",
         )
 
 
