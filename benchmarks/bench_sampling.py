@@ -44,11 +44,9 @@ GUIDANCE = 2.5
 ACCURACY_TOLERANCE = 0.02  # relative L2 distance to our float32 samples for an "accurate" mode
 FAST_MODES = ("bfloat16", "float16")
 LOCKSTEP = 5  # sampling steps per turn when ours and the baseline alternate
-# Our model for the comparison: the default architecture (kernel 5, widths 64/128/256, 488 MFLOP
-# at 256 frames) with its middle level widened to 192: 641 MFLOP, within 10 % of the baseline's
-# 619. (Widths that are multiples of 64 suit oneDNN's blocking: 72/144/288, 611 MFLOP, is 20 %
-# slower per FLOP.)
-COMPARISON = UNetConfig(audio_channels=AUDIO, channel_mults=(1, 3, 4))
+# Our model for the comparison: the default architecture (kernel 3, widths 128/128/256, 473
+# MFLOP at 256 frames) widened to 144/144/288: 591 MFLOP, within 10 % of the baseline's 619.
+COMPARISON = UNetConfig(audio_channels=AUDIO, base_channels=144)
 
 
 def baseline_unet() -> torch.nn.Module:
@@ -238,11 +236,12 @@ def main() -> None:
     parser.add_argument("--scaling", action="store_true", help="add candidates x frames table")
     parser.add_argument("--architecture", action="store_true", help="quality-per-FLOP sweep only")
     parser.add_argument("--seed", type=int, default=0, help="seed of the architecture sweep")
+    parser.add_argument("--sweep-steps", type=int, default=SWEEP_STEPS, help="training steps")
     args = parser.parse_args()
     torch.set_num_threads(args.threads)
     torch.manual_seed(0)
     if args.architecture:
-        return architecture_sweep(args.seed)
+        return architecture_sweep(args.seed, args.sweep_steps)
     ours, baseline = TemporalUNet(COMPARISON).eval(), baseline_unet()
     counts = model_counts(ours, baseline, args.frames)
     print(json.dumps(dict(kind="models", frames=args.frames, threads=args.threads, **counts)))
@@ -277,15 +276,27 @@ def scaling(ours, baseline, modes: list[str], steps: int, repeats: int) -> None:
 
 # ---------------------------------------------------------------- quality per FLOP (--architecture)
 
-SWEEP = {  # name -> UNetConfig overrides; the default (config.py) is "k5_w64"
-    "k3_w64": dict(kernel_size=3),
-    "k5_w64": dict(),
-    "k3_w64_2blocks": dict(kernel_size=3, num_res_blocks=2),
-    "k7_w64": dict(kernel_size=7),
-    "k5_w64_192": dict(channel_mults=(1, 3, 4)),
-    "k5_w64_320": dict(channel_mults=(1, 2, 5)),
-    "k5_w64_4levels": dict(channel_mults=(1, 2, 4, 4), attention_levels=(3,)),
-    "k5_w72": dict(base_channels=72),
+
+def arch(base: int, kernel: int, mults: tuple[int, ...], **extra: object) -> dict:
+    """UNetConfig overrides of one sweep variant, spelled out so they do not follow the defaults."""
+    return dict(base_channels=base, kernel_size=kernel, channel_mults=mults, **extra)
+
+
+SWEEP = {  # name: k<kernel>_w<base>_<mults>; the default (config.py) is "k3_w128_112"
+    "k3_w64_124": arch(64, 3, (1, 2, 4)),
+    "k5_w64_124": arch(64, 5, (1, 2, 4)),  # the default until the level-0 width series below
+    "k3_w64_124_2blocks": arch(64, 3, (1, 2, 4), num_res_blocks=2),
+    "k7_w64_124": arch(64, 7, (1, 2, 4)),
+    "k5_w64_134": arch(64, 5, (1, 3, 4)),
+    "k5_w64_125": arch(64, 5, (1, 2, 5)),
+    "k5_w64_1244": arch(64, 5, (1, 2, 4, 4), attention_levels=(3,)),
+    "k5_w72_124": arch(72, 5, (1, 2, 4)),
+    "k5_w72_123": arch(72, 5, (1, 2, 3)),
+    "k3_w80_124": arch(80, 3, (1, 2, 4)),
+    "k5_w96_111": arch(96, 5, (1, 1, 1)),
+    "k5_w96_112": arch(96, 5, (1, 1, 2)),
+    "k3_w128_112": arch(128, 3, (1, 1, 2)),
+    "k5_w128_111": arch(128, 5, (1, 1, 1)),
 }
 TOY_FPS, TOY_FRAMES, TOY_TRAIN, TOY_VAL = 30.0, 64, 512, 64
 SWEEP_STEPS, SWEEP_BATCH, SWEEP_LR, SWEEP_WARMUP = 300, 16, 5e-4, 30
@@ -352,14 +363,14 @@ def sweep_val_loss(model, diffusion, audio, motion) -> float:
     return float(np.mean(losses))
 
 
-def sweep_train(config: UNetConfig, data: list[torch.Tensor], seed: int) -> float:
+def sweep_train(config: UNetConfig, data: list[torch.Tensor], seed: int, steps: int) -> float:
     """AdamW with warmup, clipping and conditioning dropout; the final validation eps-MSE."""
     a_tr, m_tr, a_va, m_va = data
     torch.manual_seed(seed)
     model, diffusion = TemporalUNet(config), GaussianDiffusion(DiffusionConfig())
     opt = torch.optim.AdamW(model.parameters(), lr=SWEEP_LR, weight_decay=0.01)
     g = torch.Generator().manual_seed(seed)
-    for step in range(SWEEP_STEPS):
+    for step in range(steps):
         idx = torch.randint(0, m_tr.shape[0], (SWEEP_BATCH,), generator=g)
         drop = torch.rand(SWEEP_BATCH, generator=g) < 0.1
         audio = a_tr[idx].masked_fill(drop[:, None, None], 0.0)
@@ -375,16 +386,17 @@ def sweep_train(config: UNetConfig, data: list[torch.Tensor], seed: int) -> floa
     return sweep_val_loss(model, diffusion, a_va, m_va)
 
 
-def architecture_sweep(seed: int) -> None:
+def architecture_sweep(seed: int, steps: int) -> None:
     """One JSON line per variant: FLOPs and parameters at 256 frames, validation loss."""
     data = toy_corpus()
     for name, overrides in SWEEP.items():
         config = UNetConfig(audio_channels=AUDIO, **overrides)
         flops, params = ours_counts(TemporalUNet(config).eval(), 256)
         tick = time.perf_counter()
-        loss = sweep_train(config, data, seed)
+        loss = sweep_train(config, data, seed, steps)
         seconds = round(time.perf_counter() - tick, 1)
-        line = dict(config=name, mflops_256=round(flops / 1e6, 1), params=params, seed=seed)
+        line = dict(config=name, mflops_256=round(flops / 1e6, 1), params=params, seed=seed,
+                    steps=steps)  # fmt: skip
         print(json.dumps(dict(kind="architecture", **line, val_loss=round(loss, 4),
                               train_s=seconds)), flush=True)  # fmt: skip
 

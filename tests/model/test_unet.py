@@ -17,9 +17,11 @@ from cc_motiongen.model.conditioning import ConditionedDenoiser
 from cc_motiongen.model.unet import (
     Conv,
     SkipStack,
+    TemporalAttention,
     TemporalUNet,
     build_denoiser,
     sinusoidal_embedding,
+    to_internal,
 )
 
 TINY = dict(base_channels=16, norm_groups=4, attention_heads=2, time_embed_dim=32)
@@ -161,6 +163,16 @@ def test_flop_counter_counts_the_direct_convolution() -> None:
     with FlopCounterMode(display=False) as counter, torch.no_grad():
         conv(torch.randn(2, 8, 10))
     assert counter.get_total_flops() == 2 * (2 * 16 * 8 * 3 * 10)
+
+
+def test_flop_counter_counts_the_fused_cpu_attention() -> None:
+    attention = TemporalAttention(64, 4, 8, level=0)
+    frames = 32
+    with FlopCounterMode(display=False) as counter, torch.no_grad():
+        attention(to_internal(torch.randn(1, 64, frames)))
+    projections = 2 * frames * (64 * 192 + 64 * 64)  # qkv and output, 2 FLOPs per MAC
+    scores_and_mix = 2 * 2 * frames * frames * 64  # QK^T and AV over all heads
+    assert counter.get_total_flops() == projections + scores_and_mix
 
 
 def test_build_denoiser_puts_the_conditioner_in_front_when_configured() -> None:

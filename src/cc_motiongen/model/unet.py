@@ -14,10 +14,12 @@ torch. Its parts, in the paper's order:
   first-out, and decoder blocks that interpolate along time when an odd length makes the decoder
   and skip lengths differ, so any length works (8.6).
 
-Batch invariance: linear maps and 1x1 convolutions are written as batched matmuls (one GEMM of the
-same shape per sample), because ``nn.Linear`` and 1x1 ``nn.Conv1d`` switch CPU kernels with the
-batch size. With that, candidate k's output does not depend on how many candidates share the batch
-(the sampler covers the one remaining case, k-wide convolutions at batch 1).
+Layout and kernels (speed, batch invariance): inside the network activations are
+``(B, C, 1, T)`` in channels-last memory (time-major per sample), converted once at the input and
+the output; oneDNN's convolutions run about 2x faster on it than on ``(B, C, T)``. Every convolution
+and linear map calls the oneDNN kernel directly (:func:`temporal_conv`): ``F.conv1d`` and
+``nn.Linear`` switch CPU kernels with the batch size and thread count, which round differently,
+so a candidate's output would depend on how many candidates share its batch.
 """
 
 from __future__ import annotations
@@ -65,22 +67,30 @@ def onednn_dtype(x: Tensor) -> torch.dtype | None:
     return dtype if dtype in _ONEDNN_DTYPES else None
 
 
+def to_internal(x: Tensor) -> Tensor:
+    """``(B, C, T)`` -> ``(B, C, 1, T)`` in channels-last memory, the layout inside the U-Net."""
+    return x.unsqueeze(2).contiguous(memory_format=torch.channels_last)
+
+
+def to_external(h: Tensor) -> Tensor:
+    """``(B, C, 1, T)`` -> contiguous ``(B, C, T)``."""
+    return h.squeeze(2).contiguous()
+
+
 def temporal_conv(
     x: Tensor, weight: Tensor, bias: Tensor | None, stride: int, padding: int
 ) -> Tensor:
-    """``F.conv1d`` with one kernel for every batch size on CPU.
+    """Convolution along time of ``(B, Cin, 1, T)`` with a ``(Cout, Cin, 1, k)`` kernel.
 
-    ``F.conv1d`` chooses between oneDNN and a native kernel from the batch size and the thread
-    count, and the two round differently, so a sample's output would depend on how many samples
-    share its batch. On CPU the oneDNN kernel is called directly, in the dtype of
-    :func:`onednn_dtype` (under autocast the autocast dtype, as autocast does for conv1d); the
-    caller passes ``weight`` and ``bias`` already in that dtype.
+    On CPU the oneDNN kernel is called directly, the same kernel for every batch size, in the
+    dtype of :func:`onednn_dtype` (under autocast the autocast dtype, as autocast does for
+    convolutions; ``weight`` and ``bias`` must already be in it). Elsewhere ``F.conv2d``.
     """
     dtype = onednn_dtype(x)
     if dtype is None:
-        return F.conv1d(x, weight, bias, stride, padding)
+        return F.conv2d(x, weight, bias, (1, stride), (0, padding))
     return torch.ops.aten.mkldnn_convolution(
-        x.to(dtype).contiguous(), weight, bias, [padding], [stride], [1], 1
+        x.to(dtype), weight, bias, [0, padding], [1, stride], [1, 1], 1
     )
 
 
@@ -92,24 +102,39 @@ def _version(tensor: Tensor) -> int:
         return -1
 
 
+def conv_weight(weight: Tensor, dtype: torch.dtype | None) -> Tensor:
+    """A ``(Cout, Cin, k)`` weight as a ``(Cout, Cin, 1, k)`` channels-last kernel in ``dtype``."""
+    weight = weight.unsqueeze(2).contiguous(memory_format=torch.channels_last)
+    return weight if dtype is None else weight.to(dtype)
+
+
 class CastParameters:
-    """Weight and bias in the compute dtype; reduced-precision copies are kept for inference
-    (no grad) while the parameters are unchanged, instead of casting them at every call."""
+    """A layer's kernel and bias as :func:`temporal_conv` takes them (4-D channels-last, compute
+    dtype). For inference (no grad) they are kept while the parameters are unchanged, instead of
+    being converted at every call; in training autograd must see the conversion."""
 
     def __init__(self) -> None:
         self._key: tuple | None = None
         self._cast: tuple[Tensor, Tensor | None] = ()  # type: ignore[assignment]
 
-    def get(self, weight: Tensor, bias: Tensor | None, dtype: torch.dtype | None):
-        if dtype is None or dtype == weight.dtype:
-            return weight, bias
-        if torch.is_grad_enabled():  # training under autocast: autograd must see the cast
-            return weight.to(dtype), None if bias is None else bias.to(dtype)
+    def get(
+        self, weight: Tensor, bias: Tensor | None, dtype: torch.dtype | None
+    ) -> tuple[Tensor, Tensor | None]:
+        if torch.is_grad_enabled():
+            return conv_weight(weight, dtype), _cast(bias, dtype)
         key = (dtype, weight.data_ptr(), _version(weight), None if bias is None else _version(bias))
         if key != self._key:
-            cast_bias = None if bias is None else bias.detach().to(dtype)
-            self._cast, self._key = (weight.detach().to(dtype), cast_bias), key
+            self._cast = (conv_weight(weight.detach(), dtype), _cast(_detach(bias), dtype))
+            self._key = key
         return self._cast
+
+
+def _cast(x: Tensor | None, dtype: torch.dtype | None) -> Tensor | None:
+    return x if x is None or dtype is None else x.to(dtype)
+
+
+def _detach(x: Tensor | None) -> Tensor | None:
+    return None if x is None else x.detach()
 
 
 def _onednn_conv_flops(
@@ -136,13 +161,16 @@ for _op, _formula in (
 
 
 class Conv(nn.Conv1d):
-    """A 'same'-padded temporal convolution ``(B, Cin, T) -> (B, Cout, T / stride)``."""
+    """A 'same'-padded temporal convolution ``(B, Cin, 1, T) -> (B, Cout, 1, T / stride)``;
+    ``(B, Cin, T)`` inputs are converted in and out. Its weights are ``nn.Conv1d``'s."""
 
     def __init__(self, in_channels: int, out_channels: int, kernel: int = 1, stride: int = 1):
         super().__init__(in_channels, out_channels, kernel, stride=stride, padding=kernel // 2)
         self._cast = CastParameters()
 
     def forward(self, x: Tensor) -> Tensor:
+        if x.ndim == 3:
+            return to_external(self(to_internal(x)))
         weight, bias = self._cast.get(self.weight, self.bias, onednn_dtype(x))
         return temporal_conv(x, weight, bias, self.stride[0], self.kernel_size[0] // 2)
 
@@ -155,8 +183,9 @@ class Linear(nn.Linear):
         self._cast = CastParameters()
 
     def forward(self, x: Tensor) -> Tensor:
-        weight, bias = self._cast.get(self.weight, self.bias, onednn_dtype(x))
-        return temporal_conv(x.unsqueeze(-1), weight.unsqueeze(-1), bias, 1, 0)[..., 0]
+        weight, bias = self._cast.get(self.weight.unsqueeze(-1), self.bias, onednn_dtype(x))
+        out = temporal_conv(x[:, :, None, None], weight, bias, 1, 0)
+        return out.reshape(x.shape[0], -1)
 
 
 class ResBlock(nn.Module):
@@ -175,11 +204,11 @@ class ResBlock(nn.Module):
         self.skip = Conv(in_ch, out_ch) if in_ch != out_ch else nn.Identity()
 
     def forward(self, x: Tensor, emb: Tensor, context: Tensor | None) -> Tensor:
-        h = self.conv1(F.silu(self.norm1(x)))  # (B, out, T)
+        h = self.conv1(F.silu(self.norm1(x)))  # (B, out, 1, T)
         film = self.film(emb)  # (B, 2 * out); emb is already SiLU-activated
         if self.context_film is not None and context is not None:
             film = film + self.context_film(context)
-        scale, shift = film[:, :, None].chunk(2, dim=1)
+        scale, shift = film[:, :, None, None].chunk(2, dim=1)
         h = torch.addcmul(shift, self.norm2(h), 1 + scale)  # FiLM: norm(h) * (1 + scale) + shift
         h = self.conv2(self.dropout(F.silu(h)))
         return self.skip(x) + h
@@ -201,12 +230,11 @@ class TemporalAttention(nn.Module):
         self.proj = Conv(channels, channels)
 
     def forward(self, x: Tensor) -> Tensor:
-        b, c, t = x.shape
-        qkv = self.qkv(self.norm(x)).reshape(b, 3, self.heads, c // self.heads, t)
-        # (3, B, heads, T, d) with the head dimension contiguous, as the fused kernels need
-        q, k, v = qkv.permute(1, 0, 2, 4, 3).contiguous().unbind(0)
-        out = F.scaled_dot_product_attention(q, k, v)  # (B, heads, T, d)
-        return x + self.proj(out.transpose(-1, -2).reshape(b, c, t))
+        b, c, _, t = x.shape  # channels-last: memory is (B, 1, T, C)
+        qkv = self.qkv(self.norm(x)).permute(0, 2, 3, 1).reshape(b, t, 3, self.heads, -1)
+        q, k, v = qkv.permute(2, 0, 3, 1, 4).unbind(0)  # (B, heads, T, d), d contiguous
+        out = F.scaled_dot_product_attention(q, k, v).transpose(1, 2).reshape(b, 1, t, c)
+        return x + self.proj(out.permute(0, 3, 1, 2))  # back to (B, C, 1, T) channels-last
 
 
 class Upsample(nn.Module):
@@ -217,7 +245,7 @@ class Upsample(nn.Module):
         self.conv = Conv(in_ch, out_ch, kernel)
 
     def forward(self, x: Tensor) -> Tensor:
-        return self.conv(F.interpolate(x, scale_factor=DOWN_FACTOR, mode="nearest"))
+        return self.conv(F.interpolate(x, scale_factor=(1, DOWN_FACTOR), mode="nearest"))
 
 
 class DecoderBlock(nn.Module):
@@ -230,7 +258,8 @@ class DecoderBlock(nn.Module):
 
     def forward(self, x: Tensor, skip: Tensor, emb: Tensor, context: Tensor | None) -> Tensor:
         if x.shape[-1] != skip.shape[-1]:  # odd lengths: ceil-halving then doubling overshoots
-            x = F.interpolate(x, size=skip.shape[-1], mode="linear", align_corners=False)
+            # linear along time (bilinear with a height of 1 is exactly that)
+            x = F.interpolate(x, size=(1, skip.shape[-1]), mode="bilinear", align_corners=False)
         return self.res(self.project(torch.cat([x, skip], dim=1)), emb, context)
 
 
@@ -330,7 +359,7 @@ class TemporalUNet(nn.Module):
         audio, context = self._check_inputs(x, t, audio, context)
         steps = sinusoidal_embedding(t, self.config.base_channels).to(x.dtype)
         emb = F.silu(self.time_mlp(steps))
-        h = self.input_proj(torch.cat([x, audio], dim=1) if self.audio_channels else x)
+        h = self.input_proj(to_internal(torch.cat([x, audio], dim=1) if self.audio_channels else x))
         skips = SkipStack()
         for i, level in enumerate(self.encoder):
             h = self._run_level(cast(Level, level), h, emb, context, skips=None, push=skips)
@@ -342,7 +371,7 @@ class TemporalUNet(nn.Module):
                 h = self.upsample[i](h)
         if len(skips):
             raise RuntimeError(f"{len(skips)} encoder skips were left unconsumed by the decoder")
-        return self.out_conv(F.silu(self.out_norm(h)))
+        return to_external(self.out_conv(F.silu(self.out_norm(h))))  # (B, motion, T)
 
     @staticmethod
     def _run_level(
