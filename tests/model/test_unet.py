@@ -7,6 +7,7 @@ from pathlib import Path
 
 import pytest
 import torch
+import torch.nn.functional as F
 from model_fixtures import AUDIO, small_unet_config
 from torch.utils.flop_counter import FlopCounterMode
 
@@ -173,6 +174,41 @@ def test_flop_counter_counts_the_fused_cpu_attention() -> None:
     projections = 2 * frames * (64 * 192 + 64 * 64)  # qkv and output, 2 FLOPs per MAC
     scores_and_mix = 2 * 2 * frames * frames * 64  # QK^T and AV over all heads
     assert counter.get_total_flops() == projections + scores_and_mix
+
+
+def _fused_state(attention: TemporalAttention, key_bias: torch.Tensor) -> dict[str, torch.Tensor]:
+    """The attention's parameters in the fused ``qkv`` layout of earlier checkpoints."""
+    state = {k: v.clone() for k, v in attention.state_dict().items()}
+    q, v = state.pop("qv.weight").chunk(2)
+    b_q, b_v = state.pop("qv.bias").chunk(2)
+    state["qkv.weight"] = torch.cat([q, state.pop("k.weight"), v])
+    state["qkv.bias"] = torch.cat([b_q, key_bias, b_v])
+    return state
+
+
+def test_attention_without_a_key_bias_equals_attention_with_any_key_bias() -> None:
+    """Softmax over keys ignores adding q . b_k to all of a query's scores, so a key bias has no
+    effect (and no gradient); an earlier fused checkpoint with one loads to the same function."""
+    torch.manual_seed(0)
+    attention = TemporalAttention(64, 4, 8, level=0).eval()
+    for p in attention.parameters():  # non-trivial biases
+        torch.nn.init.normal_(p, std=0.2)
+    key_bias = torch.randn(64)
+    x = to_internal(torch.randn(2, 64, 20))
+    with torch.no_grad():
+        h = attention.norm(x).squeeze(2)  # (B, C, T)
+        w = _fused_state(attention, key_bias)
+        qkv = F.conv1d(h, w["qkv.weight"], w["qkv.bias"]).reshape(2, 3, 4, 16, 20)
+        q, k, v = qkv.permute(1, 0, 2, 4, 3).unbind(0)  # with the key bias
+        mixed = F.scaled_dot_product_attention(q, k, v).transpose(-1, -2).reshape(2, 64, 20)
+        reference = x.squeeze(2) + F.conv1d(mixed, attention.proj.weight, attention.proj.bias)
+        torch.testing.assert_close(attention(x).squeeze(2), reference, rtol=1e-5, atol=1e-5)
+
+        loaded = TemporalAttention(64, 4, 8, level=0).eval()
+        loaded.load_state_dict(_fused_state(attention, key_bias), strict=True)
+        for name, p in attention.state_dict().items():
+            assert torch.equal(loaded.state_dict()[name], p), name
+        assert not hasattr(loaded.k, "bias") or loaded.k.bias is None
 
 
 def test_build_denoiser_puts_the_conditioner_in_front_when_configured() -> None:

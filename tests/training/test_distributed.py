@@ -40,10 +40,6 @@ from cc_motiongen.training.trainer import STATE_DUMP_ENV
 RUN_TIMEOUT_S = 300
 KILLED_JOB_BOUND_S = 120  # the job must end this soon after a rank dies (it takes ~10 s)
 FINAL = "step-00000012"
-# The attention key bias gets no gradient in exact arithmetic (softmax ignores a shift of all
-# keys), so AdamW turns its rounding noise into steps of about lr: it is the one tensor that a
-# change of summation order (two ranks instead of one) moves by more than float tolerance.
-KEY_BIAS = ".attention.0.qkv.bias"
 
 # ---------------------------------------------------------------- the global batch over ranks
 
@@ -136,18 +132,10 @@ def _start(cmd: list[str], env: dict[str, str]) -> subprocess.Popen:
     return subprocess.Popen(cmd, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
 
 
-def _query_and_value(qkv_bias: torch.Tensor) -> torch.Tensor:
-    query, _, value = qkv_bias.chunk(3)
-    return torch.cat([query, value])
-
-
 def _assert_close_to(weights: dict[str, torch.Tensor], single: dict[str, torch.Tensor]) -> None:
-    """Equal within float tolerance (the key bias: its query and value thirds; see KEY_BIAS)."""
+    """Equal within float tolerance: two ranks only change the order of summation."""
     for key, ref in single.items():
-        ours = weights[key]
-        if key.endswith(KEY_BIAS):
-            ours, ref = _query_and_value(ours), _query_and_value(ref)
-        torch.testing.assert_close(ours, ref, rtol=1e-4, atol=1e-5, msg=key)
+        torch.testing.assert_close(weights[key], ref, rtol=1e-4, atol=1e-5, msg=key)
 
 
 def _files(run: Path) -> list[str]:

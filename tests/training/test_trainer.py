@@ -14,7 +14,7 @@ from training_corpus import TINY, deep_merge
 
 from cc_motiongen.checkpoint import Progress, latest_checkpoint, load_checkpoint, load_model
 from cc_motiongen.config import Settings, load_settings
-from cc_motiongen.errors import ConfigError, TrainingDivergedError
+from cc_motiongen.errors import CheckpointError, ConfigError, TrainingDivergedError
 from cc_motiongen.training.run import resumed_settings, smoke_settings, train, with_data_widths
 from cc_motiongen.training.sampler import STREAM_TRAIN, prepare_train_data, sample_seed
 from cc_motiongen.training.schedule import amp_dtype, lr_factor
@@ -212,3 +212,18 @@ def test_resume_keeps_the_stored_settings_but_takes_the_run_length(tmp_path: Pat
     merged = resumed_settings(stored, now)
     assert merged.training.lr == 1e-3 and merged.unet.base_channels == 16
     assert merged.training.max_steps == 40 and merged.training.checkpoint_every == 7
+
+
+def test_restoring_a_checkpoint_whose_parameters_differ_names_the_checkpoint(
+    corpus: Path, tmp_path: Path
+) -> None:
+    settings = _settings(training={"max_steps": 2, **QUIET})
+    result = train(str(corpus), tmp_path / "run", settings)
+    ckpt = load_checkpoint(result.checkpoint)
+    renamed = next(k for k in ckpt.model if k.endswith("out_conv.weight"))
+    ckpt.model["old_" + renamed] = ckpt.model.pop(renamed)  # as a checkpoint of another version
+    data = prepare_train_data(str(corpus), settings)
+    trainer = Trainer(with_data_widths(settings, data, resumed=True), data, tmp_path / "again")
+    with pytest.raises(CheckpointError, match="does not fit this model") as info:
+        trainer.restore(ckpt, result.checkpoint)
+    assert str(result.checkpoint) in str(info.value) and "out_conv.weight" in str(info.value)

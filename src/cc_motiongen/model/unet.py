@@ -164,8 +164,17 @@ class Conv(nn.Conv1d):
     """A 'same'-padded temporal convolution ``(B, Cin, 1, T) -> (B, Cout, 1, T / stride)``;
     ``(B, Cin, T)`` inputs are converted in and out. Its weights are ``nn.Conv1d``'s."""
 
-    def __init__(self, in_channels: int, out_channels: int, kernel: int = 1, stride: int = 1):
-        super().__init__(in_channels, out_channels, kernel, stride=stride, padding=kernel // 2)
+    def __init__(
+        self,
+        in_channels: int,
+        out_channels: int,
+        kernel: int = 1,
+        stride: int = 1,
+        bias: bool = True,
+    ):
+        super().__init__(
+            in_channels, out_channels, kernel, stride=stride, padding=kernel // 2, bias=bias
+        )
         self._cast = CastParameters()
 
     def forward(self, x: Tensor) -> Tensor:
@@ -215,7 +224,12 @@ class ResBlock(nn.Module):
 
 
 class TemporalAttention(nn.Module):
-    """Pre-norm multi-head self-attention over time with a residual, via fused SDPA."""
+    """Pre-norm multi-head self-attention over time with a residual, via fused SDPA.
+
+    Queries and values have a bias, keys none: softmax over the keys is invariant to adding
+    ``q . b_k`` to all of a query's scores, so a key bias could never receive a gradient.
+    Checkpoints with the fused ``qkv`` projection of earlier versions load unchanged in effect.
+    """
 
     def __init__(self, channels: int, heads: int, groups: int, level: int) -> None:
         super().__init__()
@@ -226,15 +240,31 @@ class TemporalAttention(nn.Module):
             )
         self.heads = heads
         self.norm = nn.GroupNorm(groups, channels)
-        self.qkv = Conv(channels, 3 * channels)
+        self.qv = Conv(channels, 2 * channels)
+        self.k = Conv(channels, channels, bias=False)
         self.proj = Conv(channels, channels)
 
     def forward(self, x: Tensor) -> Tensor:
         b, c, _, t = x.shape  # channels-last: memory is (B, 1, T, C)
-        qkv = self.qkv(self.norm(x)).permute(0, 2, 3, 1).reshape(b, t, 3, self.heads, -1)
-        q, k, v = qkv.permute(2, 0, 3, 1, 4).unbind(0)  # (B, heads, T, d), d contiguous
+        h = self.norm(x)
+        qv = self.qv(h).permute(0, 2, 3, 1).reshape(b, t, 2, self.heads, -1)
+        q, v = qv.permute(2, 0, 3, 1, 4).unbind(0)  # (B, heads, T, d), d contiguous
+        k = self.k(h).permute(0, 2, 3, 1).reshape(b, t, self.heads, -1).transpose(1, 2)
         out = F.scaled_dot_product_attention(q, k, v).transpose(1, 2).reshape(b, 1, t, c)
         return x + self.proj(out.permute(0, 3, 1, 2))  # back to (B, C, 1, T) channels-last
+
+    def _load_from_state_dict(
+        self, state_dict: dict[str, Tensor], prefix: str, *args: object, **kwargs: object
+    ) -> None:
+        fused = prefix + "qkv.weight"
+        if fused in state_dict:  # (3C, C, k) fused q/k/v and a (3C,) bias: split, drop b_k
+            q, k, v = state_dict.pop(fused).chunk(3)
+            bias = state_dict.pop(prefix + "qkv.bias", None)
+            state_dict[prefix + "qv.weight"], state_dict[prefix + "k.weight"] = torch.cat([q, v]), k
+            if bias is not None:
+                b_q, _, b_v = bias.chunk(3)
+                state_dict[prefix + "qv.bias"] = torch.cat([b_q, b_v])
+        super()._load_from_state_dict(state_dict, prefix, *args, **kwargs)
 
 
 class Upsample(nn.Module):

@@ -50,7 +50,12 @@ from cc_motiongen.checkpoint import (
     unwrapped_state,
 )
 from cc_motiongen.config import Settings, settings_to_dict
-from cc_motiongen.errors import CCMGError, DistributedError, TrainingDivergedError
+from cc_motiongen.errors import (
+    CCMGError,
+    CheckpointError,
+    DistributedError,
+    TrainingDivergedError,
+)
 from cc_motiongen.training.distributed import DistContext
 from cc_motiongen.training.losses import StructureWeights, structure_loss
 from cc_motiongen.training.sampler import (
@@ -172,9 +177,17 @@ class Trainer:
 
     def restore(self, ckpt: TrainingCheckpoint, path: Path) -> None:
         """Continue from a checkpoint: weights, EMA, optimizer, schedule, scaler, RNG, position."""
-        self.model.load_state_dict(ckpt.model)
-        self.ema.module.load_state_dict(ckpt.ema)
-        self.optimizer.load_state_dict(ckpt.optimizer)
+        try:
+            self.model.load_state_dict(ckpt.model)
+            self.ema.module.load_state_dict(ckpt.ema)
+            self.optimizer.load_state_dict(ckpt.optimizer)
+        except (RuntimeError, ValueError) as exc:  # torch's mismatch errors
+            raise CheckpointError(
+                "the checkpoint's model or optimizer state does not fit this model (another "
+                f"architecture, or a version whose parameters differ): {exc}; resume it with the "
+                "version that wrote it, or start a new run",
+                file=path,
+            ) from exc
         self.scheduler.load_state_dict(ckpt.scheduler)
         if ckpt.scaler:
             self.scaler.load_state_dict(ckpt.scaler)
