@@ -116,144 +116,17 @@ def score(
 
     if features is not None and audio is not None:
         raise typer.BadParameter("give --features or --audio, not both", param_hint="--features")
+    from cc_motiongen.validation import score_file
+
     settings = settings_for(config)
-    data = _score_read_motion(motion, settings)
-    condition, stated_fps = _score_condition(features, audio, settings)
+    data = score_file.read_motion(motion, settings)
+    condition, stated_fps = score_file.read_condition(features, audio, settings)
     rate = fps if fps is not None else (stated_fps or settings.motion.fps)
-    result = _score_evaluate(data, rate, condition, settings)
+    result = score_file.evaluate(data, rate, condition, settings)
     if as_json:
         typer.echo(json.dumps(result, allow_nan=False))
     else:
-        typer.echo(_score_table(result))
-
-
-def _score_read_motion(path: Path, settings: Settings) -> object:
-    from cc_motiongen.data.safe_arrays import ArrayLimits, read_npy
-    from cc_motiongen.errors import DataError, ShapeError
-    from cc_motiongen.types import MotionDim
-
-    if not path.is_file():
-        raise DataError("motion file not found", file=path)
-    limits = ArrayLimits(settings.data.max_array_elements, settings.data.max_npz_bytes)
-    data = read_npy(path.read_bytes(), path, limits)
-    if data.ndim != 2 or data.shape[1] != MotionDim.CHANNELS or data.shape[0] < 8:
-        raise ShapeError(
-            "motion must be (F, 25) with at least 8 frames",
-            file=path,
-            expected=f"(F >= 8, {MotionDim.CHANNELS})",
-            found=data.shape,
-        )
-    return data
-
-
-def _score_condition(
-    features: Path | None, audio: Path | None, settings: Settings
-) -> tuple[object | None, float | None]:
-    """The AudioCondition (or None) and the motion fps its track states (or None)."""
-    if audio is not None:
-        from cc_motiongen.data.features import analyze_audio
-        from cc_motiongen.types import AudioCondition
-
-        song = analyze_audio(audio, settings.audio)
-        condition = AudioCondition(
-            features=song.features.stack(),
-            fps=song.features.fps,
-            tempo=song.tempo,
-            beat_times=song.beat_times,
-            bar_times=song.bar_times,
-        )
-        return condition, None
-    if features is None:
-        return None, None
-    from cc_motiongen.data.loader import AUDIO_SUFFIX, PhraseLoader, PhraseRef
-    from cc_motiongen.errors import DataError
-
-    if not features.name.endswith(AUDIO_SUFFIX) or not features.is_file():
-        raise DataError("--features must be an existing <phrase_id>.audio.npz", file=features)
-    track = features.resolve().parent
-    ref = PhraseRef(track.name, features.name[: -len(AUDIO_SUFFIX)])
-    loader = PhraseLoader(str(track.parent), settings.audio, settings.data, settings.motion)
-    if ref not in loader.refs:
-        raise DataError("phrase is not listed in its track's metadata.json", file=features)
-    phrase = loader.load(loader.refs.index(ref))
-    return phrase.to_condition(), phrase.motion_fps
-
-
-def _score_evaluate(
-    motion: object, fps: float, condition: object | None, settings: Settings
-) -> dict[str, object]:
-    import numpy as np
-
-    from cc_motiongen.validation.beats import beat_alignment
-    from cc_motiongen.validation.musicality import MusicalityScorer
-    from cc_motiongen.validation.sanity import SanityChecker
-
-    data = np.asarray(motion)
-    tempo = getattr(condition, "tempo", None)
-    report = SanityChecker(settings.sanity).check_batch(data[None], fps, tempo)[0]
-    sanity = {
-        "passed": report.passed,
-        "checks": [
-            {
-                "name": c.name,
-                "passed": c.passed,
-                "value": _json_float(c.value),
-                "threshold": _json_float(c.threshold),
-            }
-            for c in report.checks
-        ],
-    }
-    result: dict[str, object] = {"sanity": sanity, "musicality": None, "beat_alignment": None}
-    if condition is None or report.checks[0].passed is False:
-        return result
-    s = MusicalityScorer(settings.musicality).score_batch(data[None], fps, condition)[0]
-    result["musicality"] = {
-        "total": s.total,
-        "confidence": s.confidence,
-        "components": s.components,
-        "energy_lag_s": s.energy_lag_s,
-        "tension_lag_s": s.tension_lag_s,
-    }
-    bas = beat_alignment(data, fps, condition, settings.musicality.bas_sigma_s)  # type: ignore[arg-type]
-    result["beat_alignment"] = {
-        "music_to_motion": bas.music_to_motion,
-        "motion_to_music": bas.motion_to_music,
-        "sigma_s": bas.sigma_s,
-        "fps": bas.fps,
-    }
-    return result
-
-
-def _json_float(value: float | None) -> float | None:
-    """A JSON-safe number: None stays None (skipped), infinities become the largest float."""
-    if value is None or value != value:
-        return None
-    return max(min(value, sys.float_info.max), -sys.float_info.max)
-
-
-def _score_table(result: dict[str, object]) -> str:
-    sanity: dict = result["sanity"]  # type: ignore[assignment]
-    verdict = "PASSED" if sanity["passed"] else "FAILED"
-    lines = [f"sanity: {verdict}", f"  {'check':<24}{'result':<9}{'value':>12}{'threshold':>12}"]
-    for c in sanity["checks"]:
-        state = {True: "pass", False: "FAIL", None: "skipped"}[c["passed"]]
-        value = "-" if c["value"] is None else f"{c['value']:.4g}"
-        lines.append(f"  {c['name']:<24}{state:<9}{value:>12}{c['threshold']:>12.4g}")
-    music: dict | None = result["musicality"]  # type: ignore[assignment]
-    if music is None:
-        lines.append("musicality: not scored (no --features/--audio, or non-finite motion)")
-        return "\n".join(lines)
-    lines.append(f"musicality: total {music['total']:.4f}, confidence {music['confidence']:.3f}")
-    lines += [f"  {name:<24}{value:.4f}" for name, value in music["components"].items()]
-    lines.append(
-        f"  energy lag {music['energy_lag_s']:+.3f} s, tension lag {music['tension_lag_s']:+.3f} s"
-    )
-    bas: dict = result["beat_alignment"]  # type: ignore[assignment]
-    lines.append(
-        f"beat alignment score (sigma {bas['sigma_s']:g} s, {bas['fps']:g} fps): "
-        f"music->motion {bas['music_to_motion']:.4f}, motion->music {bas['motion_to_music']:.4f}"
-    )
-    return "\n".join(lines)
+        typer.echo(score_file.format_table(result))
 
 
 # ---------------------------------------------------------------- generate, report (issue 9)

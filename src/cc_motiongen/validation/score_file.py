@@ -1,0 +1,145 @@
+"""``cc-motiongen score``: the sanity checks, musicality and Beat Alignment Score of a motion file.
+
+:func:`read_motion` and :func:`read_condition` read and check the inputs (a float ``(F, 25)``
+``.npy``; a phrase's ``.audio.npz`` in a track folder, or a song file featurized on the spot),
+:func:`evaluate` gives one strict-JSON-safe dict, :func:`format_table` its text form.
+"""
+
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from cc_motiongen.config import Settings
+from cc_motiongen.data.safe_arrays import ArrayLimits, read_npy
+from cc_motiongen.errors import DataError, ShapeError
+from cc_motiongen.types import AudioCondition, MotionDim
+from cc_motiongen.validation.beats import beat_alignment
+from cc_motiongen.validation.musicality import MusicalityScorer
+from cc_motiongen.validation.sanity import SanityChecker
+
+MIN_FRAMES = 8
+
+
+def read_motion(path: Path, settings: Settings) -> np.ndarray:
+    """A checked float ``(F >= 8, 25)`` array from a ``.npy`` file (never unpickled)."""
+    if not path.is_file():
+        raise DataError("motion file not found", file=path)
+    limits = ArrayLimits(settings.data.max_array_elements, settings.data.max_npz_bytes)
+    data = read_npy(path.read_bytes(), path, limits)
+    if data.ndim != 2 or data.shape[1] != MotionDim.CHANNELS or data.shape[0] < MIN_FRAMES:
+        raise ShapeError(
+            f"motion must be (F, {MotionDim.CHANNELS}) with at least {MIN_FRAMES} frames",
+            file=path,
+            expected=f"(F >= {MIN_FRAMES}, {MotionDim.CHANNELS})",
+            found=data.shape,
+        )
+    return data
+
+
+def read_condition(
+    features: Path | None, audio: Path | None, settings: Settings
+) -> tuple[AudioCondition | None, float | None]:
+    """The music to score against (or None) and the motion fps its track states (or None)."""
+    if audio is not None:
+        from cc_motiongen.data.features import analyze_audio  # librosa: only when asked
+
+        song = analyze_audio(audio, settings.audio)
+        condition = AudioCondition(
+            features=song.features.stack(),
+            fps=song.features.fps,
+            tempo=song.tempo,
+            beat_times=song.beat_times,
+            bar_times=song.bar_times,
+        )
+        return condition, None
+    if features is None:
+        return None, None
+    from cc_motiongen.data.loader import AUDIO_SUFFIX, PhraseLoader, PhraseRef
+
+    if not features.name.endswith(AUDIO_SUFFIX) or not features.is_file():
+        raise DataError("--features must be an existing <phrase_id>.audio.npz", file=features)
+    track = features.resolve().parent
+    ref = PhraseRef(track.name, features.name[: -len(AUDIO_SUFFIX)])
+    loader = PhraseLoader(str(track.parent), settings.audio, settings.data, settings.motion)
+    if ref not in loader.refs:
+        raise DataError("phrase is not listed in its track's metadata.json", file=features)
+    phrase = loader.load(loader.refs.index(ref))
+    return phrase.to_condition(), phrase.motion_fps
+
+
+def evaluate(
+    motion: np.ndarray, fps: float, condition: AudioCondition | None, settings: Settings
+) -> dict[str, Any]:
+    """``{"sanity", "musicality", "beat_alignment"}``; the last two are None without music or
+    when the motion is not finite (the first check)."""
+    tempo = None if condition is None else condition.tempo
+    report = SanityChecker(settings.sanity).check_batch(motion[None], fps, tempo)[0]
+    checks = [
+        {
+            "name": c.name,
+            "passed": c.passed,
+            "value": json_float(c.value),
+            "threshold": json_float(c.threshold),
+        }
+        for c in report.checks
+    ]
+    result: dict[str, Any] = {
+        "sanity": {"passed": report.passed, "checks": checks},
+        "musicality": None,
+        "beat_alignment": None,
+    }
+    if condition is None or report.checks[0].passed is False:
+        return result
+    s = MusicalityScorer(settings.musicality).score_batch(motion[None], fps, condition)[0]
+    result["musicality"] = {
+        "total": s.total,
+        "confidence": s.confidence,
+        "components": s.components,
+        "energy_lag_s": s.energy_lag_s,
+        "tension_lag_s": s.tension_lag_s,
+    }
+    bas = beat_alignment(motion, fps, condition, settings.musicality.bas_sigma_s)
+    result["beat_alignment"] = {
+        "music_to_motion": bas.music_to_motion,
+        "motion_to_music": bas.motion_to_music,
+        "sigma_s": bas.sigma_s,
+        "fps": bas.fps,
+    }
+    return result
+
+
+def json_float(value: float | None) -> float | None:
+    """A JSON-safe number: None and NaN become None (skipped), infinities the largest float."""
+    if value is None or value != value:
+        return None
+    return max(min(value, sys.float_info.max), -sys.float_info.max)
+
+
+def format_table(result: dict[str, Any]) -> str:
+    """The text form of :func:`evaluate`'s result."""
+    sanity = result["sanity"]
+    verdict = "PASSED" if sanity["passed"] else "FAILED"
+    lines = [f"sanity: {verdict}", f"  {'check':<24}{'result':<9}{'value':>12}{'threshold':>12}"]
+    for c in sanity["checks"]:
+        state = {True: "pass", False: "FAIL", None: "skipped"}[c["passed"]]
+        value = "-" if c["value"] is None else f"{c['value']:.4g}"
+        lines.append(f"  {c['name']:<24}{state:<9}{value:>12}{c['threshold']:>12.4g}")
+    music = result["musicality"]
+    if music is None:
+        lines.append("musicality: not scored (no --features/--audio, or non-finite motion)")
+        return "\n".join(lines)
+    lines.append(f"musicality: total {music['total']:.4f}, confidence {music['confidence']:.3f}")
+    lines += [f"  {name:<24}{value:.4f}" for name, value in music["components"].items()]
+    lines.append(
+        f"  energy lag {music['energy_lag_s']:+.3f} s, tension lag {music['tension_lag_s']:+.3f} s"
+    )
+    bas = result["beat_alignment"]
+    lines.append(
+        f"beat alignment score (sigma {bas['sigma_s']:g} s, {bas['fps']:g} fps): "
+        f"music->motion {bas['music_to_motion']:.4f}, motion->music {bas['motion_to_music']:.4f}"
+    )
+    return "\n".join(lines)
