@@ -128,6 +128,19 @@ def test_jerky_candidate_is_smoothed_below_the_jerk_threshold() -> None:
     assert outcome.max_change["position"] < 0.1  # the noise is 0.02; the path stays put
 
 
+def test_jumpy_orientation_with_smooth_position_is_repaired() -> None:
+    """What a better-trained model leaves: a path smooth enough for the jerk bound but
+    orientation noise beyond the rotation-step bound; smoothing is sized for both."""
+    refiner, checker, scorer = _parts(SamplingConfig(refine_steps=50))
+    jumpy = good_motion().astype(np.float64)
+    quat = jumpy[:, MotionDim.QUATERNION] + np.random.default_rng(3).normal(0, 0.25, (120, 4))
+    jumpy[:, MotionDim.QUATERNION] = quat / np.linalg.norm(quat, axis=1, keepdims=True)
+    candidate = _candidate(jumpy.astype(np.float32), checker, scorer)
+    assert set(candidate.sanity.failed) == {"quaternion_continuity"}, candidate.sanity.failed
+    outcome = refine_candidate(candidate, refiner, checker, scorer, condition(), FPS, 1.0)
+    assert outcome.passed_after, outcome.candidate.sanity.summary()
+
+
 def test_backward_phase_is_made_monotone() -> None:
     refiner, checker, _ = _parts()
     motion = good_motion()

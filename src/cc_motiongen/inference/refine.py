@@ -243,7 +243,7 @@ class ProximalRefiner:
         """
         if motion.ndim != 2 or motion.shape[1] != MotionDim.CHANNELS or motion.shape[0] < 4:
             raise ShapeError("refinement needs motion (F >= 4, 25)", found=motion.shape)
-        if self.smooth:  # stage 1: the least low-pass filtering that meets the jerk bound
+        if self.smooth:  # stage 1: the least low-pass filtering meeting jerk and rotation bounds
             motion, _ = least_smoothing(motion, fps, self.sanity, tempo)
         scales = channel_scale(motion, scale)
         coherence = CoherentProjection(motion.shape[0], fps, scales)

@@ -1,16 +1,19 @@
-"""The first stage of proximal refinement: the least smoothing that meets the jerk bound.
+"""The first stage of proximal refinement: the least smoothing that meets the jerk and
+rotation-step bounds.
 
 An under-trained denoiser leaves high-frequency residue in its samples: harmless to the eye at
 the scale of the motion, fatal to a third derivative (jerk grows with the cube of frequency).
 Gradient steps against a jerk hinge remove it slowly; a low-pass filter removes it at once. So
 before the L-BFGS stage of :mod:`cc_motiongen.inference.refine`, the sample is projected onto
-the set of trajectories whose jerk is within the checker's bounds by the *weakest* Gaussian
-filter that gets there (widths tried in :data:`SIGMAS_S`, smallest first): position, velocity,
-acceleration, the sign-aligned quaternion (renormalised after) and the angular velocity are
-filtered with the same width; the refiner's projection then makes the derivatives coherent
-with position (the nearest coherent triple, weighing all three). Channels
-that no other rule ties (angular velocity, tension, momentum, curvature, stability) are clamped
-inside the global bound first.
+the set of trajectories whose jerk and largest frame-to-frame rotation are within the checker's
+bounds by the *weakest* Gaussian filter that gets there (a model trained longer, or with the
+structure-aware losses, has a smooth path but can still turn its orientation in jumps, which
+gradient steps on the rotation hinge did not undo). Widths are tried in :data:`SIGMAS_S`,
+smallest first; position, velocity, acceleration, the sign-aligned quaternion (renormalised
+after) and the angular velocity are filtered with the same width; the refiner's projection then
+makes the derivatives coherent with position (the nearest coherent triple, weighing all three).
+Channels that no other rule ties (angular velocity, tension, momentum, curvature, stability) are
+clamped inside the global bound first.
 
 Phase is projected onto the tempo: with a known tempo, ``phase(t) = offset + t * tempo / 60``
 (mod 1) with the offset that best fits the sample's own phase (circular mean), which is
@@ -26,6 +29,7 @@ from scipy.ndimage import gaussian_filter1d
 
 from cc_motiongen.config import SanityConfig
 from cc_motiongen.types import MotionDim, time_derivative
+from cc_motiongen.validation.sanity import max_rotation_deg, quaternion_norms
 
 BOUND_MARGIN = 1e-3  # relative: clamped values sit this far inside the bound
 FREE_CHANNELS = np.r_[MotionDim.ANGULAR_VELOCITY, 16:22, MotionDim.RESERVED]
@@ -52,6 +56,13 @@ def jerk_values(position: np.ndarray, fps: float, quantile: float) -> tuple[floa
     jerk = time_derivative(time_derivative(time_derivative(position[None], fps), fps), fps)[0]
     mag = np.linalg.norm(jerk, axis=1)
     return float(mag.max()), float(np.percentile(mag, quantile))
+
+
+def rotation_step_deg(motion: np.ndarray) -> float:
+    """The largest frame-to-frame rotation of ``(F, 25)`` motion in degrees, as the checker
+    measures it."""
+    batch = motion[None]
+    return float(max_rotation_deg(batch, quaternion_norms(batch))[0])
 
 
 def tempo_phase(phase: np.ndarray, fps: float, tempo: float) -> np.ndarray:
@@ -106,15 +117,16 @@ def bound_free_channels(motion: np.ndarray, max_abs: float) -> np.ndarray:
 def least_smoothing(
     motion: np.ndarray, fps: float, sanity: SanityConfig, tempo: float | None = None
 ) -> tuple[np.ndarray, float]:
-    """The least-smoothed version of ``motion`` whose jerk passes (else the smoothest tried),
-    with the width used; phase projected onto the tempo when it is known."""
+    """The least-smoothed version of ``motion`` whose jerk and rotation steps pass (else the
+    smoothest tried), with the width used; phase projected onto the tempo when it is known."""
     best, width = motion, SIGMAS_S[-1]
     bounded = bound_free_channels(motion, sanity.max_abs)
     for sigma_s in SIGMAS_S:
         candidate = smooth(bounded, fps, sigma_s)
         jmax, jq = jerk_values(candidate[:, MotionDim.POSITION], fps, sanity.jerk_quantile)
         best, width = candidate, sigma_s
-        if jmax <= sanity.jerk_max and jq <= sanity.jerk_percentile:
+        jerk_ok = jmax <= sanity.jerk_max and jq <= sanity.jerk_percentile
+        if jerk_ok and rotation_step_deg(candidate) <= sanity.quat_max_angle_deg:
             break
     if tempo is not None and tempo > 0:
         best[:, MotionDim.PHASE] = tempo_phase(best[:, MotionDim.PHASE], fps, tempo)
