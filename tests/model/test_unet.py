@@ -234,3 +234,22 @@ def test_unet_module_imports_only_torch_at_run_time() -> None:
     assert top_level <= {"__future__", "collections", "math", "typing", "torch", "einops"}, (
         top_level
     )
+
+
+def test_the_non_onednn_path_computes_the_same_function() -> None:
+    """Off CPU float32/bfloat16 (CUDA, MPS, float64) every convolution runs ``F.conv2d`` on the
+    channels-last ``(B, C, 1, T)`` layout instead of the direct oneDNN call; here that path runs
+    in float64 and must give the oneDNN float32 result, strides, padding and attention included."""
+    assert unet_module.onednn_dtype(torch.zeros(1, dtype=torch.float64)) is None
+    torch.manual_seed(0)
+    config = small_unet_config(channel_mults=(1, 2, 2), attention_levels=(2,), context_dim=8)
+    model = TemporalUNet(config).eval()
+    double = TemporalUNet(config).double().eval()
+    double.load_state_dict(model.state_dict())
+    x, t = torch.randn(3, 25, 37), torch.tensor([5, 400, 999])  # odd length: interpolation
+    audio, ctx = torch.randn(3, AUDIO, 37), torch.randn(3, 8)
+    with torch.no_grad():
+        ours = model(x, t, audio, ctx)
+        reference = double(x.double(), t, audio.double(), ctx.double())
+    assert ours.shape == reference.shape == (3, 25, 37)
+    torch.testing.assert_close(ours.double(), reference, rtol=1e-4, atol=1e-4)
