@@ -8,6 +8,7 @@
 from __future__ import annotations
 
 import sys
+from dataclasses import asdict
 from pathlib import Path
 from typing import Any
 
@@ -79,12 +80,7 @@ def evaluate(
     tempo = None if condition is None else condition.tempo
     report = SanityChecker(settings.sanity).check_batch(motion[None], fps, tempo)[0]
     checks = [
-        {
-            "name": c.name,
-            "passed": c.passed,
-            "value": json_float(c.value),
-            "threshold": json_float(c.threshold),
-        }
+        {**asdict(c), "value": json_float(c.value), "threshold": json_float(c.threshold)}
         for c in report.checks
     ]
     result: dict[str, Any] = {
@@ -94,21 +90,10 @@ def evaluate(
     }
     if condition is None or report.checks[0].passed is False:
         return result
-    s = MusicalityScorer(settings.musicality).score_batch(motion[None], fps, condition)[0]
-    result["musicality"] = {
-        "total": s.total,
-        "confidence": s.confidence,
-        "components": s.components,
-        "energy_lag_s": s.energy_lag_s,
-        "tension_lag_s": s.tension_lag_s,
-    }
+    score = MusicalityScorer(settings.musicality).score_batch(motion[None], fps, condition)[0]
+    result["musicality"] = asdict(score)
     bas = beat_alignment(motion, fps, condition, settings.musicality.bas_sigma_s)
-    result["beat_alignment"] = {
-        "music_to_motion": bas.music_to_motion,
-        "motion_to_music": bas.motion_to_music,
-        "sigma_s": bas.sigma_s,
-        "fps": bas.fps,
-    }
+    result["beat_alignment"] = asdict(bas)
     return result
 
 
