@@ -7,7 +7,7 @@ Prints two JSON lines:
   phrase of the built-in corpus, ``total_time_s`` split into ``diffusion_time_s``,
   ``validation_time_s`` and ``refinement_time_s`` with each one's fraction of the total.
   Untrained samples fail every check, so refinement runs all its steps: its worst case.
-* ``refine``: the refinement study behind ``sampling.refine``'s default: ground-truth motions of
+* ``refine``: the refinement study behind ``refine.enabled``'s default: ground-truth motions of
   the built-in corpus with i.i.d. Gaussian error of ``level`` x each channel's std (a stand-in
   for an imperfect denoiser), refined in the metric of the data's std (as the sampler does),
   per level: the fraction passing before refinement, after it, the
@@ -70,9 +70,10 @@ def time_split(settings: Settings, phrase: PhraseData, normalizer: Normalizer, a
         sampling=settings.sampling,
         sanity=settings.sanity,
         musicality=settings.musicality,
+        refine=settings.refine.model_copy(update={"enabled": True}),
     )
     cfg = settings.sampling.model_copy(
-        update={"num_candidates": args.candidates, "steps": args.steps, "refine": True}
+        update={"num_candidates": args.candidates, "steps": args.steps}
     )
     warm = cfg.model_copy(update={"num_candidates": 1, "steps": 1})
     sampler.generate(phrase.to_condition(), 32, warm)  # one-off imports (torch.optim) and warm-up
@@ -100,7 +101,7 @@ def refine_study(
 ) -> list[dict]:
     checker, scorer = SanityChecker(settings.sanity), MusicalityScorer(settings.musicality)
     refiner = ProximalRefiner(settings.sampling, settings.sanity)
-    fps, margin = settings.motion.fps, settings.sampling.refine_score_margin
+    fps, margin = settings.motion.fps, settings.refine.score_margin
     chosen = phrases[:count]
     rows = []
     for level in NOISE_LEVELS:

@@ -30,11 +30,11 @@ import torch
 from torch.utils.flop_counter import FlopCounterMode
 
 from cc_motiongen.config import DiffusionConfig, SanityConfig, UNetConfig
+from cc_motiongen.device import DTYPES, capabilities
 from cc_motiongen.model.diffusion import (
     GaussianDiffusion,
     PhysicalClip,
     precision_context,
-    reduced_precision_supported,
     sanity_bounds,
 )
 from cc_motiongen.model.unet import TemporalUNet
@@ -119,7 +119,7 @@ def ours_sample(model, diffusion, clip, audio, seeds, steps, precision) -> torch
     gens = [torch.Generator().manual_seed(s) for s in seeds]
     return diffusion.ddim_sample(
         model, (len(seeds), MOTION, audio.shape[-1]), audio=audio, generators=gens, steps=steps,
-        eta=0.0, guidance_scale=GUIDANCE, clip=clip, precision=precision,
+        eta=0.0, guidance_scale=GUIDANCE, clip=clip, precision=DTYPES[precision],
     )  # fmt: skip
 
 
@@ -184,7 +184,7 @@ def forward_seconds(bench: Bench, precision: str, calls: int = 3) -> float:
     x, t = torch.zeros(2 * n, MOTION, frames), torch.full((2 * n,), 500)
     audio = bench.audio.expand(2 * n, -1, -1)
     times = []
-    with torch.inference_mode(), precision_context(precision, x):
+    with torch.inference_mode(), precision_context(DTYPES[precision], x):
         for _ in range(calls + 1):
             tick = time.perf_counter()
             bench.lockstep.model(x, t, audio)
@@ -198,7 +198,7 @@ def fastest_accurate_mode(bench: Bench) -> tuple[str | None, dict[str, dict[str,
     reference = bench.run("float32", with_baseline=False).samples
     found: dict[str, dict[str, float]] = {}
     for mode in FAST_MODES:
-        if reduced_precision_supported("cpu", getattr(torch, mode)):
+        if capabilities("cpu").supports(mode):
             samples = bench.run(mode, with_baseline=False).samples
             distance = ((samples - reference).norm() / reference.norm()).item()
             found[mode] = dict(relative_l2=round(distance, 5),
@@ -244,6 +244,7 @@ def main() -> None:
         return architecture_sweep(args.seed, args.sweep_steps)
     ours, baseline = TemporalUNet(COMPARISON).eval(), baseline_unet()
     counts = model_counts(ours, baseline, args.frames)
+    print(json.dumps(dict(kind="device", device=capabilities("cpu").describe())))
     print(json.dumps(dict(kind="models", frames=args.frames, threads=args.threads, **counts)))
     bench = Bench(ours, baseline, args.candidates, args.frames, args.steps)
     fast, accuracy = fastest_accurate_mode(bench)

@@ -5,7 +5,7 @@ Prints one JSON line with ``ours_samples_per_s``, ``bare_samples_per_s`` and ``r
 * ours: :class:`~cc_motiongen.training.trainer.Trainer` on a built-in corpus written to disk,
   with everything a run does per step: data loading from the files, per-sample seeded draws,
   conditioning dropout, the LR schedule, clipping, EMA, the progress bar and TensorBoard logging
-  (``training.log_every``); validation, sampling checks and checkpoints are left to their usual
+  (``run.log_every``); validation, sampling checks and checkpoints are left to their usual
   sparse cadences (none fall inside the timed steps);
 * bare: forward + backward + AdamW step of the same model on batches built beforehand.
 
@@ -36,6 +36,7 @@ import torch
 
 from cc_motiongen.config import Settings, load_settings
 from cc_motiongen.data.synthetic import synth_corpus
+from cc_motiongen.device import PRECISIONS, resolve_device
 from cc_motiongen.model.diffusion import GaussianDiffusion
 from cc_motiongen.model.unet import build_denoiser
 from cc_motiongen.training.run import with_data_widths
@@ -45,6 +46,7 @@ from cc_motiongen.training.sampler import (
     collate_draws,
     prepare_train_data,
 )
+from cc_motiongen.training.schedule import amp_dtype
 from cc_motiongen.training.trainer import Trainer
 
 
@@ -54,14 +56,13 @@ def _settings(args: argparse.Namespace) -> Settings:
         device=args.device,
         unet={"base_channels": args.channels},
         data={"target_frames": args.frames, "cache": args.cache},
-        training={
-            "batch_size": args.batch,
+        training={"batch_size": args.batch, "precision": args.precision},
+        run={
             "max_steps": args.warmup + args.steps,
             "log_every": 10,
             "val_every": far,
             "sample_every": far,
             "checkpoint_every": far,
-            "amp": args.amp,
             "num_workers": args.workers,
         },
     )
@@ -111,7 +112,7 @@ def ours(
 def bare(
     settings: Settings, data: TrainData, warmup: int, steps: int, clock_kind: str
 ) -> tuple[float, float]:
-    device = torch.device(settings.resolved_device())
+    device = torch.device(resolve_device(settings.device))
     torch.manual_seed(settings.training.seed)
     model = build_denoiser(settings.unet).to(device).train()
     diffusion = GaussianDiffusion(settings.diffusion).to(device)
@@ -126,7 +127,7 @@ def bare(
         batches.append({n: batch[n].to(device) for n in ("motion", "audio", "t", "noise")})
     done = [0]
     clock = StepClock(opt, device, clock_kind, lambda: done[0] * cfg.batch_size)
-    dtype = {"none": None, "bf16": torch.bfloat16, "fp16": torch.float16}[cfg.amp]
+    dtype = amp_dtype(cfg.precision, device.type)
     scaler = torch.amp.GradScaler(device.type, enabled=dtype == torch.float16)
     for b in batches:
         with torch.autocast(device.type, dtype=dtype, enabled=dtype is not None):
@@ -151,8 +152,8 @@ def main() -> None:
     parser.add_argument("--tracks", type=int, default=4)
     parser.add_argument("--repeats", type=int, default=2)
     parser.add_argument("--cache", default="none", choices=["none", "memory", "disk"])
-    parser.add_argument("--workers", type=int, default=0, help="training.num_workers (ours)")
-    parser.add_argument("--amp", default="none", choices=["none", "fp16", "bf16"])
+    parser.add_argument("--workers", type=int, default=0, help="run.num_workers (ours)")
+    parser.add_argument("--precision", default="float32", choices=PRECISIONS)
     parser.add_argument("--device", default="auto")
     parser.add_argument("--clock", default="wall", choices=["wall", "cpu"])
     parser.add_argument("--threads", type=int, default=None, help="torch intra-op threads")
@@ -178,7 +179,7 @@ def main() -> None:
                 "ratio": round(best_ours / best_bare, 3),
                 "ours_runs_median_mean": [[round(x, 2) for x in r] for r in ours_rates],
                 "bare_runs_median_mean": [[round(x, 2) for x in r] for r in bare_rates],
-                "device": settings.resolved_device(),
+                "device": resolve_device(settings.device),
                 "cuda": torch.cuda.get_device_name() if torch.cuda.is_available() else None,
                 "batch": args.batch,
                 "frames": args.frames,
@@ -186,7 +187,7 @@ def main() -> None:
                 "steps": args.steps,
                 "cache": args.cache,
                 "workers": args.workers,
-                "amp": args.amp,
+                "precision": args.precision,
                 "clock": args.clock,
                 "threads": torch.get_num_threads(),
                 "torch": torch.__version__,

@@ -17,14 +17,15 @@ training:
   batch_size: 32
   lr: 0.0008
   warmup_steps: 100
-  max_steps: 1200
   cond_dropout: 0.1
   ema_decay: 0.995
+  seed: 0
+run:
+  max_steps: 1200
   checkpoint_every: 250
   val_every: 250
   sample_every: 100000
   log_every: 25
-  seed: 0
 data:
   cache: memory
   target_frames: 128

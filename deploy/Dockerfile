@@ -59,8 +59,8 @@ RUN chmod 0755 /usr/local/bin/ccmg-entrypoint
 # set them on the Cloud Run Job. Empty values count as unset (see deploy/entrypoint.sh).
 ENV CCMG_DATA_URL="" \
     CCMG_RUN_DIR=/home/ccmg/run \
-    CCMG_TRAINING__GCS_BUCKET="" \
-    CCMG_TRAINING__GCS_PREFIX=cc-motiongen \
+    CCMG_CLOUD__GCS_BUCKET="" \
+    CCMG_CLOUD__GCS_PREFIX=cc-motiongen \
     CCMG_DEVICE=cuda
 
 USER 10001:10001

@@ -98,12 +98,12 @@ steps:
       #!/usr/bin/env bash
       set -euo pipefail
       env_vars="CCMG_DATA_URL=${_DATA_URL:-gs://${_GCS_BUCKET}/data}"
-      env_vars+=",CCMG_TRAINING__GCS_BUCKET=${_GCS_BUCKET}"
-      env_vars+=",CCMG_TRAINING__GCS_PREFIX=${_GCS_PREFIX:-cc-motiongen/${_JOB_NAME}}"
-      env_vars+=",CCMG_TRAINING__MAX_STEPS=${_MAX_STEPS}"
+      env_vars+=",CCMG_CLOUD__GCS_BUCKET=${_GCS_BUCKET}"
+      env_vars+=",CCMG_CLOUD__GCS_PREFIX=${_GCS_PREFIX:-cc-motiongen/${_JOB_NAME}}"
+      env_vars+=",CCMG_RUN__MAX_STEPS=${_MAX_STEPS}"
       env_vars+=",CCMG_TRAINING__BATCH_SIZE=${_BATCH_SIZE}"
       if [[ -n "${_EPOCHS:-}" ]]; then
-        env_vars+=",CCMG_TRAINING__EPOCHS=${_EPOCHS}"
+        env_vars+=",CCMG_RUN__EPOCHS=${_EPOCHS}"
       fi
       identity=()
       if [[ -n "${_SERVICE_ACCOUNT:-}" ]]; then
@@ -128,9 +128,9 @@ steps:
     script: |
       #!/usr/bin/env bash
       set -euo pipefail
-      overrides="CCMG_TRAINING__MAX_STEPS=${_MAX_STEPS},CCMG_TRAINING__BATCH_SIZE=${_BATCH_SIZE}"
+      overrides="CCMG_RUN__MAX_STEPS=${_MAX_STEPS},CCMG_TRAINING__BATCH_SIZE=${_BATCH_SIZE}"
       if [[ -n "${_EPOCHS:-}" ]]; then
-        overrides+=",CCMG_TRAINING__EPOCHS=${_EPOCHS}"
+        overrides+=",CCMG_RUN__EPOCHS=${_EPOCHS}"
       fi
       # No --wait: training outlives this build; follow it with `gcloud run jobs executions`.
       gcloud run jobs execute "${_JOB_NAME}" \

@@ -155,9 +155,9 @@ read_config() {
 
 # The training length and batch size, as the settings loader reads them (config.py).
 training_env() {
-    local vars="CCMG_TRAINING__MAX_STEPS=$MAX_STEPS,CCMG_TRAINING__BATCH_SIZE=$BATCH_SIZE"
+    local vars="CCMG_RUN__MAX_STEPS=$MAX_STEPS,CCMG_TRAINING__BATCH_SIZE=$BATCH_SIZE"
     if [ -n "$EPOCHS" ]; then
-        vars="$vars,CCMG_TRAINING__EPOCHS=$EPOCHS"
+        vars="$vars,CCMG_RUN__EPOCHS=$EPOCHS"
     fi
     printf '%s' "$vars"
 }
@@ -185,8 +185,8 @@ build_and_push() {
 # Optional flags are collected in arrays and expanded as ${a[@]+"${a[@]}"}: bash before 4.4
 # calls an empty "${a[@]}" unbound under set -u.
 deploy_job() {
-    local env_vars="CCMG_DATA_URL=$DATA_URL,CCMG_TRAINING__GCS_BUCKET=$GCS_BUCKET"
-    env_vars="$env_vars,CCMG_TRAINING__GCS_PREFIX=$GCS_PREFIX,$(training_env)"
+    local env_vars="CCMG_DATA_URL=$DATA_URL,CCMG_CLOUD__GCS_BUCKET=$GCS_BUCKET"
+    env_vars="$env_vars,CCMG_CLOUD__GCS_PREFIX=$GCS_PREFIX,$(training_env)"
     local identity=()
     if [ -n "$SERVICE_ACCOUNT" ]; then
         identity=(--service-account "$SERVICE_ACCOUNT")

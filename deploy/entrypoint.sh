@@ -7,14 +7,14 @@
 # Environment (set on the Cloud Run Job by deploy-training.sh or cloudbuild-training.yaml):
 #   CCMG_DATA_URL               training data root, local folder or gs://BUCKET/PATH (required)
 #   CCMG_RUN_DIR                run folder handed to --out (default /home/ccmg/run)
-#   CCMG_TRAINING__GCS_BUCKET   bucket the trainer mirrors checkpoints and the exported model to
-#   CCMG_TRAINING__GCS_PREFIX   prefix inside that bucket, one per training run
-#   CCMG_TRAINING__MAX_STEPS, CCMG_TRAINING__EPOCHS, CCMG_TRAINING__BATCH_SIZE, ... any setting
+#   CCMG_CLOUD__GCS_BUCKET   bucket the trainer mirrors checkpoints and the exported model to
+#   CCMG_CLOUD__GCS_PREFIX   prefix inside that bucket, one per training run
+#   CCMG_RUN__MAX_STEPS, CCMG_RUN__EPOCHS, CCMG_TRAINING__BATCH_SIZE, ... any setting
 # Extra arguments (docker run IMAGE --max-steps 10) are passed on to `cc-motiongen train`.
 set -euo pipefail
 
 # An empty CCMG_* variable means "not set": Cloud Run cannot unset a variable per execution, and
-# the settings loader would reject an empty number (CCMG_TRAINING__EPOCHS=).
+# the settings loader would reject an empty number (CCMG_RUN__EPOCHS=).
 for name in "${!CCMG_@}"; do
     if [[ -z "${!name}" ]]; then
         unset "$name"
@@ -26,8 +26,8 @@ if [[ -z "${CCMG_DATA_URL:-}" ]]; then
         "e.g. CCMG_DATA_URL=gs://my-bucket/data (see docs/cloud.md)" >&2
     exit 2
 fi
-if [[ -z "${CCMG_TRAINING__GCS_BUCKET:-}" ]]; then
-    echo "entrypoint: warning: CCMG_TRAINING__GCS_BUCKET is not set; checkpoints stay in" \
+if [[ -z "${CCMG_CLOUD__GCS_BUCKET:-}" ]]; then
+    echo "entrypoint: warning: CCMG_CLOUD__GCS_BUCKET is not set; checkpoints stay in" \
         "${CCMG_RUN_DIR:-/home/ccmg/run} and are lost when the container stops" >&2
 fi
 

@@ -1,4 +1,4 @@
-"""Configuration: validators, sources (env, file, code), typos at depth, device resolution."""
+"""Configuration: validators, sources (env, file, code), typos at depth, keys that moved."""
 
 from __future__ import annotations
 
@@ -9,11 +9,11 @@ import pytest
 import yaml
 
 from cc_motiongen.config import (
+    MOVED_KEYS,
     AudioConfig,
     Settings,
     UNetConfig,
     load_settings,
-    resolve_device,
     settings_from_dict,
     settings_to_dict,
 )
@@ -169,15 +169,62 @@ def test_stored_settings_ignore_environment(monkeypatch: pytest.MonkeyPatch) -> 
     assert isinstance(settings_from_dict(doc), Settings)
 
 
-def test_device_resolution(monkeypatch: pytest.MonkeyPatch) -> None:
-    import torch
+@pytest.mark.parametrize(
+    ("section", "old", "new"),
+    [
+        ("training", {"amp": "bf16"}, "training.precision: bfloat16"),
+        ("training", {"max_steps": 10}, "run.max_steps"),
+        ("training", {"gcs_bucket": "b"}, "cloud.gcs_bucket"),
+        ("training", {"dist_timeout_s": 9.0}, "distributed.timeout_s"),
+        ("sampling", {"refine": False}, "refine.enabled"),
+        ("sampling", {"refine_steps": 3}, "refine.steps"),
+    ],
+)
+def test_a_moved_key_names_its_new_place(section: str, old: dict, new: str) -> None:
+    with pytest.raises(ConfigError, match="has moved to") as err:
+        load_settings(**{section: old})
+    assert new in str(err.value)
+    assert err.value.key == f"{section}.{next(iter(old))}"
 
-    assert resolve_device("cpu") == "cpu"
-    assert resolve_device("cuda") == "cuda"
-    monkeypatch.setattr(torch.cuda, "is_available", lambda: False)
-    monkeypatch.setattr(torch.backends.mps, "is_available", lambda: False)
-    assert resolve_device("auto") == "cpu"
-    monkeypatch.setattr(torch.backends.mps, "is_available", lambda: True)
-    assert resolve_device("auto") == "mps"
-    monkeypatch.setattr(torch.cuda, "is_available", lambda: True)
-    assert resolve_device("auto") == "cuda"
+
+def test_a_moved_key_from_the_environment_or_a_file_names_its_new_place(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    monkeypatch.setenv("CCMG_TRAINING__AMP", "fp16")
+    with pytest.raises(ConfigError, match=r"training\.precision: float16"):
+        load_settings()
+    monkeypatch.delenv("CCMG_TRAINING__AMP")
+    path = tmp_path / "old.yaml"
+    path.write_text(yaml.safe_dump({"training": {"keep_last": 4}}))
+    with pytest.raises(ConfigError, match=r"run\.keep_last"):
+        load_settings(path)
+
+
+def test_every_moved_key_exists_in_its_new_section() -> None:
+    for new in MOVED_KEYS.values():
+        section, key = new.split(".")
+        assert key in Settings.model_fields[section].annotation.model_fields, new
+
+
+def test_stored_settings_of_the_old_layout_migrate() -> None:
+    doc = settings_to_dict(load_settings())
+    for name in ("run", "cloud", "distributed", "refine"):
+        doc.pop(name)
+    doc["training"].update(amp="bf16", max_steps=77, gcs_prefix="p", dist_timeout_s=12.0)
+    doc["sampling"].update(refine=False, refine_steps=9, refine_score_margin=0.5)
+    stored = settings_from_dict(doc)
+    assert stored.training.precision == "bfloat16"
+    assert stored.run.max_steps == 77 and stored.cloud.gcs_prefix == "p"
+    assert stored.distributed.timeout_s == 12.0
+    assert not stored.refine.enabled and stored.refine.steps == 9
+    assert stored.refine.score_margin == 0.5
+
+
+def test_loading_is_reentrant_the_file_belongs_to_the_call(tmp_path: Path) -> None:
+    first, second = tmp_path / "a.yaml", tmp_path / "b.yaml"
+    first.write_text(yaml.safe_dump({"sampling": {"steps": 3}}))
+    second.write_text(yaml.safe_dump({"sampling": {"steps": 4}}))
+    assert load_settings(first).sampling.steps == 3
+    assert load_settings(second).sampling.steps == 4
+    assert load_settings().sampling.steps == Settings().sampling.steps
+    assert type(load_settings(first)) is Settings

@@ -167,7 +167,7 @@ def generate_command(
     ] = False,
     refine: Annotated[
         bool | None,
-        typer.Option("--refine/--no-refine", help="Proximal refinement (default sampling.refine)."),
+        typer.Option("--refine/--no-refine", help="Proximal refinement (default refine.enabled)."),
     ] = None,
     min_passing: Annotated[
         int | None, typer.Option("--min-passing", help="Adaptive: stop once K candidates pass.")
@@ -244,7 +244,7 @@ def train_command(
         typer.Option(
             "--out",
             help="Run folder (checkpoints, model, logs), or gs://BUCKET/PREFIX to keep the run "
-            "in a bucket (also: training.gcs_bucket / gcs_prefix mirror a local folder).",
+            "in a bucket (also: cloud.gcs_bucket / gcs_prefix mirror a local folder).",
         ),
     ],
     data: Annotated[
@@ -263,7 +263,7 @@ def train_command(
         ),
     ] = None,
     max_steps: Annotated[
-        int | None, typer.Option("--max-steps", min=1, help="Optimizer steps (training.max_steps).")
+        int | None, typer.Option("--max-steps", min=1, help="Optimizer steps (run.max_steps).")
     ] = None,
     export_only: Annotated[
         bool, typer.Option("--export-only", help="Only write RUN/model from the latest checkpoint.")
@@ -275,6 +275,7 @@ def train_command(
     """
     import logging
 
+    from cc_motiongen.device import resolve_device
     from cc_motiongen.errors import ConfigError
     from cc_motiongen.training.distributed import distributed, quiet_unless_main
     from cc_motiongen.training.run import export_run, smoke_settings, train
@@ -294,7 +295,7 @@ def train_command(
     if smoke:
         settings = smoke_settings(settings)
     mode = RESUME_MODES[resume] if resume is not None else "never"
-    with distributed(settings.training, settings.resolved_device()) as dist:
+    with distributed(settings.distributed, resolve_device(settings.device)) as dist:
         result = train(data, out, settings, resume=mode, dist=dist)  # type: ignore[arg-type]
     if result.preempted:
         if not quiet:

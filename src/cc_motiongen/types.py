@@ -110,6 +110,7 @@ class AudioFeatures:
     fps: float
     zcr: np.ndarray | None = None  # (T,)
 
+    CHANNELS: ClassVar[int] = 163  # width of the stacked condition without zcr
     # Column layout of the stacked matrix; scalar series follow the three bands.
     RMS: ClassVar[int] = 160
     CENTROID: ClassVar[int] = 161

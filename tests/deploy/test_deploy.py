@@ -111,14 +111,14 @@ def test_dry_run_prints_build_push_deploy_and_execute_without_calling_gcloud(
     assert flag_value(deploy, "--gpu-type") == "nvidia-rtx-pro-6000"
     assert flag_value(deploy, "--image") == IMAGE
     job_env = env_pairs(flag_value(deploy, "--set-env-vars"))
-    assert job_env["CCMG_TRAINING__GCS_BUCKET"] == "demo-bucket"
-    assert job_env["CCMG_TRAINING__GCS_PREFIX"] == "cc-motiongen/cc-motiongen-train"
+    assert job_env["CCMG_CLOUD__GCS_BUCKET"] == "demo-bucket"
+    assert job_env["CCMG_CLOUD__GCS_PREFIX"] == "cc-motiongen/cc-motiongen-train"
     assert job_env["CCMG_DATA_URL"] == "gs://demo-bucket/data"
 
     execute = command(commands, "gcloud", "run", "jobs", "execute", "cc-motiongen-train")
     assert env_pairs(flag_value(execute, "--update-env-vars")) == {
-        "CCMG_TRAINING__MAX_STEPS": "1234",
-        "CCMG_TRAINING__EPOCHS": "7",
+        "CCMG_RUN__MAX_STEPS": "1234",
+        "CCMG_RUN__EPOCHS": "7",
         "CCMG_TRAINING__BATCH_SIZE": "16",
     }
 
@@ -134,7 +134,7 @@ def test_real_run_calls_the_tools_with_exactly_the_dry_run_commands(fake_bin: Fa
     assert calls[1][3] == "create", "a missing repository is created"
     assert [call[0:2] for call in calls[3:5]] == [["docker", "build"], ["docker", "push"]]
     assert calls[-1][3] == "execute" and calls[-1][-1] == "--wait"
-    assert flag_value(calls[-1], "--update-env-vars").startswith("CCMG_TRAINING__MAX_STEPS=50,")
+    assert flag_value(calls[-1], "--update-env-vars").startswith("CCMG_RUN__MAX_STEPS=50,")
 
 
 def test_existing_repository_is_not_created_again(fake_bin: FakeBin) -> None:
@@ -297,9 +297,9 @@ def test_cloudbuild_execute_step_passes_length_and_batch_size(
     (call,) = fake_bin.calls()
     assert call[:5] == ["gcloud", "run", "jobs", "execute", "cc-motiongen-train"]
     overrides = env_pairs(flag_value(call, "--update-env-vars"))
-    assert overrides["CCMG_TRAINING__MAX_STEPS"] == "777"
+    assert overrides["CCMG_RUN__MAX_STEPS"] == "777"
     assert overrides["CCMG_TRAINING__BATCH_SIZE"] == "8"
-    assert overrides.get("CCMG_TRAINING__EPOCHS") == expected
+    assert overrides.get("CCMG_RUN__EPOCHS") == expected
 
 
 def test_docs_and_cloudbuild_cover_every_script_variable(fake_bin: FakeBin) -> None:

@@ -111,8 +111,8 @@ def test_entrypoint_script_execs_train_with_resume_auto(fake_bin: FakeBin, tmp_p
             FAKE_OUT=str(tmp_path),
             CCMG_DATA_URL="gs://demo-bucket/data",
             CCMG_RUN_DIR="/tmp/run",
-            CCMG_TRAINING__GCS_BUCKET="demo-bucket",
-            CCMG_TRAINING__EPOCHS="",
+            CCMG_CLOUD__GCS_BUCKET="demo-bucket",
+            CCMG_RUN__EPOCHS="",
             CCMG_TRAINING__BATCH_SIZE="16",
         ),
     )
@@ -130,7 +130,7 @@ def test_entrypoint_script_execs_train_with_resume_auto(fake_bin: FakeBin, tmp_p
         "5",
     ]
     assert call["pid"] == proc.pid, "exec: the trainer replaces the shell, so signals reach it"
-    assert "CCMG_TRAINING__EPOCHS" not in call["env"], "an empty variable counts as unset"
+    assert "CCMG_RUN__EPOCHS" not in call["env"], "an empty variable counts as unset"
     assert call["env"]["CCMG_TRAINING__BATCH_SIZE"] == "16"
 
 
@@ -149,7 +149,7 @@ def test_sigterm_to_the_entrypoint_reaches_the_trainer(fake_bin: FakeBin, tmp_pa
     finally:
         proc.kill()
     assert (tmp_path / "checkpointed").read_text() == str(int(signal.SIGTERM))
-    assert "CCMG_TRAINING__GCS_BUCKET is not set" in proc.stderr.read()
+    assert "CCMG_CLOUD__GCS_BUCKET is not set" in proc.stderr.read()
 
 
 def test_entrypoint_without_data_url_explains_and_does_not_train(
@@ -201,7 +201,7 @@ def test_image_has_audio_libraries_and_runs_as_non_root() -> None:
 
 def test_image_declares_bucket_prefix_data_url_and_run_dir() -> None:
     keys = env_keys()
-    expected = {"CCMG_TRAINING__GCS_BUCKET", "CCMG_TRAINING__GCS_PREFIX", "CCMG_DATA_URL"}
+    expected = {"CCMG_CLOUD__GCS_BUCKET", "CCMG_CLOUD__GCS_PREFIX", "CCMG_DATA_URL"}
     assert expected | {"CCMG_RUN_DIR"} <= keys
 
 

@@ -12,7 +12,13 @@ import numpy as np
 import torch
 from inference_fixtures import FPS, SANITY, good_motion
 
-from cc_motiongen.config import DiffusionConfig, SamplingConfig, UNetConfig, load_settings
+from cc_motiongen.config import (
+    DiffusionConfig,
+    RefineConfig,
+    SamplingConfig,
+    UNetConfig,
+    load_settings,
+)
 from cc_motiongen.data.dataset import Normalizer
 from cc_motiongen.inference.sampler import SpeculativeSampler
 from cc_motiongen.model.diffusion import GaussianDiffusion
@@ -97,16 +103,11 @@ def identity_normalizer() -> Normalizer:
     return Normalizer(np.zeros(25), np.ones(25), np.zeros(163), np.ones(163))
 
 
-def make_sampler(bank: list[np.ndarray], **sampling: object) -> SpeculativeSampler:
+def make_sampler(
+    bank: list[np.ndarray], refine: bool = False, **sampling: object
+) -> SpeculativeSampler:
     cfg = SamplingConfig(
-        **{
-            "num_candidates": 8,
-            "steps": 3,
-            "guidance_scale": 1.0,
-            "return_all": True,
-            "refine": False,
-            **sampling,
-        }
+        **{"num_candidates": 8, "steps": 3, "guidance_scale": 1.0, "return_all": True, **sampling}
     )
     diffusion = GaussianDiffusion(DiffusionConfig(timesteps=10, prediction="x0"))
     return SpeculativeSampler(
@@ -118,4 +119,5 @@ def make_sampler(bank: list[np.ndarray], **sampling: object) -> SpeculativeSampl
         sampling=cfg,
         sanity=SANITY,
         musicality=SETTINGS.musicality,
+        refine=RefineConfig(enabled=refine),
     )

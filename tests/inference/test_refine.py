@@ -7,7 +7,7 @@ import pytest
 import torch
 from inference_fixtures import FPS, SANITY, TEMPO, condition, good_motion
 
-from cc_motiongen.config import SamplingConfig, SanityConfig, load_settings
+from cc_motiongen.config import RefineConfig, SanityConfig, load_settings
 from cc_motiongen.inference.refine import (
     CoherentProjection,
     ProximalRefiner,
@@ -26,10 +26,10 @@ SETTINGS = load_settings()
 STATED_DISTANCE = 1e-3  # what refinement may move the channels it does not repair
 
 
-def _parts(sampling: SamplingConfig | None = None):
-    sampling = sampling or SamplingConfig(refine_steps=20)
+def _parts(refine: RefineConfig | None = None):
+    refine = refine or RefineConfig(steps=20)
     return (
-        ProximalRefiner(sampling, SANITY),
+        ProximalRefiner(refine, SANITY),
         SanityChecker(SANITY),
         MusicalityScorer(SETTINGS.musicality),
     )
@@ -49,7 +49,7 @@ def test_torch_derivative_matches_the_latent_contract() -> None:
 
 
 def test_projection_is_idempotent_and_satisfies_the_contract() -> None:
-    refiner = ProximalRefiner(SamplingConfig(), SANITY)
+    refiner = ProximalRefiner(RefineConfig(), SANITY)
     rng = np.random.default_rng(1)
     x = torch.as_tensor(rng.normal(size=(40, 25)))
     once = refiner.project(x, FPS)
@@ -116,7 +116,7 @@ def test_coherent_projection_is_the_nearest_coherent_motion() -> None:
 
 
 def test_jerky_candidate_is_smoothed_below_the_jerk_threshold() -> None:
-    refiner, checker, scorer = _parts(SamplingConfig(refine_steps=50))
+    refiner, checker, scorer = _parts(RefineConfig(steps=50))
     jerky = good_motion().astype(np.float64)
     jerky[:, MotionDim.POSITION] += np.random.default_rng(2).normal(0, 0.02, (len(jerky), 3))
     jerky[:, MotionDim.VELOCITY] = time_derivative(jerky[:, MotionDim.POSITION], FPS)
@@ -131,7 +131,7 @@ def test_jerky_candidate_is_smoothed_below_the_jerk_threshold() -> None:
 def test_jumpy_orientation_with_smooth_position_is_repaired() -> None:
     """What a better-trained model leaves: a path smooth enough for the jerk bound but
     orientation noise beyond the rotation-step bound; smoothing is sized for both."""
-    refiner, checker, scorer = _parts(SamplingConfig(refine_steps=50))
+    refiner, checker, scorer = _parts(RefineConfig(steps=50))
     jumpy = good_motion().astype(np.float64)
     quat = jumpy[:, MotionDim.QUATERNION] + np.random.default_rng(3).normal(0, 0.25, (120, 4))
     jumpy[:, MotionDim.QUATERNION] = quat / np.linalg.norm(quat, axis=1, keepdims=True)
@@ -194,7 +194,7 @@ def test_decide_rules() -> None:
 
 
 def test_refine_rejects_bad_shapes_and_leaves_input_untouched() -> None:
-    refiner = ProximalRefiner(SamplingConfig(refine_steps=3), SanityConfig())
+    refiner = ProximalRefiner(RefineConfig(steps=3), SanityConfig())
     with pytest.raises(ValueError, match="refinement needs motion"):
         refiner.refine(np.zeros((10, 24), np.float32), FPS)
     motion = good_motion()

@@ -8,12 +8,11 @@ import torch
 from model_fixtures import AUDIO, generators
 
 from cc_motiongen.config import DiffusionConfig, SanityConfig
-from cc_motiongen.errors import ConfigError
+from cc_motiongen.device import DTYPES, capabilities
 from cc_motiongen.model.diffusion import (
     GaussianDiffusion,
     PhysicalClip,
     precision_context,
-    reduced_precision_supported,
     sanity_bounds,
 )
 
@@ -27,14 +26,14 @@ def sample(unet, precision: str) -> torch.Tensor:
     clip = PhysicalClip(np.zeros(25), np.ones(25), *sanity_bounds(SanityConfig()))
     return d.ddim_sample(
         unet, (4, 25, 64), audio=audio, generators=generators(range(4)), steps=20, eta=0.0,
-        guidance_scale=2.5, clip=clip, precision=precision,
+        guidance_scale=2.5, clip=clip, precision=DTYPES[precision],
     )  # fmt: skip
 
 
 @pytest.mark.parametrize("precision", ["bfloat16", "float16"])
 def test_reduced_precision_samples_stay_close_to_float32(unet, precision: str) -> None:
-    if not reduced_precision_supported("cpu", getattr(torch, precision)):
-        pytest.skip(f"this CPU has no native {precision}")
+    if not capabilities("cpu").supports(precision):
+        pytest.skip(capabilities("cpu").reasons[precision])
     reference, reduced = sample(unet, "float32"), sample(unet, precision)
     assert reduced.dtype == torch.float32  # the sampler's own arithmetic stays float32
     distance = ((reduced - reference).norm() / reference.norm()).item()
@@ -45,10 +44,11 @@ def test_float32_precision_switches_an_outer_autocast_off(unet) -> None:
     x, t = torch.randn(2, 25, 32), torch.tensor([10, 20])
     with torch.no_grad():
         reference = unet(x, t, None)
-        with torch.autocast("cpu", dtype=torch.bfloat16), precision_context("float32", x):
+        with torch.autocast("cpu", dtype=torch.bfloat16), precision_context(torch.float32, x):
             assert torch.equal(unet(x, t, None), reference)
 
 
-def test_unknown_precision_is_a_config_error() -> None:
-    with pytest.raises(ConfigError, match="unknown precision"):
-        precision_context("int8", None)
+def test_no_precision_leaves_the_callers_autocast_on(unet) -> None:
+    x = torch.randn(8, 8)
+    with torch.autocast("cpu", dtype=torch.bfloat16), precision_context(None, x):
+        assert (x @ x).dtype == torch.bfloat16

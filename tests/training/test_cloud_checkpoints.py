@@ -31,7 +31,7 @@ from cc_motiongen.checkpoint import (
     load_checkpoint,
     save_checkpoint,
 )
-from cc_motiongen.config import TrainingConfig, load_settings
+from cc_motiongen.config import CloudConfig, load_settings
 from cc_motiongen.errors import CheckpointError, ConfigError
 from cc_motiongen.training.cloud import BucketMirror, RunLocation, run_location
 from cc_motiongen.training.run import checkpoint_to_resume, export_run
@@ -200,7 +200,7 @@ def test_export_only_writes_the_model_of_the_buckets_newest_checkpoint(
         for step in (4, 5):
             save_checkpoint(source, _checkpoint(step), keep_last=2, storage=_mirror(source))
         model = export_run("gs://ckpt/runs/a", load_settings())
-        assert model == run_location("gs://ckpt/runs/a", TrainingConfig()).local / "model"
+        assert model == run_location("gs://ckpt/runs/a", CloudConfig()).local / "model"
         remote = {n: b.download_as_bytes() for n, b in _objects("runs/a").items()}
         assert remote["model/model.safetensors"] == (model / "model.safetensors").read_bytes()
         ema = load_file(str(model / "model.safetensors"))
@@ -212,19 +212,19 @@ def test_the_run_location_comes_from_out_or_the_settings(
     tmp_path: Path, monkeypatch: pytest.MonkeyPatch
 ) -> None:
     monkeypatch.setenv("XDG_CACHE_HOME", str(tmp_path))
-    plain = run_location("run", TrainingConfig())
+    plain = run_location("run", CloudConfig())
     assert plain == RunLocation(Path("run"), None, "cc-motiongen")
-    mirrored = run_location("run", TrainingConfig(gcs_bucket="b-1", gcs_prefix="/jobs/a/"))
+    mirrored = run_location("run", CloudConfig(gcs_bucket="b-1", gcs_prefix="/jobs/a/"))
     assert mirrored.url("model") == "gs://b-1/jobs/a/model"
-    remote = run_location("gs://b-1/jobs/a", TrainingConfig())
+    remote = run_location("gs://b-1/jobs/a", CloudConfig())
     assert remote.local == tmp_path / "cc_motiongen" / "runs" / "b-1" / "jobs" / "a"
     assert (remote.bucket, remote.prefix) == ("b-1", "jobs/a")
     with pytest.raises(ConfigError, match="disagree"):
-        run_location("gs://b-1/jobs/a", TrainingConfig(gcs_bucket="other"))
+        run_location("gs://b-1/jobs/a", CloudConfig(gcs_bucket="other"))
     with pytest.raises(ConfigError, match="without gs://"):
-        run_location("run", TrainingConfig(gcs_bucket="gs://b-1"))
+        run_location("run", CloudConfig(gcs_bucket="gs://b-1"))
     with pytest.raises(ConfigError, match="'..'"):
-        run_location("gs://b-1/jobs/../a", TrainingConfig())
+        run_location("gs://b-1/jobs/../a", CloudConfig())
 
 
 # ---------------------------------------------------------------- end to end
@@ -276,12 +276,12 @@ def test_a_run_uploads_and_a_run_resumed_from_the_bucket_matches_an_uninterrupte
     marker = tmp_path / "paused"
     with gcs_emulator(mode="process") as host:
         create_bucket(host, BUCKET)
-        bucket_env = {"CCMG_TRAINING__GCS_BUCKET": BUCKET}
+        bucket_env = {"CCMG_CLOUD__GCS_BUCKET": BUCKET}
         uninterrupted = _start(
             corpus,
             str(tmp_path / "full"),
             config,
-            _env(host, **bucket_env, CCMG_TRAINING__GCS_PREFIX="runs/full"),
+            _env(host, **bucket_env, CCMG_CLOUD__GCS_PREFIX="runs/full"),
         )
         killed_env = _env(host, XDG_CACHE_HOME=str(tmp_path / "cache"))
         killed_env.update({FAULT_ENV: "upload:9:pause", FAULT_MARKER_ENV: str(marker)})
@@ -293,7 +293,7 @@ def test_a_run_uploads_and_a_run_resumed_from_the_bucket_matches_an_uninterrupte
         assert f"{STEP.format(9)}/{MANIFEST_NAME}" not in cut  # ... but not the manifest
         assert f"{STEP.format(6)}/{MANIFEST_NAME}" in cut
         # a second run, in an empty folder, continues from the bucket's step 6
-        resumed_env = _env(host, **bucket_env, CCMG_TRAINING__GCS_PREFIX="runs/cut")
+        resumed_env = _env(host, **bucket_env, CCMG_CLOUD__GCS_PREFIX="runs/cut")
         err = _finish(
             _start(corpus, str(tmp_path / "resumed"), config, resumed_env, "--resume", "auto")
         )

@@ -190,7 +190,7 @@ def test_two_ranks_match_one_process_and_only_rank_0_writes(corpus: Path, tmp_pa
 def test_a_killed_rank_ends_the_job_with_a_nonzero_status(corpus: Path, tmp_path: Path) -> None:
     config = write_config(tmp_path / "tiny.yaml", training={"batch_size": 4})
     env = _env(
-        None, **{FAULT_ENV: "step:3", FAULT_RANK_ENV: "1", "CCMG_TRAINING__DIST_TIMEOUT_S": "30"}
+        None, **{FAULT_ENV: "step:3", FAULT_RANK_ENV: "1", "CCMG_DISTRIBUTED__TIMEOUT_S": "30"}
     )
     job = _start(_train_cmd(corpus, tmp_path / "run", config, 2), env)
     try:

@@ -58,7 +58,7 @@ def test_resume_needs_a_checkpoint_and_auto_starts_fresh(corpus: Path, tmp_path:
 @pytest.mark.slow
 def test_smoke_runs_the_steps_set_in_the_environment(corpus: Path, tmp_path: Path) -> None:
     run = tmp_path / "smoke"
-    proc = _start("--data", str(corpus), "--out", str(run), "--smoke", CCMG_TRAINING__MAX_STEPS="7")
+    proc = _start("--data", str(corpus), "--out", str(run), "--smoke", CCMG_RUN__MAX_STEPS="7")
     code, out, err = _done(proc)
     assert code == 0, err
     assert "optimizer step 7" in out

@@ -14,6 +14,7 @@ from training_corpus import TINY, deep_merge
 
 from cc_motiongen.checkpoint import Progress, latest_checkpoint, load_checkpoint, load_model
 from cc_motiongen.config import Settings, load_settings
+from cc_motiongen.device import capabilities
 from cc_motiongen.errors import CheckpointError, ConfigError, TrainingDivergedError
 from cc_motiongen.training.run import resumed_settings, smoke_settings, train, with_data_widths
 from cc_motiongen.training.sampler import STREAM_TRAIN, prepare_train_data, sample_seed
@@ -51,7 +52,10 @@ def test_warmup_ends_at_the_configured_optimizer_step_with_accumulation(
     result = train(
         str(corpus),
         tmp_path,
-        _settings(training={"grad_accum": 2, "warmup_steps": warmup, "max_steps": steps, **QUIET}),
+        _settings(
+            training={"grad_accum": 2, "warmup_steps": warmup},
+            run={"max_steps": steps, **QUIET},
+        ),
     )
     lrs = _scalars(tmp_path)["train/lr"]
     assert [s for s, _ in lrs] == list(range(1, steps + 1))  # one value per optimizer step
@@ -70,7 +74,7 @@ def test_epochs_end_training_before_max_steps_with_a_shorter_last_window(
     result = train(
         str(corpus),
         tmp_path,
-        _settings(training={"epochs": 2, "max_steps": 100, "grad_accum": 4, **QUIET}),
+        _settings(training={"grad_accum": 4}, run={"epochs": 2, "max_steps": 100, **QUIET}),
     )
     assert (result.step, result.epoch) == (3, 2)
     progress = load_checkpoint(result.checkpoint).progress
@@ -80,7 +84,7 @@ def test_epochs_end_training_before_max_steps_with_a_shorter_last_window(
 def test_logged_dropout_fraction_is_the_fraction_of_zeroed_conditions(
     corpus: Path, tmp_path: Path
 ) -> None:
-    settings = _settings(training={"cond_dropout": 0.5, "max_steps": 10, **QUIET})
+    settings = _settings(training={"cond_dropout": 0.5}, run={"max_steps": 10, **QUIET})
     data = prepare_train_data(str(corpus), settings)
     trainer = Trainer(with_data_widths(settings, data, resumed=False), data, tmp_path)
     seen: list[float] = []
@@ -116,7 +120,7 @@ def test_tensorboard_event_files_hold_every_scalar(corpus: Path, tmp_path: Path)
         "loss_quat_norm": 0.1,
         "loss_phase_range": 0.1,
     }
-    train(str(corpus), tmp_path, _settings(training={"max_steps": 6, "val_every": 3, **weights}))
+    train(str(corpus), tmp_path, _settings(training=weights, run={"max_steps": 6, "val_every": 3}))
     scalars = _scalars(tmp_path)
     expected = {
         "train/loss",
@@ -142,7 +146,8 @@ def test_huge_learning_rate_raises_the_typed_error_and_keeps_the_last_checkpoint
     corpus: Path, tmp_path: Path
 ) -> None:
     settings = _settings(
-        training={"lr": 1e30, "warmup_steps": 0, "checkpoint_every": 1, "grad_clip": 1.0, **QUIET}
+        training={"lr": 1e30, "warmup_steps": 0, "grad_clip": 1.0},
+        run={"checkpoint_every": 1, **QUIET},
     )
     with pytest.raises(TrainingDivergedError) as info:
         train(str(corpus), tmp_path, settings)
@@ -158,7 +163,7 @@ def test_huge_learning_rate_raises_the_typed_error_and_keeps_the_last_checkpoint
 def test_model_widths_come_from_the_data_and_load_model_reads_the_export(
     corpus: Path, tmp_path: Path
 ) -> None:
-    settings = _settings(unet={"audio_channels": 7}, training={"max_steps": 3, **QUIET})
+    settings = _settings(unet={"audio_channels": 7}, run={"max_steps": 3, **QUIET})
     result = train(str(corpus), tmp_path, settings)
     loaded = load_model(tmp_path)  # RUN/model
     assert loaded.source == tmp_path / "model" and loaded.step == 3
@@ -182,42 +187,43 @@ def test_model_widths_come_from_the_data_and_load_model_reads_the_export(
     assert from_checkpoint.settings == loaded.settings
 
 
-def test_bf16_autocast_trains_on_cpu(corpus: Path, tmp_path: Path) -> None:
-    result = train(
-        str(corpus), tmp_path, _settings(training={"amp": "bf16", "max_steps": 3, **QUIET})
-    )
+@pytest.mark.skipif(
+    not capabilities("cpu").supports("bfloat16"), reason=capabilities("cpu").reasons["bfloat16"]
+)
+def test_bf16_autocast_trains_on_a_cpu_with_native_bfloat16(corpus: Path, tmp_path: Path) -> None:
+    settings = _settings(training={"precision": "bfloat16"}, run={"max_steps": 3, **QUIET})
+    result = train(str(corpus), tmp_path, settings)
     assert result.step == 3 and math.isfinite(result.loss)
-    with pytest.raises(ConfigError, match="CUDA"):
-        amp_dtype("fp16", "cpu")
+    assert amp_dtype("bfloat16", "cpu") == torch.bfloat16
 
 
 def test_smoke_defaults_give_way_to_explicit_settings(
     tmp_path: Path, monkeypatch: pytest.MonkeyPatch
 ) -> None:
-    monkeypatch.setenv("CCMG_TRAINING__MAX_STEPS", "120")
+    monkeypatch.setenv("CCMG_RUN__MAX_STEPS", "120")
     config = tmp_path / "c.yaml"
     config.write_text("unet:\n  base_channels: 24\n")
     smoke = smoke_settings(load_settings(config, training={"batch_size": 5}))
-    assert smoke.training.max_steps == 120  # environment
+    assert smoke.run.max_steps == 120  # environment
     assert smoke.unet.base_channels == 24  # file
     assert smoke.training.batch_size == 5  # flag / keyword
     assert smoke.unet.time_embed_dim == 32 and smoke.data.target_frames == 32  # tiny defaults
-    monkeypatch.delenv("CCMG_TRAINING__MAX_STEPS")
-    assert smoke_settings(load_settings()).training.max_steps == 20
+    monkeypatch.delenv("CCMG_RUN__MAX_STEPS")
+    assert smoke_settings(load_settings()).run.max_steps == 20
 
 
 def test_resume_keeps_the_stored_settings_but_takes_the_run_length(tmp_path: Path) -> None:
-    stored = load_settings(training={"lr": 1e-3, "max_steps": 10}, unet={"base_channels": 16})
-    now = load_settings(training={"lr": 5.0, "max_steps": 40, "checkpoint_every": 7})
+    stored = load_settings(training={"lr": 1e-3}, run={"max_steps": 10}, unet={"base_channels": 16})
+    now = load_settings(training={"lr": 5.0}, run={"max_steps": 40, "checkpoint_every": 7})
     merged = resumed_settings(stored, now)
     assert merged.training.lr == 1e-3 and merged.unet.base_channels == 16
-    assert merged.training.max_steps == 40 and merged.training.checkpoint_every == 7
+    assert merged.run.max_steps == 40 and merged.run.checkpoint_every == 7
 
 
 def test_restoring_a_checkpoint_whose_parameters_differ_names_the_checkpoint(
     corpus: Path, tmp_path: Path
 ) -> None:
-    settings = _settings(training={"max_steps": 2, **QUIET})
+    settings = _settings(run={"max_steps": 2, **QUIET})
     result = train(str(corpus), tmp_path / "run", settings)
     ckpt = load_checkpoint(result.checkpoint)
     renamed = next(k for k in ckpt.model if k.endswith("out_conv.weight"))
@@ -227,3 +233,19 @@ def test_restoring_a_checkpoint_whose_parameters_differ_names_the_checkpoint(
     with pytest.raises(CheckpointError, match="does not fit this model") as info:
         trainer.restore(ckpt, result.checkpoint)
     assert str(result.checkpoint) in str(info.value) and "out_conv.weight" in str(info.value)
+
+
+def test_training_in_a_precision_the_cpu_lacks_is_refused_before_any_step(
+    corpus: Path, tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    from cc_motiongen import device
+
+    avx2 = device._cpu_capabilities(frozenset({"avx", "avx2", "fma"}), "AVX2-only CPU")
+    monkeypatch.setattr(device, "capabilities", lambda kind: avx2)
+    settings = _settings(training={"precision": "bfloat16"}, run={"max_steps": 3, **QUIET})
+    with pytest.raises(ConfigError) as err:
+        train(str(corpus), tmp_path / "run", settings)
+    assert err.value.key == "training.precision" and "avx512_bf16" in str(err.value)
+    assert not (tmp_path / "run" / "checkpoints").exists()
+    auto = _settings(training={"precision": "auto"}, run={"max_steps": 2, **QUIET})
+    assert train(str(corpus), tmp_path / "auto", auto).step == 2  # auto: float32 there

@@ -33,16 +33,18 @@ TINY: dict[str, Any] = {
     "sampling": {"steps": 4, "guidance_scale": 1.5},
     "training": {
         "batch_size": 2,
-        "max_steps": 12,
         "warmup_steps": 3,
         "lr": 1e-3,
+        "cond_dropout": 0.3,
+        "seed": 11,
+    },
+    "run": {
+        "max_steps": 12,
         "checkpoint_every": 3,
         "keep_last": 3,
         "log_every": 1,
         "val_every": 4,
         "sample_every": 6,
-        "cond_dropout": 0.3,
-        "seed": 11,
     },
 }
 

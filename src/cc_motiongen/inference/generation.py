@@ -41,6 +41,7 @@ import numpy as np
 from pydantic import ValidationError
 
 from cc_motiongen.config import SamplingConfig, Settings
+from cc_motiongen.device import resolve_device
 from cc_motiongen.errors import CheckpointError, ConfigError, DataError
 from cc_motiongen.types import AudioCondition, Candidate, GenerationResult
 
@@ -359,7 +360,12 @@ def generate_to_folder(
     from cc_motiongen.inference.sampler import SpeculativeSampler
     from cc_motiongen.report import render_report
 
-    loaded = load_model(folder, device=settings.resolved_device())
+    loaded = load_model(folder, device=resolve_device(settings.device))
+    refine = overrides.pop("refine", None)
+    if refine is not None:  # --refine/--no-refine
+        settings = settings.model_copy(
+            update={"refine": settings.refine.model_copy(update={"enabled": refine})}
+        )
     # return_all: the record lists every candidate; store_all decides which motions are kept
     sampling = sampling_with(settings.sampling, **overrides, return_all=True)
     sampler = SpeculativeSampler.from_model(loaded, settings)
@@ -377,6 +383,7 @@ def generate_to_folder(
         "input": {"features": _text(features), "audio": _text(audio)},
         "model": {"path": str(loaded.source or model), "step": loaded.step},
         "sampling": sampling.model_dump(),
+        "refine": settings.refine.model_dump(),
         "sanity": settings.sanity.model_dump(),
         "musicality": settings.musicality.model_dump(),
     }

@@ -35,7 +35,7 @@ import torch
 from scipy import sparse
 from scipy.sparse.linalg import splu
 
-from cc_motiongen.config import SamplingConfig, SanityConfig
+from cc_motiongen.config import RefineConfig, SanityConfig
 from cc_motiongen.errors import ShapeError
 from cc_motiongen.inference.smoothing import least_smoothing
 from cc_motiongen.types import (
@@ -143,11 +143,11 @@ def channel_scale(motion: np.ndarray, scale: np.ndarray | None) -> np.ndarray:
 class ProximalRefiner:
     """Projected-gradient refinement of one ``(F, 25)`` motion (see the module docstring)."""
 
-    def __init__(self, sampling: SamplingConfig, sanity: SanityConfig) -> None:
-        self.steps = sampling.refine_steps
-        self.lr = sampling.refine_lr
-        self.proximity = sampling.refine_proximity
-        self.smooth = sampling.refine_smooth
+    def __init__(self, refine: RefineConfig, sanity: SanityConfig) -> None:
+        self.steps = refine.steps
+        self.lr = refine.lr
+        self.proximity = refine.proximity
+        self.smooth = refine.smooth
         self.sanity = sanity
 
     def violations(self, x: torch.Tensor, fps: float) -> dict[str, torch.Tensor]:

@@ -30,12 +30,14 @@ import torch
 
 from cc_motiongen.config import (
     MusicalityConfig,
+    RefineConfig,
     SamplingConfig,
     SanityConfig,
     Settings,
     UNetConfig,
 )
 from cc_motiongen.data.augment import resample_motion
+from cc_motiongen.device import resolve_precision
 from cc_motiongen.errors import ConfigError, ShapeError
 from cc_motiongen.inference.refine import (
     ProximalRefiner,
@@ -122,6 +124,7 @@ class SpeculativeSampler:
         sampling: SamplingConfig,
         sanity: SanityConfig,
         musicality: MusicalityConfig,
+        refine: RefineConfig | None = None,
         clip: Clip | None = None,
         grid_frames: int | None = None,
     ) -> None:
@@ -136,9 +139,13 @@ class SpeculativeSampler:
         self.sampling = sampling
         self.checker = SanityChecker(sanity)
         self.scorer = MusicalityScorer(musicality)
-        self.refiner = ProximalRefiner(sampling, sanity)
+        self.refine = refine or RefineConfig()
+        self.refiner = ProximalRefiner(self.refine, sanity)
         self.bas_sigma = musicality.bas_sigma_s
         self.clip = clip
+        # Resolved once, so a precision this device cannot compute natively fails before sampling.
+        device_type = next(denoiser.parameters()).device.type
+        self.precision = resolve_precision(sampling.precision, device_type, "sampling.precision")
         self.audio_channels = unet.audio_channels  # the width the model was trained on
         self.context_dim = unet.context_dim
 
@@ -167,6 +174,7 @@ class SpeculativeSampler:
             sampling=user.sampling,
             sanity=user.sanity,
             musicality=user.musicality,
+            refine=user.refine,
             clip=clip,
             grid_frames=loaded.settings.data.target_frames,
         )
@@ -202,7 +210,7 @@ class SpeculativeSampler:
         candidates = self._assess(motions, seeds, reports, condition, timer)
         ranked = rank_candidates(candidates)
         best, outcome = ranked[0], None
-        if cfg.refine:
+        if self.refine.enabled:
             best, outcome = self._refine_ranked(ranked, condition, cfg, timer)
         metrics = self._metrics(candidates, best, outcome, timer, time.perf_counter() - start)
         shown = tuple(ranked) if cfg.return_all else (ranked[0],)
@@ -291,7 +299,7 @@ class SpeculativeSampler:
             clip=self.clip,
             context=context,
             inpaint=inpaint,
-            precision=cfg.precision,
+            precision=self.precision,
         )
         physical = self.normalizer.denormalize_motion(x0.float().cpu())  # (n, 25, F)
         return np.ascontiguousarray(physical.numpy().transpose(0, 2, 1), dtype=np.float32)
@@ -328,7 +336,7 @@ class SpeculativeSampler:
         timer: dict[str, float],
     ) -> tuple[Candidate, RefinementOutcome]:
         """Refine the top candidate. When none passed, refine the first
-        ``sampling.refine_attempts`` of the ranking and return the most musical one that
+        ``refine.attempts`` of the ranking and return the most musical one that
         refinement makes pass (else the top candidate's outcome): without raw passes the
         ranking cannot use musicality, refinement plus scoring can."""
         if ranked[0].sanity.passed:
@@ -336,7 +344,7 @@ class SpeculativeSampler:
             timer["refinement"] += outcome.time_s
             return outcome.candidate, outcome
         outcomes = []
-        for candidate in ranked[: cfg.refine_attempts]:
+        for candidate in ranked[: self.refine.attempts]:
             outcomes.append(self._refine(candidate, condition, cfg))
             timer["refinement"] += outcomes[-1].time_s
         rescued = [o for o in outcomes if o.accepted and o.candidate.sanity.passed]
@@ -348,17 +356,14 @@ class SpeculativeSampler:
     def _refine(
         self, best: Candidate, condition: AudioCondition, cfg: SamplingConfig
     ) -> RefinementOutcome:
-        refiner = (
-            self.refiner if cfg == self.sampling else ProximalRefiner(cfg, self.checker.config)
-        )
         outcome = refine_candidate(
             best,
-            refiner,
+            self.refiner,
             self.checker,
             self.scorer,
             condition,
             self.fps,
-            cfg.refine_score_margin,
+            self.refine.score_margin,
             scale=self.normalizer.motion_std,
         )
         if not outcome.accepted:

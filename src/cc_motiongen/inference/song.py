@@ -173,7 +173,7 @@ def _song_result(
     fps = sampler.fps
     report = sampler.checker.check_batch(motion[None], fps, condition.tempo)[0]
     refine_s = 0.0
-    if not report.passed and sampling.refine:
+    if not report.passed and sampler.refine.enabled:
         tick = time.perf_counter()
         refined = sampler.refiner.refine(
             motion, fps, scale=sampler.normalizer.motion_std, tempo=condition.tempo

@@ -30,17 +30,13 @@ import torch
 from torch import Tensor, nn
 
 from cc_motiongen.config import DiffusionConfig, SanityConfig
+from cc_motiongen.device import autocast
 from cc_motiongen.errors import ConfigError, ShapeError
 from cc_motiongen.types import MotionDim
 
 Denoiser = Callable[..., Tensor]  # (x_t (B,C,T), t (B,), audio (B,D,T) | None, context) -> (B,C,T)
 Clip = Callable[[Tensor], Tensor]
 MAX_BETA = 0.999  # cosine schedule cap, so the last steps stay invertible (Nichol & Dhariwal)
-PRECISIONS: dict[str, torch.dtype | None] = {
-    "float32": None,
-    "bfloat16": torch.bfloat16,
-    "float16": torch.float16,
-}
 SPACINGS = ("leading", "trailing")
 
 
@@ -95,7 +91,7 @@ class SampleInputs(NamedTuple):
     clip: Clip | None
     context: Tensor | None
     inpaint: tuple[Tensor, Tensor] | None
-    precision: str | None
+    precision: torch.dtype | None
 
 
 class LossTerms(NamedTuple):
@@ -300,7 +296,7 @@ class GaussianDiffusion(nn.Module):
         clip: Clip | None,
         context: Tensor | None = None,
         inpaint: tuple[Tensor, Tensor] | None = None,
-        precision: str | None = None,
+        precision: torch.dtype | None = None,
     ) -> Tensor:
         """DDIM samples ``shape = (N, C, T)`` in normalised units, one generator per candidate.
 
@@ -326,7 +322,7 @@ class GaussianDiffusion(nn.Module):
         clip: Clip | None,
         context: Tensor | None = None,
         inpaint: tuple[Tensor, Tensor] | None = None,
-        precision: str | None = None,
+        precision: torch.dtype | None = None,
     ) -> Tensor:
         """The full DDPM reverse process: :meth:`ddim_step` with ``eta = 1`` over every step."""
         pairs = [(t, t - 1) for t in reversed(range(self.num_timesteps))]
@@ -407,7 +403,7 @@ class Guidance:
         context: Tensor | None,
         scale: float,
         n: int,
-        precision: str | None,
+        precision: torch.dtype | None,
     ) -> None:
         self.model, self.scale, self.n = model, float(scale), n
         self.autocast = precision_context(precision, audio)
@@ -445,36 +441,14 @@ def guided_prediction(
 
 
 def precision_context(
-    precision: str | None, like: Tensor | None
+    precision: torch.dtype | None, like: Tensor | None
 ) -> contextlib.AbstractContextManager:
-    """Autocast for ``precision`` on the device of ``like`` (CPU when None); float32 and None
-    leave the caller's setting. bfloat16 on a CPU without native bf16 falls back to float32."""
+    """Autocast to ``precision`` on the device of ``like`` (CPU when None); None leaves the
+    caller's setting. The dtype comes from :func:`cc_motiongen.device.resolve_precision`, which
+    has already refused what the device cannot compute natively."""
     if precision is None:
         return contextlib.nullcontext()
-    if precision not in PRECISIONS:
-        raise ConfigError(
-            "unknown precision",
-            key="sampling.precision",
-            expected=tuple(PRECISIONS),
-            found=precision,
-        )
-    dtype = PRECISIONS[precision]
-    device_type = "cpu" if like is None else like.device.type
-    if dtype is None or not reduced_precision_supported(device_type, dtype):
-        return torch.autocast(device_type, enabled=False)
-    return torch.autocast(device_type, dtype=dtype)
-
-
-def reduced_precision_supported(device_type: str, dtype: torch.dtype) -> bool:
-    """Whether the device runs ``dtype`` natively (CPU: oneDNN bf16/fp16 support)."""
-    if device_type == "cuda":
-        return dtype != torch.bfloat16 or torch.cuda.is_bf16_supported()
-    if device_type == "cpu":
-        mkldnn = torch.ops.mkldnn
-        if dtype == torch.bfloat16:
-            return bool(mkldnn._is_mkldnn_bf16_supported())
-        return bool(mkldnn._is_mkldnn_fp16_supported())
-    return True
+    return autocast(precision, "cpu" if like is None else like.device.type)
 
 
 # ---------------------------------------------------------------------- physical clipping

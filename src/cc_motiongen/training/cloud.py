@@ -47,7 +47,7 @@ from cc_motiongen.checkpoint import (
     step_folder_name,
     verify_folder,
 )
-from cc_motiongen.config import TrainingConfig
+from cc_motiongen.config import CloudConfig
 from cc_motiongen.data.storage import EMULATOR_ENV
 from cc_motiongen.errors import CheckpointError, ConfigError
 
@@ -81,29 +81,29 @@ class RunLocation:
         return f"{GS_SCHEME}{self.bucket}/{self.object_name(rel)}".rstrip("/")
 
 
-def run_location(out: str | Path, training: TrainingConfig) -> RunLocation:
-    """Where ``--out`` and ``training.gcs_bucket`` / ``gcs_prefix`` put the run.
+def run_location(out: str | Path, cloud: CloudConfig) -> RunLocation:
+    """Where ``--out`` and ``cloud.gcs_bucket`` / ``gcs_prefix`` put the run.
 
     ``--out gs://BUCKET/PREFIX`` names the bucket and prefix itself; the run folder is then a
     cache folder (``$XDG_CACHE_HOME/cc_motiongen/runs/BUCKET/PREFIX``, default ``~/.cache``).
-    A local ``--out`` is mirrored to ``gs://training.gcs_bucket/training.gcs_prefix`` when a
+    A local ``--out`` is mirrored to ``gs://cloud.gcs_bucket/cloud.gcs_prefix`` when a
     bucket is configured.
     """
     text = str(out)
     if not text.startswith(GS_SCHEME):
-        bucket = training.gcs_bucket or None
-        return _checked(RunLocation(Path(text), bucket, training.gcs_prefix.strip("/")))
+        bucket = cloud.gcs_bucket or None
+        return _checked(RunLocation(Path(text), bucket, cloud.gcs_prefix.strip("/")))
     bucket, _, prefix = text[len(GS_SCHEME) :].partition("/")
     prefix = prefix.strip("/")
-    chosen = training.model_fields_set
+    chosen = cloud.model_fields_set
     for key, value, mine in (
-        ("gcs_bucket", training.gcs_bucket, bucket),
-        ("gcs_prefix", training.gcs_prefix, prefix),
+        ("gcs_bucket", cloud.gcs_bucket, bucket),
+        ("gcs_prefix", cloud.gcs_prefix, prefix),
     ):
         if key in chosen and value and value.strip("/") != mine:
             raise ConfigError(
-                f"--out {text} and training.{key} disagree",
-                key=f"training.{key}",
+                f"--out {text} and cloud.{key} disagree",
+                key=f"cloud.{key}",
                 expected=mine,
                 found=value,
             )
@@ -117,14 +117,14 @@ def _checked(location: RunLocation) -> RunLocation:
     if bucket is not None and not _BUCKET_NAME.match(bucket):
         raise ConfigError(
             "not a bucket name (give the name alone, without gs:// or a path)",
-            key="training.gcs_bucket",
+            key="cloud.gcs_bucket",
             expected="3-222 characters of a-z 0-9 . _ -",
             found=bucket,
         )
     if any(part in ("", ".", "..") for part in location.prefix.split("/")) and location.prefix:
         raise ConfigError(
             "the bucket prefix has an empty, '.' or '..' segment",
-            key="training.gcs_prefix",
+            key="cloud.gcs_prefix",
             found=location.prefix,
         )
     return location
@@ -330,7 +330,7 @@ class BucketMirror:
         if blob.crc32c != local or int(blob.size) != path.stat().st_size:
             raise CheckpointError(
                 "the object appeared with other content while uploading: another job writes "
-                "to this prefix (use one training.gcs_prefix per run)",
+                "to this prefix (use one cloud.gcs_prefix per run)",
                 file=url,
             )
 

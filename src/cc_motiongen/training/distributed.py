@@ -2,7 +2,7 @@
 
 ``torchrun`` starts one process per GPU (or per CPU slot) and sets ``RANK``, ``WORLD_SIZE``,
 ``LOCAL_RANK``, ``MASTER_ADDR`` and ``MASTER_PORT``; :func:`distributed` reads them, initialises
-the process group (NCCL on CUDA, gloo on CPU, ``training.dist_timeout_s`` as the collective
+the process group (NCCL on CUDA, gloo on CPU, ``distributed.timeout_s`` as the collective
 timeout) and yields a :class:`DistContext`. Without those variables, or with a world of one, the
 context is the single process and nothing is initialised: the same command runs either way. No
 process is started or watched here; that is torchrun's elastic agent's job (it stops the whole
@@ -30,7 +30,7 @@ from datetime import timedelta
 import torch
 import torch.distributed as dist
 
-from cc_motiongen.config import TrainingConfig
+from cc_motiongen.config import DistributedConfig
 from cc_motiongen.errors import ConfigError, DistributedError
 
 log = logging.getLogger(__name__)
@@ -183,7 +183,7 @@ def process_device(device: str, local_rank: int) -> torch.device:
     return torch.device("cpu")
 
 
-def setup(training: TrainingConfig, device: str) -> DistContext:
+def setup(config: DistributedConfig, device: str) -> DistContext:
     """Join the process group when launched by torchrun with several ranks; else single."""
     world = torchrun_world()
     if world is None or world[1] == 1:
@@ -193,7 +193,7 @@ def setup(training: TrainingConfig, device: str) -> DistContext:
     backend = "nccl" if dev.type == "cuda" else "gloo"
     if dev.type == "cuda":
         torch.cuda.set_device(dev)
-    timeout = timedelta(seconds=training.dist_timeout_s)
+    timeout = timedelta(seconds=config.timeout_s)
     # NCCL binds the group to this rank's GPU; gloo needs no device
     dist.init_process_group(backend, timeout=timeout, device_id=dev if backend == "nccl" else None)
     log.info(
@@ -204,7 +204,7 @@ def setup(training: TrainingConfig, device: str) -> DistContext:
         dev,
         timeout.total_seconds(),
     )
-    return DistContext(rank, size, local, dev, backend, training.dist_timeout_s)
+    return DistContext(rank, size, local, dev, backend, config.timeout_s)
 
 
 def teardown(ctx: DistContext) -> None:
@@ -220,9 +220,9 @@ def is_collective_failure(exc: BaseException) -> bool:
 
 
 @contextmanager
-def distributed(training: TrainingConfig, device: str) -> Iterator[DistContext]:
+def distributed(config: DistributedConfig, device: str) -> Iterator[DistContext]:
     """The process group for one run: set up, yielded, torn down; failures become clear errors."""
-    ctx = setup(training, device)
+    ctx = setup(config, device)
     try:
         yield ctx
     except Exception as exc:
@@ -231,7 +231,7 @@ def distributed(training: TrainingConfig, device: str) -> Iterator[DistContext]:
             raise DistributedError(
                 f"rank {ctx.rank} of {ctx.world_size}: a collective operation failed, so another "
                 "rank died or hung (torchrun's failure summary names it); the job stops here "
-                f"rather than wait (training.dist_timeout_s = {ctx.timeout_s:g} s bounds a "
+                f"rather than wait (distributed.timeout_s = {ctx.timeout_s:g} s bounds a "
                 f"hung rank). Cause: {first}"
             ) from exc
         raise  # the process exits; the other ranks are stopped by torchrun

@@ -7,7 +7,7 @@ on resume, reads the motion and audio widths from the data into the unet config 
 :class:`~cc_motiongen.training.trainer.Trainer`. ``smoke_settings`` gives the tiny ``--smoke``
 defaults, beneath every explicit setting.
 
-With a bucket (``training.gcs_bucket`` or ``--out gs://BUCKET/PREFIX``) the checkpoint is the
+With a bucket (``cloud.gcs_bucket`` or ``--out gs://BUCKET/PREFIX``) the checkpoint is the
 newest valid one of the local run folder and the bucket (:mod:`cc_motiongen.training.cloud`),
 and every folder written is uploaded. Under torchrun rank 0 alone chooses, reads and writes;
 it broadcasts the checkpoint's files and the normaliser, so every rank starts from the same
@@ -41,21 +41,10 @@ from cc_motiongen.training.trainer import Trainer, TrainResult
 log = logging.getLogger(__name__)
 
 ResumeMode = Literal["never", "required", "auto"]
-# On resume the model, data and optimisation settings come from the checkpoint; only these
-# keys of the new invocation apply (run length and cadences), so a cloud job may extend a run.
-INVOCATION_KEYS = (
-    "max_steps",
-    "epochs",
-    "checkpoint_every",
-    "keep_last",
-    "log_every",
-    "val_every",
-    "sample_every",
-    "num_workers",
-    "gcs_bucket",  # where and how this invocation runs, not what it trains
-    "gcs_prefix",
-    "dist_timeout_s",
-)
+# On resume the model, data and optimisation settings come from the checkpoint; these sections
+# (run length and cadences, where and how this invocation runs) come from the new invocation, so
+# a cloud job may extend a run.
+INVOCATION_SECTIONS = ("run", "cloud", "distributed")
 DATA_WIDTH_KEYS = ("motion_channels", "audio_channels")
 SMOKE_DEFAULTS: dict[str, dict[str, Any]] = {
     "unet": {
@@ -70,10 +59,9 @@ SMOKE_DEFAULTS: dict[str, dict[str, Any]] = {
     "diffusion": {"timesteps": 100},
     "data": {"target_frames": 32},
     "sampling": {"steps": 5},
-    "training": {
+    "training": {"batch_size": 4, "warmup_steps": 2},
+    "run": {
         "max_steps": 20,
-        "batch_size": 4,
-        "warmup_steps": 2,
         "checkpoint_every": 10,
         "log_every": 1,
         "val_every": 10,
@@ -95,8 +83,8 @@ def smoke_settings(settings: Settings) -> Settings:
 def resumed_settings(stored: Settings, current: Settings) -> Settings:
     """The checkpoint's settings with the run length and cadences of this invocation."""
     doc, now = settings_to_dict(stored), settings_to_dict(current)
-    for key in INVOCATION_KEYS:
-        doc["training"][key] = now["training"][key]
+    for section in INVOCATION_SECTIONS:
+        doc[section] = now[section]
     doc["device"] = now["device"]
     ignored = [
         f"{section}.{key}"
@@ -148,7 +136,7 @@ def checkpoint_to_resume(
             found = latest.name if latest is not None else step_folder_name(remote_steps[0])
             raise CheckpointError(
                 "the run folder already holds checkpoints; pass --resume (or --resume auto) to "
-                "continue it, or choose another --out (or training.gcs_prefix)",
+                "continue it, or choose another --out (or cloud.gcs_prefix)",
                 file=where,
                 found=found,
             )
@@ -168,7 +156,7 @@ def mirror_for(location: RunLocation, settings: Settings) -> BucketMirror | None
     """The bucket mirror of a run location, when it has a bucket."""
     if location.bucket is None:
         return None
-    return BucketMirror(location, keep_last=settings.training.keep_last)
+    return BucketMirror(location, keep_last=settings.run.keep_last)
 
 
 def _resume_files(
@@ -206,7 +194,7 @@ def train(
     mirror; ``dist`` is the torchrun context (default: the single process).
     """
     dist = dist or DistContext()
-    location = run_location(run_dir, settings.training)
+    location = run_location(run_dir, settings.cloud)
     mirror = mirror_for(location, settings) if dist.is_main else None
     files, path = _resume_files(location, resume, mirror, dist)
     ckpt: TrainingCheckpoint | None = None
@@ -231,7 +219,7 @@ def train(
 
 def export_run(run_dir: str | Path, settings: Settings) -> Path:
     """``--export-only``: write RUN/model from the newest checkpoint (local or in the bucket)."""
-    location = run_location(run_dir, settings.training)
+    location = run_location(run_dir, settings.cloud)
     mirror = mirror_for(location, settings)
     if mirror is not None:
         mirror.newest(latest_checkpoint(location.local))

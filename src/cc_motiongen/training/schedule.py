@@ -13,7 +13,7 @@ import math
 import torch
 
 from cc_motiongen.config import Settings
-from cc_motiongen.errors import ConfigError
+from cc_motiongen.device import resolve_precision
 
 
 def lr_factor(step: int, warmup_steps: int, total_steps: int) -> float:
@@ -29,29 +29,21 @@ def lr_factor(step: int, warmup_steps: int, total_steps: int) -> float:
 
 
 def planned_steps(settings: Settings, samples_per_epoch: int) -> int:
-    """Optimizer steps of the run: training.max_steps or training.epochs, whichever ends first.
+    """Optimizer steps of the run: run.max_steps or run.epochs, whichever ends first.
 
     Batches run on across epoch ends, so ``epochs`` is ``epochs * samples_per_epoch`` samples.
     """
-    cfg = settings.training
-    if cfg.epochs is None:
-        return cfg.max_steps
-    batches = math.ceil(cfg.epochs * samples_per_epoch / cfg.batch_size)
-    return min(cfg.max_steps, math.ceil(batches / cfg.grad_accum))
+    run, cfg = settings.run, settings.training
+    if run.epochs is None:
+        return run.max_steps
+    batches = math.ceil(run.epochs * samples_per_epoch / cfg.batch_size)
+    return min(run.max_steps, math.ceil(batches / cfg.grad_accum))
 
 
-def amp_dtype(amp: str, device: str) -> torch.dtype | None:
-    """Autocast dtype for ``training.amp`` on a device type (None: full precision)."""
-    if amp == "none":
-        return None
-    if amp == "fp16" and device == "cpu":
-        raise ConfigError(
-            "fp16 autocast needs CUDA",
-            key="training.amp",
-            expected="bf16 or none on CPU",
-            found=amp,
-        )
-    return torch.float16 if amp == "fp16" else torch.bfloat16
+def amp_dtype(precision: str, device: str) -> torch.dtype | None:
+    """Autocast dtype for ``training.precision`` on a device type (None: full precision)."""
+    dtype = resolve_precision(precision, device, "training.precision")
+    return None if dtype == torch.float32 else dtype
 
 
 class EMA:

@@ -50,6 +50,7 @@ from cc_motiongen.checkpoint import (
     unwrapped_state,
 )
 from cc_motiongen.config import Settings, settings_to_dict
+from cc_motiongen.device import resolve_device
 from cc_motiongen.errors import (
     CCMGError,
     CheckpointError,
@@ -137,9 +138,9 @@ class Trainer:
         self.dist = dist or DistContext()
         self.local_batch = self.dist.local_batch(self.cfg.batch_size)
         self.device = (
-            self.dist.device if self.dist.enabled else torch.device(settings.resolved_device())
+            self.dist.device if self.dist.enabled else torch.device(resolve_device(settings.device))
         )
-        self.amp_dtype = amp_dtype(self.cfg.amp, self.device.type)
+        self.amp_dtype = amp_dtype(self.cfg.precision, self.device.type)
         torch.manual_seed(self.cfg.seed)  # the initial weights are a function of the seed
         self.model = build_denoiser(settings.unet).to(self.device)  # the bare module: saved
         self.diffusion = GaussianDiffusion(settings.diffusion).to(self.device)
@@ -219,7 +220,7 @@ class Trainer:
             rng=RngState.capture(),
         )
         self.saved_path = save_checkpoint(
-            self.run_dir, ckpt, keep_last=self.cfg.keep_last, storage=self.storage
+            self.run_dir, ckpt, keep_last=self.settings.run.keep_last, storage=self.storage
         )
         self.saved_step = self.step
         if self.writer is not None:
@@ -244,7 +245,7 @@ class Trainer:
         # run restores exactly (an extra draw at a resume point would shift it). Items are pure
         # functions of their keys, so any number of workers yields the same batches.
         gen = torch.Generator().manual_seed(self.cfg.seed & SEED_MASK)
-        workers = self.cfg.num_workers
+        workers = self.settings.run.num_workers
         return DataLoader(
             dataset,
             batch_size=batch_size,
@@ -264,8 +265,8 @@ class Trainer:
         """
         size, world, cfg = self.data.samples_per_epoch, self.dist.world_size, self.cfg
         stop = self.total_steps * cfg.grad_accum * cfg.batch_size
-        if cfg.epochs is not None:
-            stop = min(stop, cfg.epochs * size)
+        if self.settings.run.epochs is not None:
+            stop = min(stop, self.settings.run.epochs * size)
         self.stop_sample = stop - stop % world  # equal shares: the same micro-batches per rank
         consumed = min(self.epoch * size + self.position, self.stop_sample)
         if consumed % world:
@@ -297,7 +298,7 @@ class Trainer:
     # ------------------------------------------------------------ the loop
 
     def fit(self) -> TrainResult:
-        """Train until training.max_steps / training.epochs, or until SIGTERM."""
+        """Train until run.max_steps / run.epochs, or until SIGTERM."""
         # TensorBoard hides the events a killed run wrote after the step we continue from
         # (all of them for a fresh start: such a run never reached a checkpoint).
         purge = self.step + 1 if self.step else 0
@@ -411,7 +412,7 @@ class Trainer:
         self._cadences(bar, lr)
 
     def _cadences(self, bar: tqdm, lr: float) -> None:
-        step, cfg = self.step, self.cfg
+        step, cfg = self.step, self.settings.run
         if not self.dist.is_main:
             return  # the other ranks go on to the next step and wait for rank 0 there
         if step % cfg.log_every == 0:

@@ -1,37 +1,26 @@
-"""Typed configuration (paper 12.1; DESIGN section 2; STYLE point 7).
+"""The configuration sections (paper 12.1; STYLE point 7): one frozen model per subsystem.
 
 Every section is a frozen pydantic model with ``extra="forbid"``, so a typo at any depth is an
-error. The root :class:`Settings` reads, in increasing priority: defaults, a YAML/JSON file
-(``CCMG_CONFIG_FILE`` or ``--config``), environment variables (``CCMG_`` prefix, ``__`` between
-levels, e.g. ``CCMG_TRAINING__LR=3e-4``) and keyword arguments. Components receive their own
-section, never the whole settings object.
+error. A component receives its own section, never the whole settings object. Widths default to
+their constants (``MotionDim.CHANNELS``, ``AudioFeatures.CHANNELS`` in :mod:`cc_motiongen.types`).
 """
 
 from __future__ import annotations
 
-import json
-import os
-from pathlib import Path
-from typing import Any, ClassVar, Literal
+from typing import Literal
 
-import yaml
-from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
-from pydantic.fields import FieldInfo
-from pydantic_settings import BaseSettings, PydanticBaseSettingsSource, SettingsConfigDict
+from pydantic import BaseModel, ConfigDict, Field, model_validator
 
-from cc_motiongen.errors import ConfigError
+from cc_motiongen.types import AudioFeatures, MotionDim
 
-ENV_PREFIX = "CCMG_"
-ENV_DELIMITER = "__"
-CONFIG_FILE_ENV = "CCMG_CONFIG_FILE"
-# CCMG_* variables that are not settings: the config file and the container entrypoint's inputs.
-NON_SETTINGS_ENV = frozenset({"CONFIG_FILE", "DATA_URL", "RUN_DIR"})
 MEL_BANDS = 128
 CHROMA_BANDS = 12
 MFCC_COEFFS = 20
 BASE_SCALAR_SERIES = 3  # rms, spectral centroid, onset strength (paper 4.3)
 
 Device = Literal["auto", "cpu", "cuda", "mps"]
+# One vocabulary for training and sampling; cc_motiongen.device says what each means on a device.
+Precision = Literal["float32", "bfloat16", "float16", "auto"]
 
 
 class Section(BaseModel):
@@ -41,7 +30,7 @@ class Section(BaseModel):
 
 
 class MotionConfig(Section):
-    channels: int = Field(25, gt=0, description="motion latent channels (MotionDim)")
+    channels: int = Field(MotionDim.CHANNELS, gt=0, description="motion latent channels")
     fps: float = Field(30.0, gt=0, description="motion frames per second")
 
 
@@ -53,7 +42,9 @@ class AudioConfig(Section):
     n_chroma: int = Field(CHROMA_BANDS, gt=0)
     n_mfcc: int = Field(MFCC_COEFFS, gt=0)
     include_zcr: bool = False
-    feature_dim: int = Field(163, gt=0, description="stacked width; must match the bands above")
+    feature_dim: int = Field(
+        AudioFeatures.CHANNELS, gt=0, description="stacked width; must match the bands above"
+    )
     beat_hop_length: int = Field(128, gt=0, description="finer hop used for beat tracking only")
     beat_tightness: float = Field(
         800.0, gt=0, description="librosa beat_track tightness; 100 follows syncopation"
@@ -137,8 +128,12 @@ class DiffusionConfig(Section):
 
 
 class UNetConfig(Section):
-    motion_channels: int = Field(25, gt=0, description="input and output width (= motion.channels)")
-    audio_channels: int = Field(163, ge=0, description="set from the first batch in training")
+    motion_channels: int = Field(
+        MotionDim.CHANNELS, gt=0, description="input and output width (= motion.channels)"
+    )
+    audio_channels: int = Field(
+        AudioFeatures.CHANNELS, ge=0, description="audio condition width the model takes"
+    )
     base_channels: int = Field(128, gt=0, description="level-0 width; docs/model.md")
     channel_mults: tuple[int, ...] = (1, 1, 2)
     num_res_blocks: int = Field(1, gt=0)
@@ -244,32 +239,51 @@ class MusicalityConfig(Section):
 
 
 class TrainingConfig(Section):
+    """What is trained and how it is optimised; the checkpoint keeps it across a resume."""
+
     lr: float = Field(2e-4, gt=0)
     weight_decay: float = Field(0.01, ge=0)
     betas: tuple[float, float] = (0.9, 0.999)
     batch_size: int = Field(32, gt=0)
     grad_accum: int = Field(1, gt=0)
     warmup_steps: int = Field(200, ge=0)
-    max_steps: int = Field(20000, gt=0)
-    epochs: int | None = Field(None, gt=0)
     grad_clip: float = Field(1.0, gt=0)
     cond_dropout: float = Field(0.1, ge=0, le=1)
     ema_decay: float = Field(0.999, ge=0, lt=1)
-    amp: Literal["none", "fp16", "bf16"] = "none"
-    checkpoint_every: int = Field(500, gt=0)
-    keep_last: int = Field(3, ge=2)
+    precision: Precision = Field(
+        "float32", description="autocast of the forward; auto: fastest native (docs/training.md)"
+    )
     seed: int = 0
-    log_every: int = Field(10, gt=0)
-    val_every: int = Field(250, gt=0)
-    sample_every: int = Field(1000, gt=0)
-    num_workers: int = Field(0, ge=0)
     loss_velocity: float = Field(0.0, ge=0)
     loss_acceleration: float = Field(0.0, ge=0)
     loss_quat_norm: float = Field(0.0, ge=0)
     loss_phase_range: float = Field(0.0, ge=0)
+
+
+class RunConfig(Section):
+    """How long and how often this invocation trains; a resume takes these from the new call."""
+
+    max_steps: int = Field(20000, gt=0)
+    epochs: int | None = Field(None, gt=0)
+    checkpoint_every: int = Field(500, gt=0)
+    keep_last: int = Field(3, ge=2)
+    log_every: int = Field(10, gt=0)
+    val_every: int = Field(250, gt=0)
+    sample_every: int = Field(1000, gt=0)
+    num_workers: int = Field(0, ge=0, description="data-loader worker processes")
+
+
+class CloudConfig(Section):
+    """Where a run is mirrored in a bucket (training/cloud.py)."""
+
     gcs_bucket: str | None = None
     gcs_prefix: str = "cc-motiongen"
-    dist_timeout_s: float = Field(300.0, gt=0)
+
+
+class DistributedConfig(Section):
+    """torchrun process group (training/distributed.py)."""
+
+    timeout_s: float = Field(300.0, gt=0, description="bound of every collective")
 
 
 class SamplingConfig(Section):
@@ -279,32 +293,39 @@ class SamplingConfig(Section):
     eta: float = Field(0.0, ge=0, le=1)
     seed: int = 0
     max_batch: int = Field(16, gt=0)
-    precision: Literal["float32", "bfloat16", "float16"] = "float32"
+    precision: Precision = Field(
+        "float32", description="autocast of the denoiser; auto: fastest native (docs/model.md)"
+    )
     return_all: bool = False
     min_passing: int | None = Field(None, gt=0)
     max_candidates: int | None = Field(None, gt=0)
-    refine: bool = True
-    refine_smooth: bool = Field(
-        True,
-        description="first refinement stage: least Gaussian smoothing meeting the jerk bound, "
-        "phase locked to the tempo",
-    )
-    refine_attempts: int = Field(
-        4,
-        gt=0,
-        description="when none passes, refine this many (best first); keep the most musical",
-    )
-    refine_steps: int = Field(50, gt=0, description="L-BFGS iterations at most (docs/inference.md)")
-    refine_lr: float = Field(1.0, gt=0, description="L-BFGS step scale; 1 = full quasi-Newton step")
-    refine_proximity: float = Field(1.0, ge=0, description="weight of the distance to the sample")
-    refine_score_margin: float = Field(
-        0.02, ge=0, description="largest musicality drop a kept refinement may cost"
-    )
     overlap_frames: int = Field(8, ge=0, description="frames carried across phrase seams")
     frame_grid: Literal["model", "native"] = Field(
         "model",
         description="draw on the model's training grid (data.target_frames per phrase) and "
         "resample to motion.fps, or draw at motion.fps directly",
+    )
+
+
+class RefineConfig(Section):
+    """Proximal refinement of the selected candidate (docs/inference.md)."""
+
+    enabled: bool = True
+    smooth: bool = Field(
+        True,
+        description="first stage: least Gaussian smoothing meeting the jerk bound, "
+        "phase locked to the tempo",
+    )
+    attempts: int = Field(
+        4,
+        gt=0,
+        description="when none passes, refine this many (best first); keep the most musical",
+    )
+    steps: int = Field(50, gt=0, description="L-BFGS iterations at most")
+    lr: float = Field(1.0, gt=0, description="L-BFGS step scale; 1 = full quasi-Newton step")
+    proximity: float = Field(1.0, ge=0, description="weight of the distance to the sample")
+    score_margin: float = Field(
+        0.02, ge=0, description="largest musicality drop a kept refinement may cost"
     )
 
 
@@ -326,189 +347,3 @@ class DataConfig(Section):
     energy_mfcc0: bool = Field(True, description="energy scaling also shifts MFCC 0 (dB mel DCT)")
     max_metadata_bytes: int = Field(16 * 2**20, gt=0)
     norm_min_std: float = Field(1e-6, gt=0, description="channels with a smaller std keep std 1")
-
-
-class FileSource(PydanticBaseSettingsSource):
-    """Reads a YAML or JSON settings file; its keys go through the same strict validation."""
-
-    def __init__(self, settings_cls: type[BaseSettings], path: Path | None) -> None:
-        super().__init__(settings_cls)
-        self.path = path
-
-    def get_field_value(self, field: FieldInfo, field_name: str) -> tuple[Any, str, bool]:
-        raise NotImplementedError  # __call__ returns the whole document at once
-
-    def __call__(self) -> dict[str, Any]:
-        return {} if self.path is None else read_config_file(self.path)
-
-
-def read_config_file(path: Path) -> dict[str, Any]:
-    """Parse a YAML or JSON config file into a dict, with errors naming the file."""
-    if not path.is_file():
-        raise ConfigError("config file not found", file=path)
-    text = path.read_text(encoding="utf-8")
-    try:
-        doc = json.loads(text) if path.suffix == ".json" else yaml.safe_load(text)
-    except (json.JSONDecodeError, yaml.YAMLError) as exc:
-        raise ConfigError(f"config file is not valid YAML/JSON: {exc}", file=path) from exc
-    if doc is None:
-        return {}
-    if not isinstance(doc, dict):
-        raise ConfigError(
-            "config file must hold a mapping", file=path, expected="mapping", found=type(doc)
-        )
-    return doc
-
-
-_CONFIG_FILE: Path | None = None
-
-
-class Settings(BaseSettings):
-    """All settings of cc_motiongen, one frozen section per subsystem."""
-
-    model_config = SettingsConfigDict(
-        env_prefix=ENV_PREFIX,
-        env_nested_delimiter=ENV_DELIMITER,
-        extra="forbid",
-        frozen=True,
-    )
-
-    device: Device = "auto"
-    motion: MotionConfig = MotionConfig()
-    audio: AudioConfig = AudioConfig()
-    diffusion: DiffusionConfig = DiffusionConfig()
-    unet: UNetConfig = UNetConfig()
-    sanity: SanityConfig = SanityConfig()
-    musicality: MusicalityConfig = MusicalityConfig()
-    training: TrainingConfig = TrainingConfig()
-    sampling: SamplingConfig = SamplingConfig()
-    data: DataConfig = DataConfig()
-    stored_only: ClassVar[bool] = False
-
-    @classmethod
-    def settings_customise_sources(
-        cls,
-        settings_cls: type[BaseSettings],
-        init_settings: PydanticBaseSettingsSource,
-        env_settings: PydanticBaseSettingsSource,
-        dotenv_settings: PydanticBaseSettingsSource,
-        file_secret_settings: PydanticBaseSettingsSource,
-    ) -> tuple[PydanticBaseSettingsSource, ...]:
-        if cls.stored_only:  # checkpoints: the stored dict alone
-            return (init_settings,)
-        return init_settings, env_settings, FileSource(settings_cls, _CONFIG_FILE)
-
-    @model_validator(mode="after")
-    def _check_cross_fields(self) -> Settings:
-        if self.unet.motion_channels != self.motion.channels:
-            raise ValueError(
-                f"unet.motion_channels ({self.unet.motion_channels}) must equal "
-                f"motion.channels ({self.motion.channels})"
-            )
-        clip = self.diffusion.clip_value
-        if clip is not None and clip > self.sanity.max_abs:
-            raise ValueError(
-                f"diffusion.clip_value ({clip}) exceeds sanity.max_abs ({self.sanity.max_abs}); "
-                "the sampler's clamp must lie inside the sanity bound (paper 9.5)"
-            )
-        return self
-
-    @property
-    def clip_value(self) -> float:
-        """The x0 clamp of the sampler: the sanity bound unless set tighter."""
-        return self.diffusion.clip_value or self.sanity.max_abs
-
-    def resolved_device(self) -> str:
-        return resolve_device(self.device)
-
-
-def resolve_device(device: str) -> str:
-    """``auto`` -> cuda, then mps, then cpu; explicit choices are returned unchanged."""
-    if device != "auto":
-        return device
-    import torch
-
-    if torch.cuda.is_available():
-        return "cuda"
-    mps = getattr(torch.backends, "mps", None)
-    if mps is not None and mps.is_available():
-        return "mps"
-    return "cpu"
-
-
-def _section_keys(path: tuple[str, ...]) -> list[str]:
-    """Allowed keys at a dotted location of the settings tree."""
-    model: type[BaseModel] = Settings
-    for part in path:
-        annotation = model.model_fields[part].annotation
-        if not (isinstance(annotation, type) and issubclass(annotation, BaseModel)):
-            return []
-        model = annotation
-    return sorted(model.model_fields)
-
-
-def _explain(exc: ValidationError, source: str) -> ConfigError:
-    lines = []
-    first_key = None
-    for err in exc.errors():
-        loc = tuple(str(p) for p in err["loc"])
-        key = ".".join(loc)
-        first_key = first_key or key
-        if err["type"] == "extra_forbidden":
-            allowed = ", ".join(_section_keys(loc[:-1]))
-            lines.append(f"unknown key '{key}' (allowed here: {allowed})")
-        else:
-            lines.append(f"{key or 'settings'}: {err['msg']} (got {err.get('input')!r})")
-    return ConfigError(f"invalid configuration from {source}: " + "; ".join(lines), key=first_key)
-
-
-def _check_env_typos() -> None:
-    """pydantic-settings ignores unknown top-level CCMG_* variables; we refuse them."""
-    known = {name.upper() for name in Settings.model_fields} | NON_SETTINGS_ENV
-    for name in os.environ:
-        if not name.upper().startswith(ENV_PREFIX):
-            continue
-        head = name[len(ENV_PREFIX) :].split(ENV_DELIMITER)[0].upper()
-        if head not in known:
-            allowed = ", ".join(sorted(Settings.model_fields))
-            raise ConfigError(
-                f"unknown environment variable {name} (sections: {allowed})", key=name
-            )
-
-
-def load_settings(config_file: str | Path | None = None, **overrides: Any) -> Settings:
-    """Build the settings from defaults, a file, the environment and keyword overrides.
-
-    ``config_file`` wins over ``CCMG_CONFIG_FILE``. Every error is a :class:`ConfigError`
-    naming the bad key and, for typos, the allowed keys.
-    """
-    global _CONFIG_FILE
-    path = config_file or os.environ.get(CONFIG_FILE_ENV)
-    _check_env_typos()
-    _CONFIG_FILE = Path(path) if path else None
-    source = f"file {path}, environment and arguments" if path else "environment and arguments"
-    try:
-        return Settings(**overrides)
-    except ValidationError as exc:
-        raise _explain(exc, source) from exc
-    finally:
-        _CONFIG_FILE = None
-
-
-def settings_to_dict(settings: Settings) -> dict[str, Any]:
-    """Plain JSON-safe dict (tuples as lists) of the resolved settings."""
-    return json.loads(settings.model_dump_json())
-
-
-def settings_from_dict(doc: dict[str, Any]) -> Settings:
-    """Rebuild settings from a stored dict (checkpoints), ignoring environment and files."""
-    try:
-        return _StoredSettings(**doc)
-    except ValidationError as exc:
-        raise _explain(exc, "stored configuration") from exc
-
-
-class _StoredSettings(Settings):
-    """Settings built from a dict only: no environment, no file (used for checkpoints)."""
-
-    stored_only: ClassVar[bool] = True
