@@ -20,6 +20,7 @@ import numpy as np
 from cc_motiongen.config import DataConfig
 from cc_motiongen.data.dataset import PhraseDataset, collate_phrases
 from cc_motiongen.data.loader import PhraseLoader
+from cc_motiongen.device import capabilities
 
 AUDIO_FPS = 22050 / 512
 MOTION_FPS = 30.0
@@ -80,6 +81,7 @@ def main() -> None:
     parser.add_argument("--seconds", type=float, default=6.0)
     parser.add_argument("--repeats", type=int, default=3)
     args = parser.parse_args()
+    print(json.dumps({"kind": "device", "device": capabilities("cpu").describe()}))
     with tempfile.TemporaryDirectory() as tmp:
         root, cache = Path(tmp) / "corpus", Path(tmp) / "cache"
         write_corpus(root, args.phrases, args.seconds)

@@ -33,6 +33,7 @@ from cc_motiongen.config import AudioConfig, MotionConfig
 from cc_motiongen.data.features import analyze_signal, compute_features, featurize
 from cc_motiongen.data.synthetic import synth_music, synth_track
 from cc_motiongen.data.tempo import track_beats
+from cc_motiongen.device import capabilities
 
 LOOPS = Path(__file__).resolve().parents[1] / ".." / "shared" / "data" / "loops"
 LOOP_BEATS = {
@@ -88,6 +89,7 @@ def main() -> None:
     parser.add_argument("--seconds", type=float, default=60.0)
     parser.add_argument("--repeats", type=int, default=3)
     args = parser.parse_args()
+    print(json.dumps({"kind": "device", "device": capabilities("cpu").describe()}))
     audio = AudioConfig()
     y, _ = synth_music(0, 123.0, args.seconds, audio.sample_rate)
     speed = {

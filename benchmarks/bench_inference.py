@@ -32,6 +32,7 @@ from cc_motiongen.config import Settings, load_settings
 from cc_motiongen.data.dataset import Normalizer
 from cc_motiongen.data.loader import PhraseLoader
 from cc_motiongen.data.synthetic import synth_corpus
+from cc_motiongen.device import capabilities
 from cc_motiongen.inference.refine import ProximalRefiner, refine_candidate
 from cc_motiongen.inference.sampler import SpeculativeSampler
 from cc_motiongen.model.diffusion import GaussianDiffusion
@@ -163,6 +164,7 @@ def main() -> None:
     parser.add_argument("--study-motions", type=int, default=4)
     parser.add_argument("--skip-split", action="store_true")
     args = parser.parse_args()
+    print(json.dumps({"kind": "device", "device": capabilities("cpu").describe()}))
     torch.set_num_threads(max(torch.get_num_threads(), 1))
     settings = load_settings()
     phrases = corpus_phrases(settings, tracks=3)

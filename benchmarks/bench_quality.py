@@ -40,6 +40,7 @@ from cc_motiongen.config import Settings, load_settings
 from cc_motiongen.data.features import analyze_audio
 from cc_motiongen.data.loader import PhraseLoader
 from cc_motiongen.data.synthetic import synth_corpus
+from cc_motiongen.device import capabilities
 from cc_motiongen.inference.generation import frames_for, resolve_model, sampling_with
 from cc_motiongen.inference.sampler import SpeculativeSampler
 from cc_motiongen.inference.song import merge_short, song_condition
@@ -199,6 +200,7 @@ def main() -> None:
     parser.add_argument("--steps", type=int, default=20)
     parser.add_argument("--music-seconds", type=float, default=30.0)
     args = parser.parse_args()
+    print(json.dumps({"kind": "device", "device": capabilities("cpu").describe()}))
     start = time.perf_counter()
     settings = load_settings(
         sampling={"num_candidates": args.candidates, "steps": args.steps, "max_batch": 16}

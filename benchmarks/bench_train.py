@@ -36,7 +36,7 @@ import torch
 
 from cc_motiongen.config import Settings, load_settings
 from cc_motiongen.data.synthetic import synth_corpus
-from cc_motiongen.device import PRECISIONS, resolve_device
+from cc_motiongen.device import PRECISIONS, capabilities, resolve_device
 from cc_motiongen.model.diffusion import GaussianDiffusion
 from cc_motiongen.model.unet import build_denoiser
 from cc_motiongen.training.run import with_data_widths
@@ -158,6 +158,11 @@ def main() -> None:
     parser.add_argument("--clock", default="wall", choices=["wall", "cpu"])
     parser.add_argument("--threads", type=int, default=None, help="torch intra-op threads")
     args = parser.parse_args()
+    print(
+        json.dumps(
+            {"kind": "device", "device": capabilities(resolve_device(args.device)).describe()}
+        )
+    )
     if args.threads is not None:
         torch.set_num_threads(args.threads)
     with tempfile.TemporaryDirectory() as tmp:

@@ -40,6 +40,7 @@ from cc_motiongen.config import Settings, load_settings
 from cc_motiongen.data.features import compute_features
 from cc_motiongen.data.latents import quat_from_rotvec
 from cc_motiongen.data.synthetic import synth_music
+from cc_motiongen.device import capabilities
 from cc_motiongen.types import AudioCondition, MotionDim, MotionTrajectory, time_derivative
 from cc_motiongen.validation.beats import beat_alignment_batch
 from cc_motiongen.validation.musicality import MusicalityScorer
@@ -250,6 +251,7 @@ def main() -> None:
     parser.add_argument("--calibrate", action="store_true", help="measure ground truth instead")
     parser.add_argument("--tracks", type=int, default=64, help="corpus tracks for --calibrate")
     args = parser.parse_args()
+    print(json.dumps({"kind": "device", "device": capabilities("cpu").describe()}))
     settings = load_settings()
     if args.calibrate:
         calibrate(settings, args.tracks)
