@@ -34,8 +34,8 @@ from cc_motiongen.data.loader import PhraseLoader
 from cc_motiongen.data.synthetic import synth_corpus
 from cc_motiongen.inference.refine import ProximalRefiner, refine_candidate
 from cc_motiongen.inference.sampler import SpeculativeSampler
+from cc_motiongen.model.denoiser import build_denoiser
 from cc_motiongen.model.diffusion import GaussianDiffusion
-from cc_motiongen.model.unet import build_denoiser
 from cc_motiongen.types import Candidate, PhraseData
 from cc_motiongen.validation.musicality import MusicalityScorer
 from cc_motiongen.validation.sanity import SanityChecker

@@ -30,12 +30,11 @@ import torch
 from torch.utils.flop_counter import FlopCounterMode
 
 from cc_motiongen.config import DiffusionConfig, SanityConfig, UNetConfig
+from cc_motiongen.model.clamp import PhysicalClip, sanity_bounds
 from cc_motiongen.model.diffusion import (
     GaussianDiffusion,
-    PhysicalClip,
     precision_context,
     reduced_precision_supported,
-    sanity_bounds,
 )
 from cc_motiongen.model.unet import TemporalUNet
 

@@ -36,8 +36,8 @@ import torch
 
 from cc_motiongen.config import Settings, load_settings
 from cc_motiongen.data.synthetic import synth_corpus
+from cc_motiongen.model.denoiser import build_denoiser
 from cc_motiongen.model.diffusion import GaussianDiffusion
-from cc_motiongen.model.unet import build_denoiser
 from cc_motiongen.training.run import with_data_widths
 from cc_motiongen.training.sampler import (
     ResumableSampler,

@@ -92,8 +92,8 @@ def sampling_seconds(settings: Settings, n: int, frames: int, steps: int) -> flo
     try:
         import torch
 
+        from cc_motiongen.model.denoiser import build_denoiser
         from cc_motiongen.model.diffusion import GaussianDiffusion
-        from cc_motiongen.model.unet import build_denoiser
     except ImportError:
         return None
     model = build_denoiser(settings.unet).eval()

@@ -586,8 +586,8 @@ def load_model(path: str | Path, *, device: str = "cpu") -> LoadedModel:
     checkpoint. Weights are verified against the manifest and read with safetensors only.
     """
     from cc_motiongen.data.dataset import Normalizer
+    from cc_motiongen.model.denoiser import build_denoiser
     from cc_motiongen.model.diffusion import GaussianDiffusion
-    from cc_motiongen.model.unet import build_denoiser
 
     folder, weights_name = _resolve_model_source(Path(path))
     manifest = read_manifest(folder)

@@ -23,10 +23,12 @@ from stub_model import (
     non_finite,
 )
 
-from cc_motiongen.config import SamplingConfig
+from cc_motiongen.checkpoint import load_model
+from cc_motiongen.config import SamplingConfig, load_settings
 from cc_motiongen.errors import ConfigError
-from cc_motiongen.inference.generation import jsonable
-from cc_motiongen.inference.sampler import plan, rank_candidates
+from cc_motiongen.inference.generation import BUNDLED_MODEL, jsonable
+from cc_motiongen.inference.sampler import SpeculativeSampler, plan, rank_candidates
+from cc_motiongen.types import MotionDim
 
 
 def test_candidates_are_the_bank_rows_with_their_seeds() -> None:
@@ -129,3 +131,21 @@ def test_condition_width_is_checked() -> None:
     )
     with pytest.raises(ValueError, match="audio width"):
         make_sampler(BANK).generate(narrow, FRAMES)
+
+
+def test_diffusion_clip_value_reaches_the_sampler() -> None:
+    """``diffusion.clip_value`` in the user's settings bounds what the bundled model draws."""
+    loaded = load_model(BUNDLED_MODEL)
+    width = loaded.settings.unet.audio_channels
+    audio = torch.randn(1, width, 64, generator=torch.Generator().manual_seed(0))
+    channels = range(MotionDim.CHANNELS)
+    bounded = {*channels[MotionDim.QUATERNION], MotionDim.PHASE}  # by their own sanity ranges
+    free = [c for c in channels if c not in bounded]
+
+    def largest(settings) -> float:
+        sampler = SpeculativeSampler.from_model(loaded, settings)
+        cfg = sampler.sampling.model_copy(update={"steps": 6})
+        return float(np.abs(sampler.draw(audio, None, [0, 1], 64, cfg)[..., free]).max())
+
+    assert largest(None) > 1.5  # unclamped by 1.0, the sanity bound (19) is far away
+    assert largest(load_settings(diffusion={"clip_value": 1.0})) <= 1.0

@@ -42,8 +42,8 @@ def train_tiny_model(corpus: Path, run: Path) -> Path:
     from cc_motiongen.config import load_settings, settings_to_dict
     from cc_motiongen.data.dataset import Normalizer, PhraseDataset, collate_phrases
     from cc_motiongen.data.loader import PhraseLoader
+    from cc_motiongen.model.denoiser import build_denoiser
     from cc_motiongen.model.diffusion import GaussianDiffusion
-    from cc_motiongen.model.unet import build_denoiser
 
     settings = load_settings(
         unet=TINY_UNET, diffusion={"timesteps": 100}, data={"target_frames": 64}

@@ -1,6 +1,6 @@
 """GaussianDiffusion pinned the way diffusers tests its schedulers: constants, conversions, one
-step against the DDPM posterior, guidance limits, reproducibility, and full loops with an analytic
-model against golden sums."""
+step against the DDPM posterior, reproducibility, full loops with an analytic model against golden
+sums, inpainting and the clamp applied in the loop."""
 
 from __future__ import annotations
 
@@ -13,13 +13,8 @@ from model_fixtures import AUDIO, generators
 
 from cc_motiongen.config import DiffusionConfig, SanityConfig
 from cc_motiongen.errors import ConfigError, ShapeError
-from cc_motiongen.model.diffusion import (
-    GaussianDiffusion,
-    PhysicalClip,
-    ddim_timesteps,
-    guided_prediction,
-    sanity_bounds,
-)
+from cc_motiongen.model.clamp import PhysicalClip, sanity_bounds
+from cc_motiongen.model.diffusion import GaussianDiffusion, ddim_timesteps
 from cc_motiongen.types import MotionDim
 
 SHAPE = (3, 25, 32)
@@ -134,19 +129,6 @@ def test_training_loss_is_zero_for_an_oracle_and_reports_x0() -> None:
     assert wrong.loss.item() == pytest.approx(target.square().mean().item(), rel=1e-5)
 
 
-def test_guidance_one_is_conditional_and_zero_is_unconditional(unet, diffusion) -> None:
-    g = torch.Generator().manual_seed(5)
-    x = torch.randn(4, 25, 32, generator=g)
-    audio = torch.randn(4, AUDIO, 32, generator=g)
-    t = torch.full((4,), 40)
-    with torch.inference_mode():
-        cond, uncond = unet(x, t, audio), unet(x, t, None)
-    assert torch.equal(guided_prediction(unet, x, 40, audio, 1.0), cond)
-    assert torch.equal(guided_prediction(unet, x, 40, audio, 0.0), uncond)
-    mixed = guided_prediction(unet, x, 40, audio, 3.0)
-    torch.testing.assert_close(mixed, uncond + 3.0 * (cond - uncond), rtol=1e-5, atol=1e-5)
-
-
 @pytest.mark.parametrize(("guidance", "eta"), [(1.0, 0.0), (2.5, 1.0)])
 def test_candidate_is_bit_identical_alone_or_among_eight(unet, diffusion, guidance, eta) -> None:
     audio = torch.randn(1, AUDIO, 32, generator=torch.Generator().manual_seed(6))
@@ -227,30 +209,6 @@ def test_inpaint_keeps_the_known_frames_exactly(unet, diffusion) -> None:
     )  # fmt: skip
     assert torch.equal(x[:, :, :8], known[:, :, :8].expand(3, -1, -1))
     assert not torch.allclose(x[:, :, 8:], known[:, :, 8:].expand(3, -1, -1))
-
-
-def test_physical_clip_equals_denormalise_clamp_renormalise() -> None:
-    g = torch.Generator().manual_seed(8)
-    mean, std = torch.randn(25, generator=g), torch.rand(25, generator=g) + 0.1
-    low, high = sanity_bounds(SanityConfig(max_abs=3.0))
-    x0 = 20 * torch.randn(4, 25, 16, generator=g)
-    mean_, std_ = mean[:, None], std[:, None]
-    low_, high_ = torch.as_tensor(low)[:, None], torch.as_tensor(high)[:, None]
-    literal = (torch.clamp(x0 * std_ + mean_, low_, high_) - mean_) / std_
-    clipped = PhysicalClip(mean.numpy(), std.numpy(), low, high)(x0)
-    torch.testing.assert_close(clipped, literal, rtol=1e-5, atol=1e-5)
-    inside = torch.zeros(1, 25, 4) + ((0.5 - mean) / std)[None, :, None]  # physical 0.5
-    assert torch.equal(PhysicalClip(mean, std, low, high)(inside), inside)
-
-
-def test_sanity_bounds_per_channel_group() -> None:
-    low, high = sanity_bounds(SanityConfig(max_abs=50.0, quat_norm_tol=0.05, phase_tol=0.05))
-    assert high[MotionDim.POSITION].tolist() == [50.0] * 3
-    np.testing.assert_allclose(high[MotionDim.QUATERNION], 1.05)
-    np.testing.assert_allclose(low[MotionDim.QUATERNION], -1.05)
-    assert (low[MotionDim.PHASE], high[MotionDim.PHASE]) == pytest.approx((-0.05, 1.05))
-    tighter, _ = sanity_bounds(SanityConfig(), max_abs=10.0)
-    assert tighter[0] == -10.0
 
 
 def test_clipped_sampling_stays_inside_the_physical_bounds() -> None:

@@ -9,12 +9,11 @@ from model_fixtures import AUDIO, generators
 
 from cc_motiongen.config import DiffusionConfig, SanityConfig
 from cc_motiongen.errors import ConfigError
+from cc_motiongen.model.clamp import PhysicalClip, sanity_bounds
 from cc_motiongen.model.diffusion import (
     GaussianDiffusion,
-    PhysicalClip,
     precision_context,
     reduced_precision_supported,
-    sanity_bounds,
 )
 
 # relative L2 distance to the float32 samples (measured: bf16 ~0.4 %, fp16 ~0.05 %)

@@ -2,27 +2,20 @@
 
 from __future__ import annotations
 
-import ast
-from pathlib import Path
-
 import pytest
 import torch
 import torch.nn.functional as F
-from model_fixtures import AUDIO, small_unet_config
-from torch.utils.flop_counter import FlopCounterMode
+from model_fixtures import AUDIO, module_level_imports, roots, small_unet_config
 
 import cc_motiongen.model.unet as unet_module
 from cc_motiongen.config import UNetConfig, load_settings
 from cc_motiongen.errors import ConfigError
-from cc_motiongen.model.conditioning import ConditionedDenoiser
+from cc_motiongen.model.layers import to_internal
 from cc_motiongen.model.unet import (
-    Conv,
     SkipStack,
     TemporalAttention,
     TemporalUNet,
-    build_denoiser,
     sinusoidal_embedding,
-    to_internal,
 )
 
 TINY = dict(base_channels=16, norm_groups=4, attention_heads=2, time_embed_dim=32)
@@ -159,23 +152,6 @@ def test_sinusoidal_embedding_distinguishes_steps() -> None:
     assert (emb[1] - emb[2]).abs().max() > 0.1
 
 
-def test_flop_counter_counts_the_direct_convolution() -> None:
-    conv = Conv(8, 16, 3)
-    with FlopCounterMode(display=False) as counter, torch.no_grad():
-        conv(torch.randn(2, 8, 10))
-    assert counter.get_total_flops() == 2 * (2 * 16 * 8 * 3 * 10)
-
-
-def test_flop_counter_counts_the_fused_cpu_attention() -> None:
-    attention = TemporalAttention(64, 4, 8, level=0)
-    frames = 32
-    with FlopCounterMode(display=False) as counter, torch.no_grad():
-        attention(to_internal(torch.randn(1, 64, frames)))
-    projections = 2 * frames * (64 * 192 + 64 * 64)  # qkv and output, 2 FLOPs per MAC
-    scores_and_mix = 2 * 2 * frames * frames * 64  # QK^T and AV over all heads
-    assert counter.get_total_flops() == projections + scores_and_mix
-
-
 def _fused_state(attention: TemporalAttention, key_bias: torch.Tensor) -> dict[str, torch.Tensor]:
     """The attention's parameters in the fused ``qkv`` layout of earlier checkpoints."""
     state = {k: v.clone() for k, v in attention.state_dict().items()}
@@ -211,45 +187,8 @@ def test_attention_without_a_key_bias_equals_attention_with_any_key_bias() -> No
         assert not hasattr(loaded.k, "bias") or loaded.k.bias is None
 
 
-def test_build_denoiser_puts_the_conditioner_in_front_when_configured() -> None:
-    assert isinstance(build_denoiser(small_unet_config()), TemporalUNet)
-    model = build_denoiser(small_unet_config(conditioner="conv", conditioner_channels=16)).eval()
-    assert isinstance(model, ConditionedDenoiser)
-    assert model.unet.in_channels == 25 + 16
-    x, t = torch.randn(2, 25, 20), torch.tensor([5, 50])
-    with torch.no_grad():
-        out = model(x, t, torch.randn(2, AUDIO, 20))
-        assert out.shape == x.shape
-        assert torch.equal(model(x, t, None), model(x, t, torch.zeros(2, AUDIO, 20)))
-
-
-def test_unet_module_imports_only_torch_at_run_time() -> None:
-    tree = ast.parse(Path(unet_module.__file__).read_text(encoding="utf-8"))
-    top_level = set()
-    for node in tree.body:  # module level only; TYPE_CHECKING blocks are annotations
-        if isinstance(node, ast.Import):
-            top_level |= {a.name.split(".")[0] for a in node.names}
-        elif isinstance(node, ast.ImportFrom) and node.module:
-            top_level.add(node.module.split(".")[0])
-    assert top_level <= {"__future__", "collections", "math", "typing", "torch", "einops"}, (
-        top_level
-    )
-
-
-def test_the_non_onednn_path_computes_the_same_function() -> None:
-    """Off CPU float32/bfloat16 (CUDA, MPS, float64) every convolution runs ``F.conv2d`` on the
-    channels-last ``(B, C, 1, T)`` layout instead of the direct oneDNN call; here that path runs
-    in float64 and must give the oneDNN float32 result, strides, padding and attention included."""
-    assert unet_module.onednn_dtype(torch.zeros(1, dtype=torch.float64)) is None
-    torch.manual_seed(0)
-    config = small_unet_config(channel_mults=(1, 2, 2), attention_levels=(2,), context_dim=8)
-    model = TemporalUNet(config).eval()
-    double = TemporalUNet(config).double().eval()
-    double.load_state_dict(model.state_dict())
-    x, t = torch.randn(3, 25, 37), torch.tensor([5, 400, 999])  # odd length: interpolation
-    audio, ctx = torch.randn(3, AUDIO, 37), torch.randn(3, 8)
-    with torch.no_grad():
-        ours = model(x, t, audio, ctx)
-        reference = double(x.double(), t, audio.double(), ctx.double())
-    assert ours.shape == reference.shape == (3, 25, 37)
-    torch.testing.assert_close(ours.double(), reference, rtol=1e-4, atol=1e-4)
+def test_unet_module_imports_only_torch_and_its_layers_at_run_time() -> None:
+    names = module_level_imports(unet_module)
+    ours = {name for name in names if name.startswith("cc_motiongen")}
+    assert ours == {"cc_motiongen.model.layers"}, ours
+    assert roots(names - ours) <= {"__future__", "collections", "math", "typing", "torch"}, names

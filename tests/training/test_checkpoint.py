@@ -34,7 +34,7 @@ from cc_motiongen.checkpoint import (
 from cc_motiongen.config import load_settings, settings_to_dict
 from cc_motiongen.data.dataset import Normalizer
 from cc_motiongen.errors import CheckpointError
-from cc_motiongen.model.unet import build_denoiser
+from cc_motiongen.model.denoiser import build_denoiser
 
 
 def _trained_pair(seed: int = 0) -> tuple[torch.nn.Module, torch.optim.Optimizer]:

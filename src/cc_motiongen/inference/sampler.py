@@ -21,7 +21,6 @@ failed; the metrics stay numbers (scores 0.0). Long pieces (a later ``generate_s
 from __future__ import annotations
 
 import time
-from collections.abc import Callable
 from dataclasses import dataclass, replace
 from typing import Any
 
@@ -43,6 +42,7 @@ from cc_motiongen.inference.refine import (
     refine_candidate,
     refinement_record,
 )
+from cc_motiongen.model.clamp import Clip, x0_clamp
 from cc_motiongen.types import (
     AudioCondition,
     Candidate,
@@ -56,9 +56,7 @@ from cc_motiongen.validation.beats import beat_alignment_batch
 from cc_motiongen.validation.musicality import MusicalityScorer
 from cc_motiongen.validation.sanity import SanityChecker
 
-Clip = Callable[[torch.Tensor], torch.Tensor]
 MIN_FRAMES = 16  # the shortest phrase: the checks and the scorer need a few frames
-CLIP_MARGIN = 1e-4  # relative: the x0 clamp sits this far inside the sanity bounds
 
 
 @dataclass(frozen=True)
@@ -145,19 +143,11 @@ class SpeculativeSampler:
     @classmethod
     def from_model(cls, loaded: Any, settings: Settings | None = None) -> SpeculativeSampler:
         """A sampler for a :class:`~cc_motiongen.checkpoint.LoadedModel`. Motion fps and the
-        diffusion come from the model; sampling, sanity and musicality from ``settings`` (the
-        user's), else from the model's stored settings."""
-        from cc_motiongen.model.diffusion import PhysicalClip, sanity_bounds
-
+        diffusion come from the model; sampling, sanity, musicality and the x0 clamp
+        (``diffusion.clip_x0``, ``diffusion.clip_value``, checked against that sanity section)
+        from ``settings`` (the user's), else from the model's stored settings."""
         user = settings or loaded.settings
-        clip = None
-        if loaded.settings.diffusion.clip_x0:
-            low, high = sanity_bounds(user.sanity)
-            # pulled in a hair: a value clamped to the bound must still pass the checker after
-            # the float32 round trip through the normaliser
-            low, high = low * (1 - CLIP_MARGIN), high * (1 - CLIP_MARGIN)
-            norm = loaded.normalizer
-            clip = PhysicalClip(norm.motion_mean, norm.motion_std, low, high)
+        clip = x0_clamp(user.diffusion, user.sanity, loaded.normalizer)
         return cls(
             loaded.denoiser,
             loaded.diffusion,

@@ -6,7 +6,7 @@
   :func:`cc_motiongen.types.resample_time`).
 * :class:`AudioConditioner` (6.3): a convolutional encoder over time that keeps the length and
   checks its input width; selected with ``unet.conditioner = "conv"`` instead of raw concatenation,
-  and wired in front of the U-Net by :class:`ConditionedDenoiser` (built by ``build_denoiser``).
+  and wired in front of the U-Net by ``model/denoiser.py``.
 * :class:`ContextTransformer` (6.4): phrase-embedding history, pooled audio, optional style and
   section ids and an optional bar phase -> one ``(B, context_dim)`` embedding, which the U-Net uses
   for FiLM in every residual block (``context`` argument of its forward).
@@ -23,7 +23,7 @@ from torch import Tensor, nn
 
 from cc_motiongen.config import UNetConfig
 from cc_motiongen.errors import ConfigError, ShapeError
-from cc_motiongen.model.unet import Conv, TemporalUNet
+from cc_motiongen.model.layers import Conv
 
 TOKEN_KINDS = ("query", "audio", "history", "style", "section", "bar_phase")
 FEEDFORWARD_MULT = 4
@@ -107,27 +107,6 @@ class AudioConditioner(nn.Module):
                 found=tuple(audio.shape),
             )
         return self.net(audio)
-
-
-class ConditionedDenoiser(nn.Module):
-    """AudioConditioner in front of the TemporalUNet; the same forward signature as the U-Net.
-
-    ``audio=None`` feeds zero raw audio through the conditioner, which is what conditioning
-    dropout with zeros trains, so None equals explicit zeros here too.
-    """
-
-    def __init__(self, config: UNetConfig) -> None:
-        super().__init__()
-        self.config = config
-        self.conditioner = AudioConditioner(config)
-        self.unet = TemporalUNet(config)
-
-    def forward(
-        self, x: Tensor, t: Tensor, audio: Tensor | None = None, context: Tensor | None = None
-    ) -> Tensor:
-        if audio is None:
-            audio = x.new_zeros((x.shape[0], self.conditioner.in_channels, x.shape[-1]))
-        return self.unet(x, t, self.conditioner(audio), context)
 
 
 class ContextTransformer(nn.Module):

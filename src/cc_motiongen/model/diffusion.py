@@ -1,4 +1,4 @@
-"""Gaussian diffusion: schedules, losses, DDIM/DDPM sampling, guidance, clipping (paper 9).
+"""Gaussian diffusion as a scheduler: schedules, q_sample, the loss, DDIM/DDPM steps (paper 9).
 
 Notation (one name per concept, as in DDPM/DDIM and improved-diffusion): ``x_start`` is the clean
 motion x0, ``x_t`` the noised sample at step t, ``eps`` the Gaussian noise, ``alphas_cumprod`` the
@@ -6,13 +6,13 @@ cumulative product of ``1 - betas``; ``v = sqrt(alphas_cumprod) eps - sqrt(1 - a
 
 * Schedules are computed in float64 and stored as float32 buffers named like the formulas (9.1);
   the sampler reads its per-step scalars from the float64 values.
-* ``training_losses`` is the MSE of the model output against the eps, x0 or v target (9.2).
+* ``training_losses`` is the MSE of the model output against the eps, x0 or v target (9.2);
+  :meth:`GaussianDiffusion.predict_x0` is the one conversion of a model output to x0.
 * One update, :meth:`GaussianDiffusion.ddim_step`, serves both samplers (9.3): DDIM with ``eta``,
   and the full DDPM reverse process as that step with ``eta = 1`` over every step, which equals the
   DDPM posterior ``q(x_{t-1} | x_t, x0)``.
-* Classifier-free guidance is one batched forward over ``[cond, uncond]`` (9.4); the
-  unconditional half gets zero audio and the same context.
-* x0 clipping happens in physical units (9.5): :class:`PhysicalClip`.
+* The sampling loop evaluates the denoiser through classifier-free guidance (``guidance.py``,
+  9.4) and clamps each x0 estimate with the clamp it is given (``clamp.py``, 9.5).
 * Randomness is an argument: one ``torch.Generator`` per candidate draws that candidate's noise.
 
 The denoiser is always an argument, never an attribute (STYLE 2).
@@ -22,19 +22,19 @@ from __future__ import annotations
 
 import contextlib
 import math
-from collections.abc import Callable, Sequence
+from collections.abc import Sequence
 from typing import NamedTuple, cast
 
 import numpy as np
 import torch
 from torch import Tensor, nn
 
-from cc_motiongen.config import DiffusionConfig, SanityConfig
+from cc_motiongen.config import DiffusionConfig
 from cc_motiongen.errors import ConfigError, ShapeError
-from cc_motiongen.types import MotionDim
+from cc_motiongen.model.clamp import Clip
+from cc_motiongen.model.guidance import Denoiser, Guidance, expand_batch
+from cc_motiongen.model.noise import CandidateNoise, check_sample_shape
 
-Denoiser = Callable[..., Tensor]  # (x_t (B,C,T), t (B,), audio (B,D,T) | None, context) -> (B,C,T)
-Clip = Callable[[Tensor], Tensor]
 MAX_BETA = 0.999  # cosine schedule cap, so the last steps stay invertible (Nichol & Dhariwal)
 PRECISIONS: dict[str, torch.dtype | None] = {
     "float32": None,
@@ -168,7 +168,7 @@ class GaussianDiffusion(nn.Module):
         )
 
     def predict_x0(self, model_output: Tensor, x_t: Tensor, t: Tensor) -> Tensor:
-        """x0 implied by an eps, x0 or v prediction."""
+        """x0 implied by an eps, x0 or v prediction at steps ``t (B,)`` (loss and sampler alike)."""
         _same_shape(model_output, x_t, "model output")
         if self.prediction == "x0":
             return model_output
@@ -259,7 +259,8 @@ class GaussianDiffusion(nn.Module):
         a_t = self._alphas_cumprod64[t]
         a_prev = self._alphas_cumprod64[t_prev] if t_prev >= 0 else 1.0
         sa, s1a = math.sqrt(a_t), math.sqrt(1 - a_t)
-        x0 = self._x0(model_output, x_t, sa, s1a)
+        steps = torch.full((x_t.shape[0],), t, dtype=torch.long, device=x_t.device)
+        x0 = self.predict_x0(model_output, x_t, steps)
         if clip is not None:
             x0 = clip(x0)
         sigma = eta * math.sqrt((1 - a_prev) / (1 - a_t) * (1 - a_t / a_prev))
@@ -275,15 +276,6 @@ class GaussianDiffusion(nn.Module):
             _same_shape(noise, x_t, "noise")
             x_prev.add_(noise, alpha=sigma)
         return DDIMStep(x_prev, x0, sigma)
-
-    def _x0(self, out: Tensor, x_t: Tensor, sa: float, s1a: float) -> Tensor:
-        """x0 implied by the model output at ``sqrt(alphas_cumprod) = sa``."""
-        _same_shape(out, x_t, "model output")
-        if self.prediction == "eps":  # x0 = (x_t - s1a eps) / sa
-            return torch.mul(x_t, 1 / sa).add_(out, alpha=-s1a / sa)
-        if self.prediction == "x0":
-            return out
-        return torch.mul(x_t, sa).add_(out, alpha=-s1a)  # v: x0 = sa x_t - s1a v
 
     # ------------------------------------------------------------------ samplers
 
@@ -342,13 +334,14 @@ class GaussianDiffusion(nn.Module):
         inputs: SampleInputs,
     ) -> Tensor:
         """The reverse loop over ``(t, t_prev)`` pairs; returns a normal (non-inference) tensor."""
-        n = _check_shape(shape, inputs.generators)
+        n = check_sample_shape(shape, inputs.generators)
         betas = cast(Tensor, self.betas)
         device = betas.device if inputs.audio is None else inputs.audio.device
         with torch.inference_mode():
             noise = CandidateNoise(inputs.generators, tuple(shape[1:]), device)
+            autocast = precision_context(inputs.precision, inputs.audio)  # the denoiser only
             guide = Guidance(
-                model, inputs.audio, inputs.context, inputs.guidance_scale, n, inputs.precision
+                model, inputs.audio, inputs.context, inputs.guidance_scale, n, autocast
             )
             known = (
                 None if inputs.inpaint is None else _check_inpaint(inputs.inpaint, shape, device)
@@ -373,75 +366,6 @@ class GaussianDiffusion(nn.Module):
             a = self._alphas_cumprod64[t]
             values = math.sqrt(a) * values + math.sqrt(1 - a) * noise.draw()
         return torch.lerp(x, values, mask)
-
-
-class CandidateNoise:
-    """Gaussian draws for N candidates, candidate k from its own generator only.
-
-    Each candidate's ``(1, C, T)`` block is drawn on its generator's device and moved to the
-    sampling device, so candidate k's noise is the same alone or among N, and the same on CPU
-    and GPU when the generators are CPU generators.
-    """
-
-    def __init__(self, generators: list[torch.Generator], shape: tuple[int, ...], device) -> None:
-        self.generators = generators
-        self.shape = (1, *shape)
-        self.device = torch.device(device)
-
-    def draw(self) -> Tensor:
-        parts = [torch.randn(self.shape, generator=g, device=g.device) for g in self.generators]
-        return torch.cat(parts).to(self.device)
-
-
-class Guidance:
-    """Classifier-free guidance, one batched forward over ``[cond, uncond]`` (paper 9.4).
-
-    ``uncond + w (cond - uncond)``; the unconditional half has zero audio and the same context.
-    With ``w = 1`` or no audio, one plain forward.
-    """
-
-    def __init__(
-        self,
-        model: Denoiser,
-        audio: Tensor | None,
-        context: Tensor | None,
-        scale: float,
-        n: int,
-        precision: str | None,
-    ) -> None:
-        self.model, self.scale, self.n = model, float(scale), n
-        self.autocast = precision_context(precision, audio)
-        self.guided = audio is not None and self.scale != 1.0
-        audio = None if audio is None else _expand(audio, n, "audio")
-        context = None if context is None else _expand(context, n, "context")
-        if audio is not None and self.guided:
-            audio = torch.cat([audio, torch.zeros_like(audio)])
-            context = None if context is None else torch.cat([context, context])
-        self.audio, self.context = audio, context
-
-    def __call__(self, x: Tensor, t: int) -> Tensor:
-        x_in = torch.cat([x, x]) if self.guided else x
-        t_in = torch.full((x_in.shape[0],), t, dtype=torch.long, device=x.device)
-        with self.autocast:
-            out = self.model(x_in, t_in, self.audio, self.context)
-        out = out.float()
-        if not self.guided:
-            return out
-        cond, uncond = out.chunk(2)
-        return torch.lerp(uncond, cond, self.scale)  # uncond + w (cond - uncond), one pass
-
-
-def guided_prediction(
-    model: Denoiser,
-    x: Tensor,
-    t: int,
-    audio: Tensor | None,
-    guidance_scale: float,
-    context: Tensor | None = None,
-) -> Tensor:
-    """One guided denoiser evaluation at step ``t`` (what the samplers call at every step)."""
-    with torch.inference_mode():
-        return Guidance(model, audio, context, guidance_scale, x.shape[0], None)(x, t)
 
 
 def precision_context(
@@ -477,72 +401,6 @@ def reduced_precision_supported(device_type: str, dtype: torch.dtype) -> bool:
     return True
 
 
-# ---------------------------------------------------------------------- physical clipping
-
-
-class PhysicalClip:
-    """x0 clipping in physical units (paper 9.5) for normalised ``(B, 25, T)`` estimates.
-
-    The estimate is de-normalised with the data's statistics, clamped per channel to
-    ``[low, high]`` and normalised again. Because normalisation is affine and increasing per
-    channel, that equals one clamp in normalised units at ``(low - mean) / std`` and
-    ``(high - mean) / std``, which is how it is computed (and values inside stay bit-exact).
-    """
-
-    def __init__(self, motion_mean, motion_std, low, high) -> None:
-        mean, std = _channel_vector(motion_mean), _channel_vector(motion_std)
-        low, high = _channel_vector(low), _channel_vector(high)
-        if not mean.shape == std.shape == low.shape == high.shape:
-            raise ShapeError(
-                "PhysicalClip needs one mean, std, low and high per channel",
-                found=[tuple(v.shape) for v in (mean, std, low, high)],
-            )
-        if not torch.all(low < high):
-            raise ConfigError(
-                "clip bounds must have low < high on every channel",
-                found=(low.tolist(), high.tolist()),
-            )
-        std = std.clamp(min=torch.finfo(torch.float32).tiny)
-        self.low_norm = ((low - mean) / std).float()  # (C,)
-        self.high_norm = ((high - mean) / std).float()
-        self._cache: dict[tuple[torch.device, torch.dtype], tuple[Tensor, Tensor]] = {}
-
-    def __call__(self, x0: Tensor) -> Tensor:
-        if x0.ndim != 3 or x0.shape[1] != self.low_norm.shape[0]:
-            raise ShapeError(
-                "PhysicalClip expects (B, C, T) normalised motion",
-                expected=f"(B, {self.low_norm.shape[0]}, T)",
-                found=tuple(x0.shape),
-            )
-        key = (x0.device, x0.dtype)
-        if key not in self._cache:
-            self._cache[key] = (
-                self.low_norm.to(x0.device, x0.dtype)[:, None],
-                self.high_norm.to(x0.device, x0.dtype)[:, None],
-            )
-        low, high = self._cache[key]
-        return torch.clamp(x0, low, high)
-
-
-def sanity_bounds(
-    sanity: SanityConfig, max_abs: float | None = None
-) -> tuple[np.ndarray, np.ndarray]:
-    """Physical per-channel bounds ``(low (25,), high (25,))`` of the sanity checker.
-
-    Every channel is within ``max_abs`` (default ``sanity.max_abs``; pass ``settings.clip_value``
-    for a tighter clamp); quaternion components within ``1 + quat_norm_tol`` (a unit quaternion's
-    components lie in [-1, 1]); phase within ``[-phase_tol, 1 + phase_tol]``.
-    """
-    bound = sanity.max_abs if max_abs is None else float(max_abs)
-    high = np.full(MotionDim.CHANNELS, bound, dtype=np.float32)
-    low = -high
-    quat = min(bound, 1.0 + sanity.quat_norm_tol)
-    low[MotionDim.QUATERNION], high[MotionDim.QUATERNION] = -quat, quat
-    low[MotionDim.PHASE] = max(-bound, -sanity.phase_tol)
-    high[MotionDim.PHASE] = min(bound, 1.0 + sanity.phase_tol)
-    return low, high
-
-
 # ---------------------------------------------------------------------- checks
 
 
@@ -553,37 +411,17 @@ def _same_shape(x: Tensor, like: Tensor, name: str) -> None:
         )
 
 
-def _check_shape(shape: Sequence[int], generators: list[torch.Generator]) -> int:
-    if len(shape) != 3:
-        raise ShapeError("sample shape must be (N, C, T)", expected="(N, C, T)", found=shape)
-    if len(generators) != shape[0]:
-        raise ShapeError(
-            "one torch.Generator per candidate", expected=shape[0], found=len(generators)
-        )
-    return int(shape[0])
-
-
-def _expand(x: Tensor, n: int, name: str) -> Tensor:
-    if x.shape[0] not in (1, n):
-        raise ShapeError(
-            f"{name} batch must be 1 or the candidate count",
-            expected=f"1 or {n}",
-            found=tuple(x.shape),
-        )
-    return x.expand(n, *x.shape[1:])
-
-
 def _check_inpaint(
     inpaint: tuple[Tensor, Tensor], shape: Sequence[int], device: torch.device
 ) -> tuple[Tensor, Tensor]:
     values, mask = inpaint
     n, c, frames = shape
-    values = _expand(values.to(device), n, "inpaint values")
+    values = expand_batch(values.to(device), n, "inpaint values")
     if tuple(values.shape) != (n, c, frames):
         raise ShapeError(
             "inpaint values must be (N, C, T)", expected=(n, c, frames), found=tuple(values.shape)
         )
-    mask = _expand(mask.to(device), n, "inpaint mask")
+    mask = expand_batch(mask.to(device), n, "inpaint mask")
     if mask.ndim != 3 or mask.shape[1] not in (1, c) or mask.shape[2] != frames:
         raise ShapeError(
             "inpaint mask must be (N, 1 or C, T)",
@@ -591,8 +429,3 @@ def _check_inpaint(
             found=tuple(mask.shape),
         )
     return values.float(), mask.float().expand(n, c, frames)
-
-
-def _channel_vector(x) -> Tensor:
-    vec = torch.as_tensor(np.asarray(x, dtype=np.float64) if not torch.is_tensor(x) else x)
-    return vec.to(torch.float64).reshape(-1)

@@ -129,8 +129,8 @@ class Trainer:
         storage: CheckpointStorage | None = None,
         dist: DistContext | None = None,
     ) -> None:
+        from cc_motiongen.model.denoiser import build_denoiser
         from cc_motiongen.model.diffusion import GaussianDiffusion
-        from cc_motiongen.model.unet import build_denoiser
 
         self.settings, self.cfg, self.data = settings, settings.training, data
         self.run_dir, self.storage = Path(run_dir), storage

@@ -1,0 +1,45 @@
+"""The denoiser of a config: the U-Net, or the AudioConditioner wired in front of it (paper 6.3, 8).
+
+:func:`build_denoiser` is the one place a config becomes a network. With
+``unet.conditioner == "conv"`` it is a :class:`ConditionedDenoiser` (the learned audio encoder of
+``conditioning.py`` in front of the ``unet.py`` U-Net), otherwise the bare
+:class:`~cc_motiongen.model.unet.TemporalUNet`. Both have the forward
+``(x_t (B, 25, T), t (B,), audio (B, A, T) | None, context (B, E) | None) -> (B, 25, T)``.
+"""
+
+from __future__ import annotations
+
+from torch import Tensor, nn
+
+from cc_motiongen.config import UNetConfig
+from cc_motiongen.model.conditioning import AudioConditioner
+from cc_motiongen.model.unet import TemporalUNet
+
+
+class ConditionedDenoiser(nn.Module):
+    """AudioConditioner in front of the TemporalUNet; the same forward signature as the U-Net.
+
+    ``audio=None`` feeds zero raw audio through the conditioner, which is what conditioning
+    dropout with zeros trains, so None equals explicit zeros here too.
+    """
+
+    def __init__(self, config: UNetConfig) -> None:
+        super().__init__()
+        self.config = config
+        self.conditioner = AudioConditioner(config)
+        self.unet = TemporalUNet(config)
+
+    def forward(
+        self, x: Tensor, t: Tensor, audio: Tensor | None = None, context: Tensor | None = None
+    ) -> Tensor:
+        if audio is None:
+            audio = x.new_zeros((x.shape[0], self.conditioner.in_channels, x.shape[-1]))
+        return self.unet(x, t, self.conditioner(audio), context)
+
+
+def build_denoiser(config: UNetConfig) -> nn.Module:
+    """The denoiser of a config: the U-Net, behind the AudioConditioner when
+    ``conditioner == "conv"`` (both with the forward ``(x, t, audio, context)``)."""
+    if config.conditioner == "conv":
+        return ConditionedDenoiser(config)
+    return TemporalUNet(config)

@@ -1,0 +1,92 @@
+"""The denoiser as the diffusion process sees it, and classifier-free guidance over it (paper 9.4).
+
+:class:`Denoiser` is the call signature every denoiser has (the U-Net, the conditioned U-Net, a
+test's analytic model): ``(x_t (B, C, T), t (B,), audio (B, D, T) | None, context (B, E) | None)
+-> (B, C, T)``. :class:`Guidance` evaluates one with classifier-free guidance: one batched forward
+over ``[cond, uncond]``, split with ``chunk(2)``, ``uncond + w (cond - uncond)``; ``w = 1`` is
+purely conditional (one plain forward). The unconditional half has zero audio and the same
+context, which is what conditioning dropout with zeros trains.
+"""
+
+from __future__ import annotations
+
+import contextlib
+from typing import Protocol
+
+import torch
+from torch import Tensor
+
+from cc_motiongen.errors import ShapeError
+
+
+class Denoiser(Protocol):
+    """``(x_t (B, C, T), t (B,) long, audio (B, D, T) | None, context (B, E) | None) -> (B, C, T)``;
+    ``audio=None`` is the unconditional path."""
+
+    def __call__(
+        self, x_t: Tensor, t: Tensor, audio: Tensor | None, context: Tensor | None, /
+    ) -> Tensor: ...
+
+
+class Guidance:
+    """Classifier-free guidance for ``n`` candidates, one batched forward over ``[cond, uncond]``.
+
+    ``audio`` and ``context`` have a batch of 1 or ``n``. With ``scale = 1`` or no audio, one
+    plain forward. ``autocast`` (e.g. the sampler's precision context) is entered around each
+    forward only; the guidance arithmetic stays float32.
+    """
+
+    def __init__(
+        self,
+        model: Denoiser,
+        audio: Tensor | None,
+        context: Tensor | None,
+        scale: float,
+        n: int,
+        autocast: contextlib.AbstractContextManager | None = None,
+    ) -> None:
+        self.model, self.scale, self.n = model, float(scale), n
+        self.autocast = contextlib.nullcontext() if autocast is None else autocast
+        self.guided = audio is not None and self.scale != 1.0
+        audio = None if audio is None else expand_batch(audio, n, "audio")
+        context = None if context is None else expand_batch(context, n, "context")
+        if audio is not None and self.guided:
+            audio = torch.cat([audio, torch.zeros_like(audio)])
+            context = None if context is None else torch.cat([context, context])
+        self.audio, self.context = audio, context
+
+    def __call__(self, x: Tensor, t: int) -> Tensor:
+        """The guided prediction ``(n, C, T)`` float32 at step ``t`` for ``x (n, C, T)``."""
+        x_in = torch.cat([x, x]) if self.guided else x
+        t_in = torch.full((x_in.shape[0],), t, dtype=torch.long, device=x.device)
+        with self.autocast:
+            out = self.model(x_in, t_in, self.audio, self.context)
+        out = out.float()
+        if not self.guided:
+            return out
+        cond, uncond = out.chunk(2)
+        return torch.lerp(uncond, cond, self.scale)  # uncond + w (cond - uncond), one pass
+
+
+def guided_prediction(
+    model: Denoiser,
+    x: Tensor,
+    t: int,
+    audio: Tensor | None,
+    guidance_scale: float,
+    context: Tensor | None = None,
+) -> Tensor:
+    """One guided denoiser evaluation at step ``t``, as the samplers make at every step."""
+    with torch.inference_mode():
+        return Guidance(model, audio, context, guidance_scale, x.shape[0])(x, t)
+
+
+def expand_batch(x: Tensor, n: int, name: str) -> Tensor:
+    """``x (1 or n, ...)`` -> a view ``(n, ...)``: a condition shared by, or one per, candidate."""
+    if x.shape[0] not in (1, n):
+        raise ShapeError(
+            f"{name} batch must be 1 or the candidate count",
+            expected=f"1 or {n}",
+            found=tuple(x.shape),
+        )
+    return x.expand(n, *x.shape[1:])
