@@ -30,13 +30,9 @@ import torch
 from torch.utils.flop_counter import FlopCounterMode
 
 from cc_motiongen.config import DiffusionConfig, SanityConfig, UNetConfig
-from cc_motiongen.device import DTYPES, capabilities
-from cc_motiongen.model.diffusion import (
-    GaussianDiffusion,
-    PhysicalClip,
-    precision_context,
-    sanity_bounds,
-)
+from cc_motiongen.device import DTYPES, capabilities, precision_context
+from cc_motiongen.model.clamp import PhysicalClip, sanity_bounds
+from cc_motiongen.model.diffusion import GaussianDiffusion
 from cc_motiongen.model.unet import TemporalUNet
 
 MOTION, AUDIO = 25, 163

@@ -86,8 +86,7 @@ def test_thresholds_must_be_positive(section: str, key: str) -> None:
 
 def test_clamp_range_must_lie_inside_sanity_bound() -> None:
     ok = load_settings(diffusion={"clip_value": 10.0}, sanity={"max_abs": 20.0})
-    assert ok.clip_value == 10.0
-    assert load_settings().clip_value == load_settings().sanity.max_abs
+    assert ok.diffusion.clip_value == 10.0
     with pytest.raises(ConfigError, match="exceeds sanity.max_abs"):
         load_settings(diffusion={"clip_value": 30.0}, sanity={"max_abs": 20.0})
 

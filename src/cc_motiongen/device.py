@@ -176,3 +176,13 @@ def autocast(dtype: torch.dtype, device_type: str) -> contextlib.AbstractContext
     if dtype == torch.float32:
         return torch.autocast(device_type, enabled=False)
     return torch.autocast(device_type, dtype=dtype)
+
+
+def precision_context(
+    precision: torch.dtype | None, like: torch.Tensor | None
+) -> contextlib.AbstractContextManager[None]:
+    """Autocast to ``precision`` on the device of ``like`` (CPU when None); None leaves the
+    caller's setting (the sampler's per-forward autocast, given a resolved dtype)."""
+    if precision is None:
+        return contextlib.nullcontext()
+    return autocast(precision, "cpu" if like is None else like.device.type)

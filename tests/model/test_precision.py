@@ -8,13 +8,9 @@ import torch
 from model_fixtures import AUDIO, generators
 
 from cc_motiongen.config import DiffusionConfig, SanityConfig
-from cc_motiongen.device import DTYPES, capabilities
-from cc_motiongen.model.diffusion import (
-    GaussianDiffusion,
-    PhysicalClip,
-    precision_context,
-    sanity_bounds,
-)
+from cc_motiongen.device import DTYPES, capabilities, precision_context
+from cc_motiongen.model.clamp import PhysicalClip, sanity_bounds
+from cc_motiongen.model.diffusion import GaussianDiffusion
 
 # relative L2 distance to the float32 samples (measured: bf16 ~0.4 %, fp16 ~0.05 %)
 TOLERANCE = {"bfloat16": 0.02, "float16": 0.005}

@@ -197,12 +197,12 @@ def test_constant_position_offset_passes(checker, motion):
 def test_motion_at_the_sampler_clamp_passes_max_abs():
     """Paper 9.5: the sampler's x0 clamp is the sanity bound, so clamped values pass it."""
     settings = load_settings()
-    assert settings.clip_value == settings.sanity.max_abs
+    bound = settings.sanity.max_abs  # the clamp when diffusion.clip_value is unset (model/clamp.py)
     rng = np.random.default_rng(0)
-    wild = np.clip(rng.normal(0, 1e3, (2, 64, 25)), -settings.clip_value, settings.clip_value)
+    wild = np.clip(rng.normal(0, 1e3, (2, 64, 25)), -bound, bound)
     reports = SanityChecker(settings.sanity).check_batch(wild, FPS)
     assert all(r.checks[1].name == "max_abs" and r.checks[1].passed for r in reports)
-    assert all(r.checks[1].value == pytest.approx(settings.clip_value) for r in reports)
+    assert all(r.checks[1].value == pytest.approx(bound) for r in reports)
 
 
 def test_check_batch_equals_check_one_at_a_time(checker, make_motion):

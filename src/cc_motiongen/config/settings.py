@@ -155,11 +155,6 @@ class Settings(BaseSettings):
             )
         return self
 
-    @property
-    def clip_value(self) -> float:
-        """The x0 clamp of the sampler: the sanity bound unless set tighter."""
-        return self.diffusion.clip_value or self.sanity.max_abs
-
 
 def moved_key_error(old: str, new: str, value: Any) -> ConfigError:
     """The error for a key that moved: where it lives now, and the value to write there."""
