@@ -282,7 +282,7 @@ def train_command(
 
     if resume is not None and resume not in RESUME_MODES:
         raise ConfigError("bad --resume value", key="--resume", expected="auto", found=resume)
-    overrides = {"training": {"max_steps": max_steps}} if max_steps is not None else {}
+    overrides = {"run": {"max_steps": max_steps}} if max_steps is not None else {}
     settings = settings_for(config, **overrides)
     quiet = quiet_unless_main()  # ranks other than 0 report errors only
     level = logging.ERROR if quiet else logging.INFO

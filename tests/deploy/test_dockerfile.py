@@ -206,10 +206,10 @@ def test_image_declares_bucket_prefix_data_url_and_run_dir() -> None:
 
 
 def test_deploy_files_name_only_real_settings() -> None:
-    """Every CCMG_SECTION__FIELD the deployment sets is a field of config.py's Settings."""
+    """Every CCMG_SECTION__FIELD the deployment sets is a field of the Settings of cc_motiongen.config."""
     texts = [p.read_text() for p in (REPO / "deploy").iterdir() if p.is_file()]
     names = set(re.findall(r"CCMG_([A-Z]+)__([A-Z_]+[A-Z])", "\n".join(texts)))
-    assert ("TRAINING", "GCS_PREFIX") in names
+    assert ("CLOUD", "GCS_PREFIX") in names
     for section, field in names:
         model = Settings.model_fields[section.lower()].annotation
         assert field.lower() in model.model_fields, f"CCMG_{section}__{field} is no setting"
