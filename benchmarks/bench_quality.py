@@ -35,7 +35,7 @@ from pathlib import Path
 
 import numpy as np
 
-from cc_motiongen.checkpoint import load_model
+from cc_motiongen.checkpoint.exported import load_model
 from cc_motiongen.config import Settings, load_settings
 from cc_motiongen.data.features import analyze_audio
 from cc_motiongen.data.loader import PhraseLoader

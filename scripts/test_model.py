@@ -1,8 +1,8 @@
 """Smoke-test a trained model (paper 10.5): sample, then check finiteness and shape.
 
 Loads an exported model (``RUN/model``), a checkpoint folder or a run folder with
-:func:`cc_motiongen.checkpoint.load_model`, draws a few unconditional DDIM candidates and prints
-one JSON line; the exit status is 0 when every value is finite and the shape is right::
+:func:`cc_motiongen.checkpoint.exported.load_model`, draws a few unconditional DDIM candidates
+and prints one JSON line; the exit status is 0 when every value is finite and the shape is right::
 
     python scripts/test_model.py RUN [--frames 64] [--candidates 2] [--steps 10] [--seed 0]
 """
@@ -16,7 +16,7 @@ from typing import Any
 
 import torch
 
-from cc_motiongen.checkpoint import load_model
+from cc_motiongen.checkpoint.exported import load_model
 
 
 def check_model(path: str, frames: int, candidates: int, steps: int, seed: int) -> dict[str, Any]:

@@ -38,7 +38,8 @@ class TinyRun:
 
 
 def train_tiny_model(corpus: Path, run: Path) -> Path:
-    from cc_motiongen.checkpoint import export_model, unwrapped_state
+    from cc_motiongen.checkpoint.exported import export_model
+    from cc_motiongen.checkpoint.tensors import unwrapped_state
     from cc_motiongen.config import load_settings, settings_to_dict
     from cc_motiongen.data.dataset import Normalizer, PhraseDataset, collate_phrases
     from cc_motiongen.data.loader import PhraseLoader

@@ -16,20 +16,19 @@ from pathlib import Path
 import numpy as np
 import pytest
 import torch
+from faults import FAULT_ENV
 
-from cc_motiongen.checkpoint import (
-    FAULT_ENV,
-    MANIFEST_NAME,
+from cc_motiongen.checkpoint.exported import export_model, load_model
+from cc_motiongen.checkpoint.folder import MANIFEST_NAME
+from cc_motiongen.checkpoint.tensors import unwrapped_state
+from cc_motiongen.checkpoint.training import (
     Progress,
     RngState,
     TrainingCheckpoint,
-    export_model,
     latest_checkpoint,
     list_checkpoints,
     load_checkpoint,
-    load_model,
     save_checkpoint,
-    unwrapped_state,
 )
 from cc_motiongen.config import load_settings, settings_to_dict
 from cc_motiongen.data.dataset import Normalizer
@@ -127,8 +126,10 @@ def test_killed_inside_a_checkpoint_write_leaves_the_previous_one_intact(tmp_pat
         f"""
         import sys, torch
         sys.path.insert(0, {str(Path(__file__).parent)!r})
+        import faults
         from test_checkpoint import _checkpoint, _trained_pair
-        from cc_motiongen.checkpoint import save_checkpoint
+        from cc_motiongen.checkpoint.training import save_checkpoint
+        faults.install()
         model, opt = _trained_pair()
         save_checkpoint({str(tmp_path)!r}, _checkpoint(1, model, opt), keep_last=2)
         save_checkpoint({str(tmp_path)!r}, _checkpoint(2, model, opt), keep_last=2)

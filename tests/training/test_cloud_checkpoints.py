@@ -17,17 +17,16 @@ from pathlib import Path
 
 import pytest
 import torch
+from faults import FAULT_ENV, FAULT_MARKER_ENV, cli_args
 from safetensors.torch import load_file
 from training_corpus import write_config
 
-from cc_motiongen.checkpoint import (
-    FAULT_ENV,
-    FAULT_MARKER_ENV,
-    MANIFEST_NAME,
+from cc_motiongen.checkpoint.exported import export_model
+from cc_motiongen.checkpoint.folder import MANIFEST_NAME
+from cc_motiongen.checkpoint.training import (
     Progress,
     RngState,
     TrainingCheckpoint,
-    export_model,
     load_checkpoint,
     save_checkpoint,
 )
@@ -238,8 +237,8 @@ def _env(host: str, **extra: str) -> dict[str, str]:
 
 
 def _start(corpus: Path, out: str, config: Path, env: dict[str, str], *extra: str):
-    cmd = [sys.executable, "-m", "cc_motiongen", "train", "--data", str(corpus), "--out", out,
-           "--config", str(config), *extra]  # fmt: skip
+    cmd = [sys.executable, *cli_args("train", "--data", str(corpus), "--out", out, "--config",
+           str(config), *extra, env=env)]  # fmt: skip
     return subprocess.Popen(cmd, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
 
 

@@ -16,10 +16,11 @@ from pathlib import Path
 
 import pytest
 import torch
+from faults import FAULT_ENV, FAULT_RANK_ENV, cli_args
 from safetensors.torch import load_file
 from training_corpus import TINY, write_config
 
-from cc_motiongen.checkpoint import FAULT_ENV, FAULT_RANK_ENV, load_checkpoint
+from cc_motiongen.checkpoint.training import load_checkpoint
 from cc_motiongen.config import load_settings
 from cc_motiongen.data.dataset import Normalizer
 from cc_motiongen.errors import ConfigError, DistributedError
@@ -120,12 +121,14 @@ def _env(dump: Path | None = None, **extra: str) -> dict[str, str]:
     return {**env, **extra}
 
 
-def _train_cmd(corpus: Path, run: Path, config: Path, ranks: int | None) -> list[str]:
+def _train_cmd(
+    corpus: Path, run: Path, config: Path, ranks: int | None, env: dict[str, str]
+) -> list[str]:
     launcher = [sys.executable]
     if ranks is not None:
         launcher += ["-m", "torch.distributed.run", "--standalone", "--nproc_per_node", str(ranks)]
-    return [*launcher, "-m", "cc_motiongen", "train", "--data", str(corpus), "--out", str(run),
-            "--config", str(config)]  # fmt: skip
+    return [*launcher, *cli_args("train", "--data", str(corpus), "--out", str(run), "--config",
+            str(config), env=env)]  # fmt: skip
 
 
 def _start(cmd: list[str], env: dict[str, str]) -> subprocess.Popen:
@@ -149,9 +152,10 @@ def test_two_ranks_match_one_process_and_only_rank_0_writes(corpus: Path, tmp_pa
     # global batch 4: two ranks of 2; no model dropout (it draws from each rank's global RNG)
     config = write_config(tmp_path / "tiny.yaml", unet={"dropout": 0.0}, training={"batch_size": 4})
     two, one = tmp_path / "two", tmp_path / "one"
+    env2, env1 = _env(tmp_path / "dump2"), _env(tmp_path / "dump1")
     jobs = [
-        _start(_train_cmd(corpus, two, config, 2), _env(tmp_path / "dump2")),
-        _start(_train_cmd(corpus, one, config, None), _env(tmp_path / "dump1")),
+        _start(_train_cmd(corpus, two, config, 2, env2), env2),
+        _start(_train_cmd(corpus, one, config, None, env1), env1),
     ]
     outputs = [job.communicate(timeout=RUN_TIMEOUT_S) for job in jobs]
     for job, (_, err) in zip(jobs, outputs, strict=True):
@@ -178,7 +182,8 @@ def test_two_ranks_match_one_process_and_only_rank_0_writes(corpus: Path, tmp_pa
     shutil.copytree(
         one / "checkpoints" / "step-00000006", resumed / "checkpoints" / "step-00000006"
     )
-    job = _start([*_train_cmd(corpus, resumed, config, 2), "--resume"], _env(tmp_path / "dump3"))
+    env3 = _env(tmp_path / "dump3")
+    job = _start([*_train_cmd(corpus, resumed, config, 2, env3), "--resume"], env3)
     _, err = job.communicate(timeout=RUN_TIMEOUT_S)
     assert job.returncode == 0, err[-3000:]
     again = [load_file(str(tmp_path / "dump3" / f"rank{r}.safetensors")) for r in (0, 1)]
@@ -192,7 +197,7 @@ def test_a_killed_rank_ends_the_job_with_a_nonzero_status(corpus: Path, tmp_path
     env = _env(
         None, **{FAULT_ENV: "step:3", FAULT_RANK_ENV: "1", "CCMG_TRAINING__DIST_TIMEOUT_S": "30"}
     )
-    job = _start(_train_cmd(corpus, tmp_path / "run", config, 2), env)
+    job = _start(_train_cmd(corpus, tmp_path / "run", config, 2, env), env)
     try:
         _, err = job.communicate(timeout=KILLED_JOB_BOUND_S)
     except subprocess.TimeoutExpired:

@@ -21,17 +21,12 @@ from pathlib import Path
 
 import pytest
 import torch
+from faults import FAULT_ENV, FAULT_MARKER_ENV, cli_args
 from safetensors.torch import save_file
 from training_corpus import write_config
 
-from cc_motiongen.checkpoint import (
-    FAULT_ENV,
-    FAULT_MARKER_ENV,
-    MANIFEST_NAME,
-    TrainingCheckpoint,
-    latest_checkpoint,
-    load_checkpoint,
-)
+from cc_motiongen.checkpoint.folder import MANIFEST_NAME
+from cc_motiongen.checkpoint.training import TrainingCheckpoint, latest_checkpoint, load_checkpoint
 from cc_motiongen.config import load_settings
 from cc_motiongen.training.sampler import (
     STREAM_TRAIN,
@@ -114,12 +109,11 @@ def _env(fault: str | None = None, marker: Path | None = None) -> dict[str, str]
 
 
 def _train(corpus: Path, run: Path, config: Path, *extra: str, fault: str | None = None):
-    cmd = [sys.executable, "-m", "cc_motiongen", "train", "--data", str(corpus), "--out",
-           str(run), "--config", str(config), *extra]  # fmt: skip
     marker = run.with_name(run.name + ".paused")
-    return subprocess.Popen(
-        cmd, env=_env(fault, marker), stdout=subprocess.PIPE, stderr=subprocess.PIPE
-    )
+    env = _env(fault, marker)
+    cmd = [sys.executable, *cli_args("train", "--data", str(corpus), "--out", str(run),
+           "--config", str(config), *extra, env=env)]  # fmt: skip
+    return subprocess.Popen(cmd, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE)
 
 
 def _finish(proc: subprocess.Popen) -> None:

@@ -11,10 +11,11 @@ import time
 from pathlib import Path
 
 import pytest
+from faults import FAULT_ENV, FAULT_MARKER_ENV, cli_args
 from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
 from training_corpus import write_config
 
-from cc_motiongen.checkpoint import FAULT_ENV, FAULT_MARKER_ENV, latest_checkpoint
+from cc_motiongen.checkpoint.training import latest_checkpoint
 
 REPO = Path(__file__).resolve().parents[2]
 TIMEOUT_S = 300
@@ -27,9 +28,10 @@ def _env(**extra: str) -> dict[str, str]:
 
 
 def _start(*args: str, **env: str) -> subprocess.Popen:
-    cmd = [sys.executable, "-m", "cc_motiongen", "train", *args]
+    full = _env(**env)
+    cmd = [sys.executable, *cli_args("train", *args, env=full)]
     return subprocess.Popen(
-        cmd, env=_env(**env), stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True
+        cmd, env=full, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True
     )
 
 

@@ -12,7 +12,8 @@ import torch
 from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
 from training_corpus import TINY, deep_merge
 
-from cc_motiongen.checkpoint import Progress, latest_checkpoint, load_checkpoint, load_model
+from cc_motiongen.checkpoint.exported import load_model
+from cc_motiongen.checkpoint.training import Progress, latest_checkpoint, load_checkpoint
 from cc_motiongen.config import Settings, load_settings
 from cc_motiongen.errors import CheckpointError, ConfigError, TrainingDivergedError
 from cc_motiongen.training.run import resumed_settings, smoke_settings, train, with_data_widths

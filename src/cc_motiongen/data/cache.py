@@ -10,16 +10,17 @@ hostile-file-safe reader as the corpus. Nothing is created until the first ``put
 from __future__ import annotations
 
 import hashlib
+import io
 import json
 import logging
 import math
 import os
-import tempfile
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
+from cc_motiongen.atomic import write_atomic
 from cc_motiongen.data.augment import PreparedPhrase
 from cc_motiongen.data.safe_arrays import ArrayLimits, read_npz
 from cc_motiongen.errors import DataError
@@ -70,15 +71,10 @@ class DiskCache:
 
     def put(self, key: str, phrase: PreparedPhrase) -> None:
         self.directory.mkdir(parents=True, exist_ok=True)
-        fd, tmp = tempfile.mkstemp(prefix=".tmp-", suffix=".npz", dir=self.directory)
-        try:
-            with os.fdopen(fd, "wb") as handle:
-                frames, timing = _encode(phrase)
-                np.savez(handle, frames=frames, timing=timing)
-            os.replace(tmp, self.path(key))
-        except BaseException:
-            Path(tmp).unlink(missing_ok=True)
-            raise
+        frames, timing = _encode(phrase)
+        buffer = io.BytesIO()
+        np.savez(buffer, frames=frames, timing=timing)
+        write_atomic(self.path(key), buffer.getvalue())
 
 
 def _encode(phrase: PreparedPhrase) -> tuple[np.ndarray, np.ndarray]:

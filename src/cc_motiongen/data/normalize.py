@@ -13,8 +13,6 @@ Layouts: NumPy arrays are time-major ``(..., T, C)``; torch tensors are channel-
 from __future__ import annotations
 
 import json
-import os
-import tempfile
 from collections.abc import Iterable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -22,6 +20,7 @@ from typing import Any, TypeVar
 
 import numpy as np
 
+from cc_motiongen.atomic import write_atomic
 from cc_motiongen.config import DataConfig
 from cc_motiongen.errors import DataError, ShapeError
 
@@ -146,15 +145,7 @@ class Normalizer:
         path = Path(path)
         path.parent.mkdir(parents=True, exist_ok=True)
         text = json.dumps(self.to_dict(), allow_nan=False)
-        fd, tmp = tempfile.mkstemp(prefix=".tmp-", suffix=".json", dir=path.parent)
-        try:
-            with os.fdopen(fd, "w", encoding="utf-8") as handle:
-                handle.write(text)
-            os.replace(tmp, path)
-        except BaseException:
-            Path(tmp).unlink(missing_ok=True)
-            raise
-        return path
+        return write_atomic(path, text.encode("utf-8"))
 
     @classmethod
     def load(cls, path: str | Path) -> Normalizer:

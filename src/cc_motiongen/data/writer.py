@@ -9,11 +9,10 @@ written last, so a track folder without it is simply not a track yet.
 
 from __future__ import annotations
 
+import io
 import json
 import math
-import os
 import re
-import tempfile
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -21,6 +20,7 @@ from typing import Any
 
 import numpy as np
 
+from cc_motiongen.atomic import write_atomic
 from cc_motiongen.errors import DataError, ShapeError
 from cc_motiongen.types import AUDIO_FIELDS, AudioFeatures, MotionDim
 
@@ -105,16 +105,11 @@ def _check_phrase(phrase: PhraseRecord) -> None:
             )
 
 
-def _atomic_write(path: Path, write: Callable[[Any], None], suffix: str) -> None:
-    """Write through ``write(file_object)`` to a temp file in the same folder, then rename."""
-    fd, tmp = tempfile.mkstemp(prefix=".tmp-", suffix=suffix, dir=path.parent)
-    try:
-        with os.fdopen(fd, "wb") as handle:
-            write(handle)
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
+def _encoded(write: Callable[[io.BytesIO], None]) -> bytes:
+    """The bytes ``write(file_object)`` produces (np.save / np.savez), for write_atomic."""
+    buffer = io.BytesIO()
+    write(buffer)
+    return buffer.getvalue()
 
 
 def _audio_arrays(audio: AudioFeatures, phrase: PhraseRecord) -> dict[str, np.ndarray]:
@@ -147,13 +142,13 @@ def _write_phrase_files(folder: Path, phrase: PhraseRecord) -> None:
     audio_path = folder / f"{phrase.phrase_id}{AUDIO_SUFFIX}"
     if phrase.audio is not None:
         arrays = _audio_arrays(phrase.audio, phrase)
-        _atomic_write(audio_path, lambda f: np.savez(f, **arrays), ".npz")  # type: ignore[arg-type]
+        write_atomic(audio_path, _encoded(lambda f: np.savez(f, **arrays)))  # type: ignore[arg-type]
     else:
         audio_path.unlink(missing_ok=True)
     motion_path = folder / f"{phrase.phrase_id}{MOTION_SUFFIX}"
     if phrase.motion is not None:
         motion = np.ascontiguousarray(phrase.motion, dtype=np.float32)
-        _atomic_write(motion_path, lambda f: np.save(f, motion, allow_pickle=False), ".npy")
+        write_atomic(motion_path, _encoded(lambda f: np.save(f, motion, allow_pickle=False)))
     else:
         motion_path.unlink(missing_ok=True)  # a stale motion file would contradict the phrase
 
@@ -192,7 +187,7 @@ def write_track(
         _write_phrase_files(folder, phrase)
     meta = _metadata(track_id, phrases, tempo, audio_fps, motion_fps, style, key, mode)
     text = json.dumps(meta, indent=1, allow_nan=False).encode("utf-8")
-    _atomic_write(folder / METADATA_NAME, lambda f: f.write(text), ".json")
+    write_atomic(folder / METADATA_NAME, text)
     return folder
 
 

@@ -31,7 +31,6 @@ from __future__ import annotations
 import io
 import json
 import math
-import os
 import zipfile
 from dataclasses import asdict, dataclass
 from pathlib import Path
@@ -40,6 +39,7 @@ from typing import Any
 import numpy as np
 from pydantic import ValidationError
 
+from cc_motiongen.atomic import write_atomic
 from cc_motiongen.config import SamplingConfig, Settings
 from cc_motiongen.errors import CheckpointError, ConfigError, DataError
 from cc_motiongen.types import AudioCondition, Candidate, GenerationResult
@@ -168,16 +168,10 @@ def jsonable(value: Any) -> Any:
     return str(value)
 
 
-def _atomic_write(path: Path, data: bytes) -> None:
-    tmp = path.with_name(f".tmp-{path.name}")
-    tmp.write_bytes(data)
-    os.replace(tmp, path)
-
-
 def write_json(path: Path, doc: dict[str, Any]) -> None:
     """Strict JSON (``allow_nan=False``), indented, keys in insertion order."""
     text = json.dumps(jsonable(doc), indent=2, allow_nan=False) + "\n"
-    _atomic_write(path, text.encode("utf-8"))
+    write_atomic(path, text.encode("utf-8"))
 
 
 def npz_bytes(arrays: dict[str, np.ndarray]) -> bytes:
@@ -285,8 +279,8 @@ def write_generation(
     """Write best.npy, candidates.npz and result.json into ``out`` (created); returns ``out``."""
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
-    _atomic_write(out / BEST_NAME, npy_bytes(result.best.motion.astype(np.float32)))
-    _atomic_write(out / CANDIDATES_NAME, npz_bytes(candidate_arrays(result, condition, store_all)))
+    write_atomic(out / BEST_NAME, npy_bytes(result.best.motion.astype(np.float32)))
+    write_atomic(out / CANDIDATES_NAME, npz_bytes(candidate_arrays(result, condition, store_all)))
     write_json(out / RESULT_NAME, result_record(result, condition, info or {}))
     return out
 
@@ -355,7 +349,7 @@ def generate_to_folder(
     if (features is None) == (audio is None):
         raise ConfigError("give exactly one of --features PHRASE.audio.npz or --audio FILE")
     folder = resolve_model(model)  # before the heavy imports: a usage error answers at once
-    from cc_motiongen.checkpoint import load_model
+    from cc_motiongen.checkpoint.exported import load_model
     from cc_motiongen.inference.sampler import SpeculativeSampler
     from cc_motiongen.report import render_report
 

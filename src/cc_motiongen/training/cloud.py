@@ -35,18 +35,17 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from cc_motiongen.checkpoint import (
-    CHECKPOINTS_DIR,
+from cc_motiongen.atomic import write_atomic
+from cc_motiongen.checkpoint.folder import (
     KIND_CHECKPOINT,
     MANIFEST_NAME,
-    STAGING_PREFIX,
     LocalStorage,
-    fault_point,
     parse_manifest,
     read_manifest,
-    step_folder_name,
+    staging_folder,
     verify_folder,
 )
+from cc_motiongen.checkpoint.training import CHECKPOINTS_DIR, step_folder_name
 from cc_motiongen.config import TrainingConfig
 from cc_motiongen.data.storage import EMULATOR_ENV
 from cc_motiongen.errors import CheckpointError, ConfigError
@@ -178,7 +177,8 @@ def _gcs_errors(action: str, url: str) -> Iterator[None]:
 
 
 class BucketMirror:
-    """A :class:`~cc_motiongen.checkpoint.CheckpointStorage` that also keeps folders in GCS."""
+    """A :class:`~cc_motiongen.checkpoint.folder.CheckpointStorage` that also keeps folders in
+    GCS."""
 
     def __init__(self, location: RunLocation, *, keep_last: int, client: Any = None) -> None:
         if location.bucket is None:
@@ -269,13 +269,11 @@ class BucketMirror:
             log.warning("ignoring %s: objects missing or of the wrong size: %s", url, missing)
             return None
         final = self.location.local / rel
-        staging = final.with_name(STAGING_PREFIX + final.name)
-        shutil.rmtree(staging, ignore_errors=True)
-        staging.mkdir(parents=True)
+        staging = staging_folder(final)
         for name in manifest["files"]:
             data = self._download(rel, name)
-            _write_synced(staging / name, b"" if data is None else data)  # None: fails below
-        _write_synced(staging / MANIFEST_NAME, manifest_bytes)
+            write_atomic(staging / name, b"" if data is None else data)  # None: fails below
+        write_atomic(staging / MANIFEST_NAME, manifest_bytes)
         try:
             verify_folder(staging, KIND_CHECKPOINT)
         except CheckpointError as exc:
@@ -338,7 +336,6 @@ class BucketMirror:
         self._delete_remote(rel)
         for name in manifest["files"]:
             self._upload(rel, final / name)
-        fault_point("upload", int(manifest.get("step", 0)))
         self._upload(rel, final / MANIFEST_NAME)  # last: the folder is complete from now on
 
     def _delete_remote(self, rel: str) -> None:
@@ -365,10 +362,3 @@ class BucketMirror:
 
 def _step_of(folder: Path) -> int:
     return int(folder.name.removeprefix("step-"))
-
-
-def _write_synced(path: Path, data: bytes) -> None:
-    with open(path, "wb") as handle:
-        handle.write(data)
-        handle.flush()
-        os.fsync(handle.fileno())

@@ -20,12 +20,12 @@ import logging
 from pathlib import Path
 from typing import Any, Literal
 
-from cc_motiongen.checkpoint import (
+from cc_motiongen.checkpoint.exported import export_latest
+from cc_motiongen.checkpoint.folder import CheckpointStorage
+from cc_motiongen.checkpoint.training import (
     CHECKPOINTS_DIR,
-    CheckpointStorage,
     TrainingCheckpoint,
     checkpoint_from_files,
-    export_latest,
     latest_checkpoint,
     read_checkpoint_files,
     step_folder_name,

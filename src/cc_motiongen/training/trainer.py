@@ -38,16 +38,14 @@ from torch.utils.data import DataLoader
 from torch.utils.tensorboard import SummaryWriter
 from tqdm import tqdm
 
-from cc_motiongen.checkpoint import (
-    MODEL_DIR,
-    CheckpointStorage,
+from cc_motiongen.checkpoint.exported import MODEL_DIR, export_model
+from cc_motiongen.checkpoint.folder import CheckpointStorage
+from cc_motiongen.checkpoint.tensors import unwrapped_state
+from cc_motiongen.checkpoint.training import (
     Progress,
     RngState,
     TrainingCheckpoint,
-    export_model,
-    fault_point,
     save_checkpoint,
-    unwrapped_state,
 )
 from cc_motiongen.config import Settings, settings_to_dict
 from cc_motiongen.errors import (
@@ -72,7 +70,7 @@ from cc_motiongen.training.schedule import EMA, amp_dtype, lr_factor, planned_st
 TENSORBOARD_DIR = "tensorboard"
 SAMPLE_CHECK_STEPS = 10  # DDIM steps of the smoke sample (enough to exercise the sampler)
 SAMPLE_CHECK_BATCH = 2
-# Test-only, like MOTIONGEN_TEST_FAULT: every rank writes its final weights to
+# Test-only: every rank writes its final weights to
 # ``<dir>/rank<r>.safetensors`` so that a test can compare the ranks of a torchrun job.
 STATE_DUMP_ENV = "MOTIONGEN_TEST_STATE_DIR"
 log = logging.getLogger(__name__)
@@ -398,7 +396,6 @@ class Trainer:
         self.step += 1
         self.samples_seen += samples
         self.last_loss = loss
-        fault_point("step", self.step)
         meter.loss += loss
         meter.steps += 1
         meter.samples += samples

@@ -1,0 +1,101 @@
+"""Test-only fault injection: kill or pause a real training process at a chosen point.
+
+The package has no fault hooks; this launcher wraps three of its functions in the process it
+starts (and, under torchrun, in every rank) and then runs the command-line interface::
+
+    python tests/training/faults.py train --data ... --out ...   # for python -m cc_motiongen
+
+``MOTIONGEN_TEST_FAULT=<where>:<step>`` kills the process with SIGKILL at that point: ``step``
+right after optimizer step ``<step>`` (before that step's logging and checkpoint cadences),
+``checkpoint`` / ``model`` inside a folder write after the data files and before the manifest,
+``upload`` inside a bucket upload after the data files and before the manifest.
+``<where>:<step>:pause`` instead writes the file named by ``MOTIONGEN_TEST_FAULT_MARKER`` and
+waits there until a test deletes it (to go on) or kills the process, so that kill points and
+signals are deterministic. ``MOTIONGEN_TEST_FAULT_RANK=<r>`` limits the fault to the process
+whose torchrun ``RANK`` is ``r`` (default: any process). Without ``MOTIONGEN_TEST_FAULT`` the
+launcher is the plain CLI.
+"""
+
+from __future__ import annotations
+
+import functools
+import json
+import os
+import signal
+import time
+from collections.abc import Callable, Mapping
+from pathlib import Path
+from typing import Any
+
+FAULT_ENV = "MOTIONGEN_TEST_FAULT"
+FAULT_MARKER_ENV = "MOTIONGEN_TEST_FAULT_MARKER"
+FAULT_RANK_ENV = "MOTIONGEN_TEST_FAULT_RANK"
+FAULT_POLL_S = 0.05
+LAUNCHER = Path(__file__).resolve()
+
+
+def fault_point(where: str, step: int) -> None:
+    """Die, or pause, here when the fault variable names this point."""
+    parts = os.environ.get(FAULT_ENV, "").split(":")
+    if len(parts) < 2 or parts[0] != where or parts[1] != str(step):
+        return
+    rank = os.environ.get(FAULT_RANK_ENV)
+    if rank is not None and rank != os.environ.get("RANK", "0"):
+        return
+    if parts[2:] != ["pause"]:
+        os.kill(os.getpid(), signal.SIGKILL)
+    marker = Path(os.environ.get(FAULT_MARKER_ENV) or os.devnull)
+    if marker == Path(os.devnull):
+        raise RuntimeError(f"{FAULT_ENV} pause needs {FAULT_MARKER_ENV}")
+    marker.write_text(f"{where}:{step}\n", encoding="utf-8")
+    while marker.exists():
+        time.sleep(FAULT_POLL_S)
+
+
+def _before(owner: Any, name: str, point: Callable[..., None]) -> None:
+    """Replace ``owner.name`` by a wrapper that calls ``point(*args)`` first."""
+    original = getattr(owner, name)
+
+    @functools.wraps(original)
+    def wrapper(*args: Any, **kwargs: Any) -> Any:
+        point(*args, **kwargs)
+        return original(*args, **kwargs)
+
+    setattr(owner, name, wrapper)
+
+
+def install() -> None:
+    """Wrap the three fault points into this process's copy of the package."""
+    from cc_motiongen.checkpoint import folder
+    from cc_motiongen.training.cloud import BucketMirror
+    from cc_motiongen.training.trainer import Trainer
+
+    def after_step(trainer: Trainer, *_: Any) -> None:
+        fault_point("step", trainer.step)
+
+    def before_manifest(staging: Path, kind: str, step: int, files: Any) -> None:
+        fault_point(kind, step)
+
+    def before_upload(mirror: BucketMirror, rel: str, path: Path) -> None:
+        if path.name == folder.MANIFEST_NAME:  # the data files are up, the manifest is next
+            fault_point("upload", int(json.loads(path.read_bytes()).get("step", 0)))
+
+    _before(Trainer, "_cadences", after_step)  # called once per optimizer step, after it
+    _before(folder, "write_manifest", before_manifest)
+    _before(BucketMirror, "_upload", before_upload)
+
+
+def cli_args(*args: str, env: Mapping[str, str]) -> list[str]:
+    """``cc-motiongen <args>`` as arguments of python (or torchrun): through this launcher when
+    ``env`` names a fault, else the plain ``-m cc_motiongen``."""
+    if env.get(FAULT_ENV):
+        return [str(LAUNCHER), *args]
+    return ["-m", "cc_motiongen", *args]
+
+
+if __name__ == "__main__":
+    if os.environ.get(FAULT_ENV):
+        install()
+    from cc_motiongen.cli import main
+
+    main()
