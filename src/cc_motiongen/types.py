@@ -17,9 +17,10 @@ The latent contract, shared by every encoder, the built-in corpus and the sanity
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from typing import Any, ClassVar, NamedTuple
+from typing import Any, ClassVar, NamedTuple, TypeVar
 
 import numpy as np
+import torch
 
 from cc_motiongen.errors import DataError, ShapeError
 
@@ -55,18 +56,32 @@ class MotionDim:
     }
 
 
-def time_derivative(x: np.ndarray, fps: float) -> np.ndarray:
-    """Derivative along the time axis (-2) of ``(..., F, C)`` by the latent contract.
+Array = TypeVar("Array", np.ndarray, torch.Tensor)
 
-    Central differences ``(x[t+1] - x[t-1]) * fps / 2`` inside, one-sided at the ends.
+
+def time_derivative(x: Array, fps: float | Array, axis: int = -2) -> Array:
+    """Derivative along the time ``axis`` by the latent contract: the one definition.
+
+    Central differences ``(x[t+1] - x[t-1]) * fps / 2`` inside, one-sided ``(x[1] - x[0]) * fps``
+    and ``(x[-1] - x[-2]) * fps`` at the two ends. NumPy arrays and torch tensors alike (torch
+    keeps autograd); time is axis -2 of the time-major ``(..., F, C)`` arrays, -1 of the model's
+    ``(B, C, T)``. ``fps`` is a number or broadcasts against ``x`` (``(B, 1, 1)``: one rate per
+    sample). A NumPy result has the dtype of ``x``.
     """
-    if x.shape[-2] < 2:
+    if x.shape[axis] < 2:
         raise ShapeError("a derivative needs at least 2 frames", expected=">= 2", found=x.shape)
-    d = np.empty_like(x)
-    d[..., 1:-1, :] = (x[..., 2:, :] - x[..., :-2, :]) * (fps / 2.0)
-    d[..., 0, :] = (x[..., 1, :] - x[..., 0, :]) * fps
-    d[..., -1, :] = (x[..., -1, :] - x[..., -2, :]) * fps
-    return d
+
+    def frames(start: int | None, stop: int | None) -> Array:
+        index: list[slice] = [slice(None)] * x.ndim
+        index[axis] = slice(start, stop)
+        return x[tuple(index)]
+
+    first = (frames(1, 2) - frames(0, 1)) * fps
+    inner = (frames(2, None) - frames(None, -2)) * (fps / 2.0)
+    last = (frames(-1, None) - frames(-2, -1)) * fps
+    if isinstance(x, np.ndarray):
+        return np.concatenate([first, inner, last], axis=axis).astype(x.dtype, copy=False)
+    return torch.cat([first, inner, last], dim=axis)
 
 
 def resample_time(x: np.ndarray, frames: int) -> np.ndarray:

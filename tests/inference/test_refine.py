@@ -13,7 +13,7 @@ from cc_motiongen.inference.refine import (
     ProximalRefiner,
     channel_scale,
     decide,
-    derivative,
+    derivative_operator,
     max_change,
     refine_candidate,
 )
@@ -42,10 +42,17 @@ def _candidate(motion: np.ndarray, checker: SanityChecker, scorer: MusicalitySco
     return Candidate(0, 7, motion, report, score, bas)
 
 
-def test_torch_derivative_matches_the_latent_contract() -> None:
-    x = np.random.default_rng(0).normal(size=(17, 5))
-    got = derivative(torch.as_tensor(x), FPS).numpy()
-    np.testing.assert_allclose(got, time_derivative(x, FPS), rtol=0, atol=1e-12)
+def test_derivative_operator_is_the_banded_stencil_of_the_contract() -> None:
+    op = derivative_operator(6, 30.0).toarray()
+    expected = np.zeros((6, 6))
+    expected[0, :2] = [-30.0, 30.0]
+    expected[-1, -2:] = [-30.0, 30.0]
+    for t in range(1, 5):
+        expected[t, t - 1], expected[t, t + 1] = -15.0, 15.0
+    np.testing.assert_array_equal(op, expected)
+    assert derivative_operator(6, 30.0).nnz == 2 * 6  # stored sparse: only the stencil
+    x = np.random.default_rng(2).normal(size=(6, 3))
+    np.testing.assert_allclose(op @ x, time_derivative(x, 30.0), rtol=0, atol=1e-12)
 
 
 def test_projection_is_idempotent_and_satisfies_the_contract() -> None:
@@ -59,7 +66,7 @@ def test_projection_is_idempotent_and_satisfies_the_contract() -> None:
     assert (torch.sum(quat[1:] * quat[:-1], dim=1) >= 0).all()
     phase = once[:, MotionDim.PHASE]
     assert ((phase >= 0) & (phase < 1)).all()
-    vel = derivative(once[:, MotionDim.POSITION], FPS)
+    vel = time_derivative(once[:, MotionDim.POSITION], FPS)
     np.testing.assert_allclose(once[:, MotionDim.VELOCITY].numpy(), vel.numpy(), atol=1e-12)
     violations = {k: float(v) for k, v in refiner.violations(once, FPS).items()}
     for name in ("quat_norm", "quat_sign", "velocity", "acceleration", "phase_backward"):

@@ -16,9 +16,8 @@ from cc_motiongen.training.losses import (
     StructureWeights,
     structure_loss,
     structure_terms,
-    time_derivative_bct,
 )
-from cc_motiongen.types import MotionDim, time_derivative
+from cc_motiongen.types import MotionDim
 
 FPS = MotionConfig().fps
 ZERO_TOL = 1e-8
@@ -33,14 +32,6 @@ def ground_truth(tmp_path_factory: pytest.TempPathFactory) -> torch.Tensor:
     motion = max(arrays, key=len)  # phrases differ in length: whole phrases, never cropped
     assert motion.shape[0] >= 64
     return torch.from_numpy(motion.T[None].astype(np.float64))
-
-
-def test_torch_derivative_matches_the_latent_contract() -> None:
-    x = np.random.default_rng(0).normal(size=(3, 20, 4))  # (B, F, C) time-major
-    fps = torch.tensor([30.0, 24.0, 60.0], dtype=torch.float64)
-    ours = time_derivative_bct(torch.from_numpy(x).transpose(1, 2), fps).transpose(1, 2)
-    for b in range(3):
-        np.testing.assert_allclose(ours[b].numpy(), time_derivative(x[b], float(fps[b])))
 
 
 def test_every_term_is_zero_on_builtin_ground_truth(ground_truth: torch.Tensor) -> None:

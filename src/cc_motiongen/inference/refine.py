@@ -44,6 +44,7 @@ from cc_motiongen.types import (
     MotionDim,
     MusicalityScore,
     SanityReport,
+    time_derivative,
 )
 
 SCALE_FLOOR = 1e-3  # smallest channel scale, so a constant channel is not blown up
@@ -67,14 +68,6 @@ class _Scorer(Protocol):
     ) -> list[MusicalityScore]: ...
 
 
-def derivative(x: torch.Tensor, fps: float) -> torch.Tensor:
-    """:func:`cc_motiongen.types.time_derivative` in torch, on ``(F, C)``: central inside."""
-    inner = (x[2:] - x[:-2]) * (fps / 2.0)
-    first = (x[1:2] - x[0:1]) * fps
-    last = (x[-1:] - x[-2:-1]) * fps
-    return torch.cat([first, inner, last], dim=0)
-
-
 def _jerk(position: torch.Tensor, fps: float) -> torch.Tensor:
     """|third difference of position| per frame, dt = 1/fps, ``(F - 3,)`` (as the checker)."""
     jerk = torch.diff(position, n=3, dim=0) * fps**3
@@ -89,12 +82,12 @@ def _relative(err: torch.Tensor, ref: torch.Tensor, floor: float) -> torch.Tenso
 
 def derivative_operator(frames: int, fps: float) -> sparse.csr_matrix:
     """The latent contract's derivative as a sparse ``(F, F)`` matrix: ``D @ x`` equals
-    :func:`cc_motiongen.types.time_derivative` of ``x (F, C)``."""
-    half = np.full(frames - 1, fps / 2.0)
-    op = sparse.diags([-half, half], [-1, 1], format="lil")
-    op[0, 0], op[0, 1] = -fps, fps
-    op[frames - 1, frames - 2], op[frames - 1, frames - 1] = -fps, fps
-    return op.tocsr()
+    :func:`cc_motiongen.types.time_derivative` of ``x (F, C)``.
+
+    Built by that function itself: the derivative is linear, so ``D = D @ I`` is the derivative
+    of the identity (dense while built: ``F`` is one phrase, a few hundred frames).
+    """
+    return sparse.csr_matrix(time_derivative(np.eye(frames), fps, axis=0))
 
 
 class CoherentProjection:
@@ -165,8 +158,8 @@ class ProximalRefiner:
         jerk_target = cfg.jerk_percentile * JERK_TARGET
         # Coherence is restored by the projection; these terms measure it (detached: a gradient
         # through the difference would make position jagged, the adjoint being high-frequency).
-        dv = derivative(pos, fps).detach()
-        da = derivative(vel, fps).detach()
+        dv = time_derivative(pos, fps).detach()
+        da = time_derivative(vel, fps).detach()
         return {
             "quat_norm": torch.mean((norm - 1.0) ** 2),
             "quat_sign": torch.mean(torch.relu(-dots) ** 2),
@@ -203,8 +196,8 @@ class ProximalRefiner:
         signs = torch.cat([quat.new_ones(1), torch.cumprod(1.0 - 2.0 * flips.to(quat.dtype), 0)])
         x[:, MotionDim.QUATERNION] = quat * signs[:, None]
         if coherence is None:  # derivatives rebuilt from position
-            x[:, MotionDim.VELOCITY] = derivative(x[:, MotionDim.POSITION], fps)
-            x[:, MotionDim.ACCELERATION] = derivative(x[:, MotionDim.VELOCITY], fps)
+            x[:, MotionDim.VELOCITY] = time_derivative(x[:, MotionDim.POSITION], fps)
+            x[:, MotionDim.ACCELERATION] = time_derivative(x[:, MotionDim.VELOCITY], fps)
         else:  # the nearest coherent (position, velocity, acceleration)
             groups = (MotionDim.POSITION, MotionDim.VELOCITY, MotionDim.ACCELERATION)
             values = coherence(*(x[:, g].numpy() for g in groups))

@@ -26,20 +26,14 @@ import torch.nn.functional as F
 
 from cc_motiongen.config import TrainingConfig
 from cc_motiongen.errors import ShapeError
-from cc_motiongen.types import MotionDim
+from cc_motiongen.types import MotionDim, time_derivative
 
 Fps = float | torch.Tensor  # a scalar, or (B,) per sample
 
 
-def time_derivative_bct(x: torch.Tensor, fps: Fps) -> torch.Tensor:
-    """Derivative along time of ``(B, C, T)`` by the latent contract (see types.time_derivative)."""
-    if x.shape[-1] < 2:
-        raise ShapeError("a derivative needs at least 2 frames", expected=">= 2", found=x.shape)
-    rate = torch.as_tensor(fps, dtype=x.dtype, device=x.device).reshape(-1, 1, 1)
-    inner = (x[..., 2:] - x[..., :-2]) * (rate / 2.0)
-    first = (x[..., 1:2] - x[..., :1]) * rate
-    last = (x[..., -1:] - x[..., -2:-1]) * rate
-    return torch.cat([first, inner, last], dim=-1)
+def _rate(fps: Fps, x: torch.Tensor) -> torch.Tensor:
+    """``fps`` as ``(B, 1, 1)`` (or ``(1, 1, 1)``), to broadcast over ``x``'s ``(B, C, T)``."""
+    return torch.as_tensor(fps, dtype=x.dtype, device=x.device).reshape(-1, 1, 1)
 
 
 def _scaled_mse(residual: torch.Tensor, std: torch.Tensor | None) -> torch.Tensor:
@@ -50,9 +44,8 @@ def _scaled_mse(residual: torch.Tensor, std: torch.Tensor | None) -> torch.Tenso
 
 def velocity_term(motion: torch.Tensor, fps: Fps, std: torch.Tensor | None = None) -> torch.Tensor:
     """Mean squared gap between velocity and the derivative of position (per channel std)."""
-    residual = motion[:, MotionDim.VELOCITY] - time_derivative_bct(
-        motion[:, MotionDim.POSITION], fps
-    )
+    derivative = time_derivative(motion[:, MotionDim.POSITION], _rate(fps, motion), axis=-1)
+    residual = motion[:, MotionDim.VELOCITY] - derivative
     return _scaled_mse(residual, None if std is None else std[MotionDim.VELOCITY])
 
 
@@ -60,7 +53,7 @@ def acceleration_term(
     motion: torch.Tensor, fps: Fps, std: torch.Tensor | None = None
 ) -> torch.Tensor:
     """Mean squared gap between acceleration and the derivative of velocity."""
-    derivative = time_derivative_bct(motion[:, MotionDim.VELOCITY], fps)
+    derivative = time_derivative(motion[:, MotionDim.VELOCITY], _rate(fps, motion), axis=-1)
     residual = motion[:, MotionDim.ACCELERATION] - derivative
     return _scaled_mse(residual, None if std is None else std[MotionDim.ACCELERATION])
 
