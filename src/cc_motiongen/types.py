@@ -24,6 +24,8 @@ import torch
 
 from cc_motiongen.errors import DataError, ShapeError
 
+Array = TypeVar("Array", np.ndarray, torch.Tensor)  # time_derivative: NumPy (dtype kept), torch
+
 
 class MotionDim:
     """Channel table of the 25-channel motion latent: the one place its semantics live."""
@@ -56,28 +58,16 @@ class MotionDim:
     }
 
 
-Array = TypeVar("Array", np.ndarray, torch.Tensor)
-
-
 def time_derivative(x: Array, fps: float | Array, axis: int = -2) -> Array:
-    """Derivative along the time ``axis`` by the latent contract: the one definition.
-
-    Central differences ``(x[t+1] - x[t-1]) * fps / 2`` inside, one-sided ``(x[1] - x[0]) * fps``
-    and ``(x[-1] - x[-2]) * fps`` at the two ends. NumPy arrays and torch tensors alike (torch
-    keeps autograd); time is axis -2 of the time-major ``(..., F, C)`` arrays, -1 of the model's
-    ``(B, C, T)``. ``fps`` is a number or broadcasts against ``x`` (``(B, 1, 1)``: one rate per
-    sample). A NumPy result has the dtype of ``x``.
-    """
+    """The latent contract's derivative along ``axis`` (-2: ``(..., F, C)``, -1: ``(B, C, T)``)."""
     if x.shape[axis] < 2:
         raise ShapeError("a derivative needs at least 2 frames", expected=">= 2", found=x.shape)
 
-    def frames(start: int | None, stop: int | None) -> Array:
-        index: list[slice] = [slice(None)] * x.ndim
-        index[axis] = slice(start, stop)
-        return x[tuple(index)]
+    def frames(start: int | None, stop: int | None) -> Array:  # x[..., start:stop, (rest)]
+        return x[(slice(None),) * (axis % x.ndim) + (slice(start, stop),)]
 
-    first = (frames(1, 2) - frames(0, 1)) * fps
-    inner = (frames(2, None) - frames(None, -2)) * (fps / 2.0)
+    first = (frames(1, 2) - frames(0, 1)) * fps  # one-sided at the ends; fps may be (B, 1, 1)
+    inner = (frames(2, None) - frames(None, -2)) * (fps / 2.0)  # central inside
     last = (frames(-1, None) - frames(-2, -1)) * fps
     if isinstance(x, np.ndarray):
         return np.concatenate([first, inner, last], axis=axis).astype(x.dtype, copy=False)
