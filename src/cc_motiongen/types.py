@@ -17,11 +17,14 @@ The latent contract, shared by every encoder, the built-in corpus and the sanity
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from typing import Any, ClassVar, NamedTuple
+from typing import Any, ClassVar, NamedTuple, TypeVar
 
 import numpy as np
+import torch
 
 from cc_motiongen.errors import DataError, ShapeError
+
+Array = TypeVar("Array", np.ndarray, torch.Tensor)  # time_derivative: NumPy (dtype kept), torch
 
 
 class MotionDim:
@@ -55,18 +58,20 @@ class MotionDim:
     }
 
 
-def time_derivative(x: np.ndarray, fps: float) -> np.ndarray:
-    """Derivative along the time axis (-2) of ``(..., F, C)`` by the latent contract.
-
-    Central differences ``(x[t+1] - x[t-1]) * fps / 2`` inside, one-sided at the ends.
-    """
-    if x.shape[-2] < 2:
+def time_derivative(x: Array, fps: float | Array, axis: int = -2) -> Array:
+    """The latent contract's derivative along ``axis`` (-2: ``(..., F, C)``, -1: ``(B, C, T)``)."""
+    if x.shape[axis] < 2:
         raise ShapeError("a derivative needs at least 2 frames", expected=">= 2", found=x.shape)
-    d = np.empty_like(x)
-    d[..., 1:-1, :] = (x[..., 2:, :] - x[..., :-2, :]) * (fps / 2.0)
-    d[..., 0, :] = (x[..., 1, :] - x[..., 0, :]) * fps
-    d[..., -1, :] = (x[..., -1, :] - x[..., -2, :]) * fps
-    return d
+
+    def frames(start: int | None, stop: int | None) -> Array:  # x[..., start:stop, (rest)]
+        return x[(slice(None),) * (axis % x.ndim) + (slice(start, stop),)]
+
+    first = (frames(1, 2) - frames(0, 1)) * fps  # one-sided at the ends; fps may be (B, 1, 1)
+    inner = (frames(2, None) - frames(None, -2)) * (fps / 2.0)  # central inside
+    last = (frames(-1, None) - frames(-2, -1)) * fps
+    if isinstance(x, np.ndarray):
+        return np.concatenate([first, inner, last], axis=axis).astype(x.dtype, copy=False)
+    return torch.cat([first, inner, last], dim=axis)
 
 
 def resample_time(x: np.ndarray, frames: int) -> np.ndarray:

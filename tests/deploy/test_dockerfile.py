@@ -206,7 +206,7 @@ def test_image_declares_bucket_prefix_data_url_and_run_dir() -> None:
 
 
 def test_deploy_files_name_only_real_settings() -> None:
-    """Every CCMG_SECTION__FIELD the deployment sets is a field of the Settings of cc_motiongen.config."""
+    """Every CCMG_SECTION__FIELD the deployment sets is a field of the Settings."""
     texts = [p.read_text() for p in (REPO / "deploy").iterdir() if p.is_file()]
     names = set(re.findall(r"CCMG_([A-Z]+)__([A-Z_]+[A-Z])", "\n".join(texts)))
     assert ("CLOUD", "GCS_PREFIX") in names
