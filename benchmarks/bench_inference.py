@@ -29,8 +29,8 @@ import numpy as np
 import torch
 
 from cc_motiongen.config import Settings, load_settings
-from cc_motiongen.data.dataset import Normalizer
 from cc_motiongen.data.loader import PhraseLoader
+from cc_motiongen.data.normalize import Normalizer
 from cc_motiongen.data.synthetic import synth_corpus
 from cc_motiongen.inference.refine import ProximalRefiner, refine_candidate
 from cc_motiongen.inference.sampler import SpeculativeSampler

@@ -33,6 +33,12 @@ from typing import Any
 
 import numpy as np
 import torch
+from cc_motiongen.training.sampler import (
+    ResumableSampler,
+    TrainData,
+    collate_draws,
+    prepare_train_data,
+)
 
 from cc_motiongen.config import Settings, load_settings
 from cc_motiongen.data.synthetic import synth_corpus
@@ -40,12 +46,6 @@ from cc_motiongen.device import PRECISIONS, resolve_device
 from cc_motiongen.model.diffusion import GaussianDiffusion
 from cc_motiongen.model.unet import build_denoiser
 from cc_motiongen.training.run import with_data_widths
-from cc_motiongen.training.sampler import (
-    ResumableSampler,
-    TrainData,
-    collate_draws,
-    prepare_train_data,
-)
 from cc_motiongen.training.schedule import amp_dtype
 from cc_motiongen.training.trainer import Trainer
 

@@ -163,7 +163,7 @@ class LoadedModel:
     denoiser: torch.nn.Module
     diffusion: torch.nn.Module
     settings: Settings
-    normalizer: Any  # cc_motiongen.data.dataset.Normalizer
+    normalizer: Any  # cc_motiongen.data.normalize.Normalizer
     step: int = 0
     source: Path | None = None
 
@@ -585,7 +585,7 @@ def load_model(path: str | Path, *, device: str = "cpu") -> LoadedModel:
     A run folder uses ``RUN/model`` when present, else the EMA weights of its latest valid
     checkpoint. Weights are verified against the manifest and read with safetensors only.
     """
-    from cc_motiongen.data.dataset import Normalizer
+    from cc_motiongen.data.normalize import Normalizer
     from cc_motiongen.model.diffusion import GaussianDiffusion
     from cc_motiongen.model.unet import build_denoiser
 

@@ -13,8 +13,9 @@ from phrase_files import write_corpus
 from torch.utils.data import DataLoader
 
 from cc_motiongen.config import DataConfig
-from cc_motiongen.data.dataset import Normalizer, PhraseDataset, RunningMoments, collate_phrases
+from cc_motiongen.data.dataset import PhraseDataset, collate_phrases
 from cc_motiongen.data.loader import PhraseLoader
+from cc_motiongen.data.normalize import Normalizer, RunningMoments
 from cc_motiongen.errors import DataError, ShapeError
 
 FRAMES = 32

@@ -19,7 +19,7 @@ from cc_motiongen.config import (
     UNetConfig,
     load_settings,
 )
-from cc_motiongen.data.dataset import Normalizer
+from cc_motiongen.data.normalize import Normalizer
 from cc_motiongen.inference.sampler import SpeculativeSampler
 from cc_motiongen.model.diffusion import GaussianDiffusion
 from cc_motiongen.types import MotionDim, time_derivative

@@ -40,8 +40,9 @@ class TinyRun:
 def train_tiny_model(corpus: Path, run: Path) -> Path:
     from cc_motiongen.checkpoint import export_model, unwrapped_state
     from cc_motiongen.config import load_settings, settings_to_dict
-    from cc_motiongen.data.dataset import Normalizer, PhraseDataset, collate_phrases
+    from cc_motiongen.data.dataset import PhraseDataset, collate_phrases
     from cc_motiongen.data.loader import PhraseLoader
+    from cc_motiongen.data.normalize import Normalizer
     from cc_motiongen.model.diffusion import GaussianDiffusion
     from cc_motiongen.model.unet import build_denoiser
 

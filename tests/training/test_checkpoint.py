@@ -32,7 +32,7 @@ from cc_motiongen.checkpoint import (
     unwrapped_state,
 )
 from cc_motiongen.config import load_settings, settings_to_dict
-from cc_motiongen.data.dataset import Normalizer
+from cc_motiongen.data.normalize import Normalizer
 from cc_motiongen.errors import CheckpointError
 from cc_motiongen.model.unet import build_denoiser
 

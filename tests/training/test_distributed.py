@@ -16,24 +16,24 @@ from pathlib import Path
 
 import pytest
 import torch
+from cc_motiongen.training.sampler import (
+    STREAM_TRAIN,
+    ResumableSampler,
+    prepare_train_data,
+    sample_seed,
+)
 from safetensors.torch import load_file
 from training_corpus import TINY, write_config
 
 from cc_motiongen.checkpoint import FAULT_ENV, FAULT_RANK_ENV, load_checkpoint
 from cc_motiongen.config import load_settings
-from cc_motiongen.data.dataset import Normalizer
+from cc_motiongen.data.normalize import Normalizer
 from cc_motiongen.errors import ConfigError, DistributedError
 from cc_motiongen.training.distributed import (
     DistContext,
     pack_files,
     torchrun_world,
     unpack_files,
-)
-from cc_motiongen.training.sampler import (
-    STREAM_TRAIN,
-    ResumableSampler,
-    prepare_train_data,
-    sample_seed,
 )
 from cc_motiongen.training.trainer import STATE_DUMP_ENV
 

@@ -9,7 +9,7 @@ import pytest
 import torch
 
 from cc_motiongen.config import AudioConfig, MotionConfig
-from cc_motiongen.data.dataset import Normalizer
+from cc_motiongen.data.normalize import Normalizer
 from cc_motiongen.data.synthetic import synth_corpus
 from cc_motiongen.training.losses import (
     TERMS,

@@ -21,6 +21,14 @@ from pathlib import Path
 
 import pytest
 import torch
+from cc_motiongen.training.sampler import (
+    STREAM_TRAIN,
+    STREAM_VALIDATION,
+    ResumableSampler,
+    SeededDiffusionSamples,
+    prepare_train_data,
+    sample_seed,
+)
 from safetensors.torch import save_file
 from training_corpus import write_config
 
@@ -33,14 +41,6 @@ from cc_motiongen.checkpoint import (
     load_checkpoint,
 )
 from cc_motiongen.config import load_settings
-from cc_motiongen.training.sampler import (
-    STREAM_TRAIN,
-    STREAM_VALIDATION,
-    ResumableSampler,
-    SeededDiffusionSamples,
-    prepare_train_data,
-    sample_seed,
-)
 
 FINAL_STEP = 12
 KILL_TIMEOUT_S = 180.0

@@ -9,6 +9,7 @@ from typing import Any
 
 import pytest
 import torch
+from cc_motiongen.training.sampler import STREAM_TRAIN, prepare_train_data, sample_seed
 from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
 from training_corpus import TINY, deep_merge
 
@@ -17,7 +18,6 @@ from cc_motiongen.config import Settings, load_settings
 from cc_motiongen.device import capabilities
 from cc_motiongen.errors import CheckpointError, ConfigError, TrainingDivergedError
 from cc_motiongen.training.run import resumed_settings, smoke_settings, train, with_data_widths
-from cc_motiongen.training.sampler import STREAM_TRAIN, prepare_train_data, sample_seed
 from cc_motiongen.training.schedule import amp_dtype, lr_factor
 from cc_motiongen.training.trainer import Trainer
 

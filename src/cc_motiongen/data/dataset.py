@@ -29,12 +29,11 @@ from __future__ import annotations
 
 import logging
 from collections.abc import Sequence
-from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
 import torch
-from torch.utils.data import DataLoader, Dataset, DistributedSampler
+from torch.utils.data import Dataset
 
 from cc_motiongen.config import DataConfig
 from cc_motiongen.data.augment import (
@@ -43,38 +42,14 @@ from cc_motiongen.data.augment import (
     augment,
     resample_at,
     resample_motion,
-    scale_energy,
-    time_stretch,
 )
 from cc_motiongen.data.cache import DiskCache, cache_key, default_cache_dir
 from cc_motiongen.data.loader import PhraseLoader, PhraseRef
-from cc_motiongen.data.normalize import Normalizer, RunningMoments
-from cc_motiongen.data.splits import AugmentingSampler, sample_seed, split_tracks, world_info
+from cc_motiongen.data.normalize import Normalizer
 from cc_motiongen.errors import DataError, ShapeError
 from cc_motiongen.types import PhraseData
 
 logger = logging.getLogger(__name__)
-
-__all__ = [
-    "AudioLayout",
-    "AugmentingSampler",
-    "DataLoaders",
-    "Normalizer",
-    "PhraseDataset",
-    "PhraseRef",
-    "PreparedPhrase",
-    "RunningMoments",
-    "collate_phrases",
-    "make_loaders",
-    "prepare_phrase",
-    "resample_at",
-    "resample_motion",
-    "sample_seed",
-    "scale_energy",
-    "split_tracks",
-    "time_stretch",
-]
-
 
 def prepare_phrase(phrase: PhraseData, frames: int) -> PreparedPhrase:
     """Motion and stacked audio sampled at ``frames`` evenly spaced times over the phrase."""
@@ -276,72 +251,3 @@ def collate_phrases(items: Sequence[dict[str, Any]]) -> dict[str, Any]:
         "beat_times": [item["beat_times"] for item in items],
         "bar_times": [item["bar_times"] for item in items],
     }
-
-
-@dataclass(frozen=True)
-class DataLoaders:
-    """What :func:`make_loaders` builds; the datasets are exposed for custom samplers."""
-
-    train: DataLoader
-    val: DataLoader | None
-    train_dataset: PhraseDataset
-    val_dataset: PhraseDataset | None
-    train_sampler: AugmentingSampler
-    train_indices: list[int]  # loader indices
-    val_indices: list[int]
-
-
-def make_loaders(
-    loader: PhraseLoader,
-    data: DataConfig,
-    batch_size: int,
-    *,
-    normalizer: Normalizer | None = None,
-    seed: int = 0,
-    num_workers: int = 0,
-    distributed: bool | None = None,
-    drop_last: bool = True,
-    pin_memory: bool = False,
-) -> DataLoaders:
-    """Train/validation loaders split by ``data.split`` (tracks by default; paper 5.5).
-
-    Training batches are augmented (keys ``(position, sample_seed)`` from
-    :class:`AugmentingSampler`, reshuffled by ``train_sampler.set_epoch``); validation is neither
-    shuffled nor augmented. Under torchrun (an initialised process group, or ``distributed=True``)
-    both use distributed sampling, each rank reading its own shard.
-    """
-    trainable = [i for i in range(len(loader)) if loader.has_motion(i)]
-    refs = loader.refs
-    train_pos, val_pos = split_tracks(
-        [refs[i] for i in trainable], data.val_fraction, data.split_seed, data.split
-    )
-    if not train_pos:
-        raise DataError(
-            "no phrase with motion to train on",
-            file=loader.root,
-            expected=">= 1 phrase with a .motion.npy",
-            found=len(trainable),
-        )
-    train_idx, val_idx = [trainable[p] for p in train_pos], [trainable[p] for p in val_pos]
-    rank, world = world_info(distributed)
-    train_ds = PhraseDataset(loader, data, normalizer, train=True, indices=train_idx)
-    sampler = AugmentingSampler(train_ds, seed=seed, num_replicas=world, rank=rank)
-    common: dict[str, Any] = {
-        "batch_size": batch_size,
-        "collate_fn": collate_phrases,
-        "num_workers": num_workers,
-        "pin_memory": pin_memory,
-        "persistent_workers": num_workers > 0,
-    }
-    full_batches = drop_last and len(train_ds) // world >= batch_size
-    train = DataLoader(train_ds, sampler=sampler, drop_last=full_batches, **common)
-    val_ds, val = None, None
-    if val_idx:
-        val_ds = PhraseDataset(loader, data, normalizer, train=False, indices=val_idx)
-        val_sampler: DistributedSampler | None = (
-            DistributedSampler(val_ds, num_replicas=world, rank=rank, shuffle=False)
-            if world > 1
-            else None
-        )
-        val = DataLoader(val_ds, sampler=val_sampler, shuffle=False, **common)
-    return DataLoaders(train, val, train_ds, val_ds, sampler, train_idx, val_idx)

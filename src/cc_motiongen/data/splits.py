@@ -1,4 +1,4 @@
-"""Train/validation splits and the augmenting sampler (paper 5.5).
+"""Train/validation splits of a corpus (paper 5.5).
 
 The paper's helper splits phrase indices at random and warns that phrases of one track then leak
 into validation. Here the default is :func:`split_tracks` with ``mode="track"``: whole tracks go
@@ -10,13 +10,10 @@ split for smoke tests.
 from __future__ import annotations
 
 import logging
-from collections.abc import Iterator, Sequence
+from collections.abc import Sequence
 from typing import Any, Literal
 
 import numpy as np
-from torch.utils.data import DistributedSampler
-
-from cc_motiongen.errors import DistributedError
 
 logger = logging.getLogger(__name__)
 
@@ -64,55 +61,3 @@ def _track_split(refs: Sequence[Any], val_fraction: float, rng: np.random.Genera
             break
         val.update(by_track[track])
     return val
-
-
-def sample_seed(seed: int, epoch: int, index: int) -> int:
-    """The augmentation seed of dataset position ``index`` in ``epoch`` (stable, 32 bit)."""
-    return int(np.random.SeedSequence([seed, epoch, index]).generate_state(1)[0])
-
-
-def world_info(distributed: bool | None) -> tuple[int, int]:
-    """``(rank, world_size)``: from the process group under torchrun, else ``(0, 1)``."""
-    import torch.distributed as dist
-
-    active = dist.is_available() and dist.is_initialized()
-    if distributed is None:
-        distributed = active
-    if not distributed:
-        return 0, 1
-    if not active:
-        raise DistributedError(
-            "distributed loaders need an initialised process group; launch with torchrun and "
-            "initialise it (training/distributed.py) before make_loaders"
-        )
-    return dist.get_rank(), dist.get_world_size()
-
-
-class AugmentingSampler(DistributedSampler):
-    """DistributedSampler (one replica when not distributed) yielding ``(position, seed)``.
-
-    The seed makes a sample's augmentation a pure function of ``(seed, epoch, position)``, so a
-    resumed run, any worker count and any rank see the same augmented samples.
-    """
-
-    def __init__(
-        self,
-        dataset: Any,
-        seed: int = 0,
-        num_replicas: int = 1,
-        rank: int = 0,
-        shuffle: bool = True,
-        drop_last: bool = False,
-    ) -> None:
-        super().__init__(
-            dataset,
-            num_replicas=num_replicas,
-            rank=rank,
-            shuffle=shuffle,
-            seed=seed,
-            drop_last=drop_last,
-        )
-
-    def __iter__(self) -> Iterator[tuple[int, int]]:  # type: ignore[override]
-        for position in super().__iter__():
-            yield position, sample_seed(self.seed, self.epoch, position)

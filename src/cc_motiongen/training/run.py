@@ -31,7 +31,7 @@ from cc_motiongen.checkpoint import (
     step_folder_name,
 )
 from cc_motiongen.config import Settings, settings_from_dict, settings_to_dict
-from cc_motiongen.data.dataset import Normalizer
+from cc_motiongen.data.normalize import Normalizer
 from cc_motiongen.errors import CheckpointError, DataError
 from cc_motiongen.training.cloud import BucketMirror, RunLocation, run_location
 from cc_motiongen.training.distributed import DistContext

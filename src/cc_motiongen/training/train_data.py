@@ -1,109 +1,33 @@
-"""Seeded, resumable data order and per-sample randomness (paper 10.4; DESIGN section 6).
+"""The seeded training and validation sets of a corpus (paper 10.4-10.5; DESIGN section 6).
 
-Exact resume holds by construction:
-
-* the order of an epoch is a permutation drawn from ``(seed, epoch)`` alone;
-* every random draw for a sample (augmentation, diffusion step, noise, conditioning dropout)
-  comes from generators seeded by ``(seed, epoch, sample index)``, so data-loader workers, a
-  resumed run and several ranks all see the same numbers;
-* :class:`ResumableSampler` is one stream of keys over consecutive epochs (the *global* stream:
-  sample ``n`` is position ``n % N`` of epoch ``n // N``); it starts at the number of samples
-  already consumed and skips them without loading anything. With ``world_size > 1`` (torchrun,
-  :mod:`cc_motiongen.training.distributed`) rank ``r`` takes the global samples
-  ``r, r + W, r + 2W, ...``: a global batch of ``B`` consecutive samples is split into ``W``
-  equal shares of ``B / W``, so ``W`` ranks and one process see the same samples with the same
-  draws, and a run may resume on another number of ranks. No sample is repeated to pad shares
-  (the stream runs on across epoch ends, so shares are always equal).
+:func:`prepare_train_data` splits a corpus by track (:func:`cc_motiongen.data.splits.split_tracks`),
+computes the normaliser on the training split (or takes a checkpoint's), and wraps both splits in
+:class:`SeededDiffusionSamples`: an item is addressed by ``(index, sample_seed)``, the key of
+:mod:`cc_motiongen.training.data_order`, and carries its augmentation and its diffusion draws
+(step ``t``, ``noise``, conditioning-dropout ``drop``), all pure functions of that key. The
+motion and audio widths are read from the data (paper 10.5): :meth:`TrainData.unet_config` gives
+the model its input widths without touching the user's settings.
 """
 
 from __future__ import annotations
 
-from collections.abc import Iterator, Sequence
+from collections.abc import Iterable, Sequence
 from dataclasses import dataclass, replace
 from typing import Any
 
 import numpy as np
 import torch
-from torch.utils.data import Dataset, Sampler
+from torch.utils.data import DataLoader, Dataset
 
-from cc_motiongen.config import Settings
-from cc_motiongen.data.dataset import Normalizer, PhraseDataset, collate_phrases, split_tracks
+from cc_motiongen.config import Settings, UNetConfig
+from cc_motiongen.data.dataset import PhraseDataset, collate_phrases
 from cc_motiongen.data.loader import PhraseLoader
+from cc_motiongen.data.normalize import Normalizer
+from cc_motiongen.data.splits import split_tracks
 from cc_motiongen.errors import DataError
+from cc_motiongen.training.data_order import SEED_MASK, SampleKey
 
-SEED_MASK = 2**64 - 1
-STREAM_ORDER = 0
-STREAM_TRAIN = 1
-STREAM_VALIDATION = 2
-STREAM_SAMPLING = 3
 DRAW_KEYS = ("t", "noise", "drop")
-
-SampleKey = tuple[int, int]  # (dataset index, sample seed)
-
-
-def sample_seed(seed: int, stream: int, epoch: int, index: int) -> int:
-    """A 64-bit seed for one sample of one epoch of one stream (train, validation, ...)."""
-    entropy = [seed & SEED_MASK, stream, epoch, index]
-    return int(np.random.SeedSequence(entropy).generate_state(1, np.uint64)[0])
-
-
-def epoch_permutation(num_samples: int, seed: int, epoch: int) -> np.ndarray:
-    """The order of ``epoch``: a permutation of ``range(num_samples)`` from (seed, epoch)."""
-    rng = np.random.default_rng(np.random.SeedSequence([seed & SEED_MASK, STREAM_ORDER, epoch]))
-    return rng.permutation(num_samples)
-
-
-class ResumableSampler(Sampler[SampleKey]):
-    """This rank's stream of ``(index, sample_seed)`` keys over consecutive epochs.
-
-    Global sample ``n`` is position ``n % num_samples`` of epoch ``n // num_samples``; this rank
-    yields the global samples ``n = m * world_size + rank`` for its local positions
-    ``m = start .. stop-1``. So batches run on across epoch boundaries, a run resumes by
-    starting the stream at the number of samples it had consumed (divided by the world size),
-    and ``W`` ranks taking local batches of ``B / W`` together see the global batches of ``B``.
-    """
-
-    def __init__(
-        self,
-        num_samples: int,
-        *,
-        seed: int,
-        stop: int,
-        start: int = 0,
-        rank: int = 0,
-        world_size: int = 1,
-    ) -> None:
-        if num_samples <= 0:
-            raise ValueError(f"a sampler needs at least one sample, found {num_samples}")
-        if not 0 <= rank < world_size:
-            raise ValueError(f"rank {rank} is outside 0..{world_size - 1}")
-        if not 0 <= start <= stop:
-            raise ValueError(f"the stream needs 0 <= start <= stop, found {start}, {stop}")
-        self.num_samples, self.seed = num_samples, seed
-        self.rank, self.world_size = rank, world_size
-        self.start, self.stop = start, stop
-
-    def global_sample(self, local: int) -> int:
-        """The global stream position of this rank's local position ``local``."""
-        return local * self.world_size + self.rank
-
-    def __iter__(self) -> Iterator[SampleKey]:
-        epoch, order = -1, np.empty(0, dtype=np.int64)
-        for m in range(self.start, self.stop):
-            n = self.global_sample(m)
-            if n // self.num_samples != epoch:
-                epoch = n // self.num_samples
-                order = epoch_permutation(self.num_samples, self.seed, epoch)
-            index = int(order[n % self.num_samples])
-            yield index, sample_seed(self.seed, STREAM_TRAIN, epoch, index)
-
-    def __len__(self) -> int:
-        return self.stop - self.start
-
-
-def validation_keys(num_samples: int, seed: int) -> list[SampleKey]:
-    """Fixed keys for the held-out set: the same draws at every validation."""
-    return [(i, sample_seed(seed, STREAM_VALIDATION, 0, i)) for i in range(num_samples)]
 
 
 def split_seed(seed: int) -> tuple[int, int]:
@@ -152,6 +76,32 @@ def collate_draws(items: Sequence[dict[str, Any]]) -> dict[str, Any]:
     return batch
 
 
+def batch_loader(
+    dataset: Dataset,
+    order: Iterable[SampleKey],
+    batch_size: int,
+    *,
+    seed: int,
+    workers: int,
+    pin: bool,
+) -> DataLoader:
+    """Batches of ``dataset`` (``collate_draws``) in the order of the keys of ``order``.
+
+    A private generator keeps DataLoader start-up off the global torch RNG, which a resumed run
+    restores exactly (an extra draw at a resume point would shift it). Items are pure functions
+    of their keys, so any number of workers yields the same batches.
+    """
+    return DataLoader(
+        dataset,
+        batch_size=batch_size,
+        sampler=order,  # type: ignore[arg-type]
+        collate_fn=collate_draws,
+        num_workers=workers,
+        generator=torch.Generator().manual_seed(seed & SEED_MASK),
+        pin_memory=pin,
+    )
+
+
 @dataclass(frozen=True)
 class TrainData:
     """The seeded training and validation sets of a corpus, its normaliser and data widths."""
@@ -165,6 +115,12 @@ class TrainData:
     @property
     def samples_per_epoch(self) -> int:
         return len(self.train)
+
+    def unet_config(self, unet: UNetConfig) -> UNetConfig:
+        """``unet`` with this data's motion and audio widths: the config the model is built
+        from and stored with (the settings themselves keep what the user gave)."""
+        widths = {"motion_channels": self.motion_channels, "audio_channels": self.audio_channels}
+        return UNetConfig.model_validate({**unet.model_dump(), **widths})
 
     def with_normalizer(self, normalizer: Normalizer) -> TrainData:
         """The same sets normalised by ``normalizer`` (on every rank: the one rank 0 computed)."""
