@@ -223,7 +223,6 @@ def report_command(
 
 
 # ---------------------------------------------------------------- train (issue 7)
-RESUME_MODES = {"latest": "required", "auto": "auto"}  # --resume alone means "latest"
 
 
 class _ResumeCommand(typer.core.TyperCommand):
@@ -273,40 +272,15 @@ def train_command(
 
     Under torchrun (several processes) it trains with DDP; only rank 0 logs and writes.
     """
-    import logging
+    from cc_motiongen.training.run import train_command as run_train
 
-    from cc_motiongen.device import resolve_device
-    from cc_motiongen.errors import ConfigError
-    from cc_motiongen.training.distributed import distributed, quiet_unless_main
-    from cc_motiongen.training.run import export_run, smoke_settings, train
-
-    if resume is not None and resume not in RESUME_MODES:
-        raise ConfigError("bad --resume value", key="--resume", expected="auto", found=resume)
-    overrides = {"training": {"max_steps": max_steps}} if max_steps is not None else {}
+    overrides = {"run": {"max_steps": max_steps}} if max_steps is not None else {}
     settings = settings_for(config, **overrides)
-    quiet = quiet_unless_main()  # ranks other than 0 report errors only
-    level = logging.ERROR if quiet else logging.INFO
-    logging.basicConfig(level=level, format="%(levelname)s %(name)s: %(message)s")
-    if export_only:
-        typer.echo(f"exported {export_run(out, settings)}")
-        return
-    if data is None:
-        raise ConfigError("train needs --data DIR|gs://bucket/prefix", key="--data")
-    if smoke:
-        settings = smoke_settings(settings)
-    mode = RESUME_MODES[resume] if resume is not None else "never"
-    with distributed(settings.distributed, resolve_device(settings.device)) as dist:
-        result = train(data, out, settings, resume=mode, dist=dist)  # type: ignore[arg-type]
-    if result.preempted:
-        if not quiet:
-            typer.echo(f"preempted: checkpoint {result.checkpoint} at step {result.step}", err=True)
-        raise typer.Exit(143)
-    if quiet:
-        return
-    typer.echo(
-        f"trained to optimizer step {result.step} (epoch {result.epoch}, loss "
-        f"{result.loss:.4f}); checkpoint {result.checkpoint}; model {result.model_dir}"
-    )
+    outcome = run_train(out, data, settings, smoke=smoke, resume=resume, export_only=export_only)
+    if outcome.message is not None:
+        typer.echo(outcome.message, err=outcome.to_stderr)
+    if outcome.exit_code:
+        raise typer.Exit(outcome.exit_code)
 
 
 # ---------------------------------------------------------------- featurize, synth-data, encode-bvh

@@ -9,16 +9,18 @@ from typing import Any
 
 import pytest
 import torch
-from cc_motiongen.training.sampler import STREAM_TRAIN, prepare_train_data, sample_seed
 from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
 from training_corpus import TINY, deep_merge
 
 from cc_motiongen.checkpoint import Progress, latest_checkpoint, load_checkpoint, load_model
-from cc_motiongen.config import Settings, load_settings
+from cc_motiongen.config import Settings, load_settings, settings_to_dict
 from cc_motiongen.device import capabilities
-from cc_motiongen.errors import CheckpointError, ConfigError, TrainingDivergedError
-from cc_motiongen.training.run import resumed_settings, smoke_settings, train, with_data_widths
+from cc_motiongen.errors import CheckpointError, ConfigError, DataError, TrainingDivergedError
+from cc_motiongen.training.data_order import STREAM_TRAIN, sample_seed
+from cc_motiongen.training.cloud import run_location
+from cc_motiongen.training.run import check_data_widths, resumed_settings, smoke_settings, train
 from cc_motiongen.training.schedule import amp_dtype, lr_factor
+from cc_motiongen.training.train_data import prepare_train_data
 from cc_motiongen.training.trainer import Trainer
 
 QUIET = {"val_every": 1000, "sample_every": 1000}  # cadences off where a test does not need them
@@ -86,7 +88,7 @@ def test_logged_dropout_fraction_is_the_fraction_of_zeroed_conditions(
 ) -> None:
     settings = _settings(training={"cond_dropout": 0.5}, run={"max_steps": 10, **QUIET})
     data = prepare_train_data(str(corpus), settings)
-    trainer = Trainer(with_data_widths(settings, data, resumed=False), data, tmp_path)
+    trainer = Trainer(settings, data, tmp_path)
     seen: list[float] = []
 
     def record(module: torch.nn.Module, args: tuple[Any, ...]) -> None:
@@ -187,6 +189,31 @@ def test_model_widths_come_from_the_data_and_load_model_reads_the_export(
     assert from_checkpoint.settings == loaded.settings
 
 
+def test_the_model_takes_the_data_widths_and_the_settings_keep_the_users(
+    corpus: Path, tmp_path: Path
+) -> None:
+    settings = _settings(unet={"audio_channels": 7}, run={"max_steps": 1, **QUIET})
+    data = prepare_train_data(str(corpus), settings)
+    trainer = Trainer(settings, data, tmp_path)
+    assert trainer.settings is settings and settings.unet.audio_channels == 7  # not rewritten
+    assert trainer.unet.audio_channels == data.audio_channels == 163
+    assert trainer.model.in_channels == 25 + 163  # the U-Net was built for the data
+    stored = trainer.stored_settings()
+    assert stored["unet"]["audio_channels"] == 163 and stored["unet"]["base_channels"] == 8
+    assert {k: v for k, v in stored.items() if k != "unet"} == {
+        k: v for k, v in settings_to_dict(settings).items() if k != "unet"
+    }
+
+
+def test_a_resumed_run_refuses_data_of_another_audio_width(corpus: Path) -> None:
+    data = prepare_train_data(str(corpus), _settings())
+    stored = _settings(unet={"audio_channels": 7})  # as a checkpoint of a 7-channel model
+    check_data_widths(stored, data, resumed=False)  # a fresh run takes the data's width
+    with pytest.raises(DataError) as info:
+        check_data_widths(stored, data, resumed=True)
+    assert info.value.key == "unet.audio_channels" and "163" in str(info.value)
+
+
 @pytest.mark.skipif(
     not capabilities("cpu").supports("bfloat16"), reason=capabilities("cpu").reasons["bfloat16"]
 )
@@ -212,6 +239,17 @@ def test_smoke_defaults_give_way_to_explicit_settings(
     assert smoke_settings(load_settings()).run.max_steps == 20
 
 
+def test_smoke_settings_leave_unchosen_fields_unset(monkeypatch: pytest.MonkeyPatch) -> None:
+    smoke = smoke_settings(load_settings())
+    assert smoke.cloud.model_fields_set == set()  # a default prefix is not a user's choice
+    assert run_location("gs://b-1/run1", smoke.cloud).prefix == "run1"
+    monkeypatch.setenv("CCMG_CLOUD__GCS_PREFIX", "elsewhere")
+    chosen = smoke_settings(load_settings())
+    assert chosen.cloud.model_fields_set == {"gcs_prefix"}
+    with pytest.raises(ConfigError, match="disagree"):  # an explicit prefix is still checked
+        run_location("gs://b-1/run1", chosen.cloud)
+
+
 def test_resume_keeps_the_stored_settings_but_takes_the_run_length(tmp_path: Path) -> None:
     stored = load_settings(training={"lr": 1e-3}, run={"max_steps": 10}, unet={"base_channels": 16})
     now = load_settings(training={"lr": 5.0}, run={"max_steps": 40, "checkpoint_every": 7})
@@ -229,7 +267,7 @@ def test_restoring_a_checkpoint_whose_parameters_differ_names_the_checkpoint(
     renamed = next(k for k in ckpt.model if k.endswith("out_conv.weight"))
     ckpt.model["old_" + renamed] = ckpt.model.pop(renamed)  # as a checkpoint of another version
     data = prepare_train_data(str(corpus), settings)
-    trainer = Trainer(with_data_widths(settings, data, resumed=True), data, tmp_path / "again")
+    trainer = Trainer(settings, data, tmp_path / "again")
     with pytest.raises(CheckpointError, match="does not fit this model") as info:
         trainer.restore(ckpt, result.checkpoint)
     assert str(result.checkpoint) in str(info.value) and "out_conv.weight" in str(info.value)

@@ -51,6 +51,7 @@ from cc_motiongen.types import PhraseData
 
 logger = logging.getLogger(__name__)
 
+
 def prepare_phrase(phrase: PhraseData, frames: int) -> PreparedPhrase:
     """Motion and stacked audio sampled at ``frames`` evenly spaced times over the phrase."""
     if phrase.motion is None:

@@ -1,11 +1,12 @@
 """Setting up a training run: resume or fresh start, settings, data widths (paper 10.5).
 
-``train`` is the ``cc-motiongen train`` command without its parsing: it picks the checkpoint to
-continue from (``--resume`` needs one, ``--resume auto`` takes one when present, a plain start
-refuses a run folder that already has checkpoints), restores the stored settings and normaliser
-on resume, reads the motion and audio widths from the data into the unet config and runs the
-:class:`~cc_motiongen.training.trainer.Trainer`. ``smoke_settings`` gives the tiny ``--smoke``
-defaults, beneath every explicit setting.
+``train_command`` is the ``cc-motiongen train`` command after its parsing (logging, ``--smoke``,
+``--export-only``, torchrun, what to print). ``train`` picks the checkpoint to continue from
+(``--resume`` needs one, ``--resume auto`` takes one when present, a plain start refuses a run
+folder that already has checkpoints), restores the stored settings and normaliser on resume,
+checks the data's widths and runs the :class:`~cc_motiongen.training.trainer.Trainer`, which
+builds the model with the data's widths (the settings keep what the user gave).
+``smoke_settings`` gives the tiny ``--smoke`` defaults, beneath every explicit setting.
 
 With a bucket (``cloud.gcs_bucket`` or ``--out gs://BUCKET/PREFIX``) the checkpoint is the
 newest valid one of the local run folder and the bucket (:mod:`cc_motiongen.training.cloud`),
@@ -17,6 +18,7 @@ state without a shared file system (:mod:`cc_motiongen.training.distributed`).
 from __future__ import annotations
 
 import logging
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Literal
 
@@ -32,15 +34,18 @@ from cc_motiongen.checkpoint import (
 )
 from cc_motiongen.config import Settings, settings_from_dict, settings_to_dict
 from cc_motiongen.data.normalize import Normalizer
-from cc_motiongen.errors import CheckpointError, DataError
+from cc_motiongen.device import resolve_device
+from cc_motiongen.errors import CheckpointError, ConfigError, DataError
 from cc_motiongen.training.cloud import BucketMirror, RunLocation, run_location
-from cc_motiongen.training.distributed import DistContext
-from cc_motiongen.training.sampler import TrainData, prepare_train_data
+from cc_motiongen.training.distributed import DistContext, distributed, quiet_unless_main
+from cc_motiongen.training.train_data import TrainData, prepare_train_data
 from cc_motiongen.training.trainer import Trainer, TrainResult
 
 log = logging.getLogger(__name__)
 
 ResumeMode = Literal["never", "required", "auto"]
+RESUME_FLAGS: dict[str, ResumeMode] = {"latest": "required", "auto": "auto"}  # --resume [auto]
+PREEMPTED_EXIT = 143  # 128 + SIGTERM, as a process killed by it
 # On resume the model, data and optimisation settings come from the checkpoint; these sections
 # (run length and cadences, where and how this invocation runs) come from the new invocation, so
 # a cloud job may extend a run.
@@ -71,12 +76,16 @@ SMOKE_DEFAULTS: dict[str, dict[str, Any]] = {
 
 
 def smoke_settings(settings: Settings) -> Settings:
-    """Tiny --smoke defaults, beneath every explicit setting (environment, file, flags)."""
-    doc = settings_to_dict(settings)
+    """Tiny --smoke defaults, beneath every explicit setting (environment, file, flags).
+
+    Built from the explicit settings and the smoke defaults alone, so every other field stays
+    unset (``model_fields_set``): checks of what the user chose, such as ``cloud.gcs_prefix``
+    against ``--out gs://BUCKET/PREFIX``, see the user's choices only.
+    """
+    doc = settings.model_dump(mode="json", exclude_unset=True)
     for section, values in SMOKE_DEFAULTS.items():
-        chosen = getattr(settings, section)
-        explicit = chosen.model_fields_set if section in settings.model_fields_set else set()
-        doc[section].update({k: v for k, v in values.items() if k not in explicit})
+        explicit = doc.setdefault(section, {})
+        explicit.update({k: v for k, v in values.items() if k not in explicit})
     return settings_from_dict(doc)
 
 
@@ -98,8 +107,9 @@ def resumed_settings(stored: Settings, current: Settings) -> Settings:
     return settings_from_dict(doc)
 
 
-def with_data_widths(settings: Settings, data: TrainData, resumed: bool) -> Settings:
-    """Write the data's motion and audio widths into the unet config (paper 10.5)."""
+def check_data_widths(settings: Settings, data: TrainData, resumed: bool) -> None:
+    """The data's motion width must be motion.channels; a resumed run's model (its stored unet
+    config) must take the data's audio width. Raises DataError naming the key."""
     if data.motion_channels != settings.motion.channels:
         raise DataError(
             "the data's motion width differs from motion.channels",
@@ -115,9 +125,6 @@ def with_data_widths(settings: Settings, data: TrainData, resumed: bool) -> Sett
             expected=stored,
             found=data.audio_channels,
         )
-    doc = settings_to_dict(settings)
-    doc["unet"].update(motion_channels=data.motion_channels, audio_channels=data.audio_channels)
-    return settings_from_dict(doc)
 
 
 def checkpoint_to_resume(
@@ -207,7 +214,7 @@ def train(
     data = prepare_train_data(data_root, settings, normalizer)
     if ckpt is None:
         data = _agreed_data(data, dist)
-    settings = with_data_widths(settings, data, resumed=ckpt is not None)
+    check_data_widths(settings, data, resumed=ckpt is not None)
     if dist.is_main:
         location.local.mkdir(parents=True, exist_ok=True)
     trainer = Trainer(settings, data, location.local, storage=storage or mirror, dist=dist)
@@ -224,3 +231,58 @@ def export_run(run_dir: str | Path, settings: Settings) -> Path:
     if mirror is not None:
         mirror.newest(latest_checkpoint(location.local))
     return export_latest(location.local, storage=mirror)
+
+
+@dataclass(frozen=True)
+class CommandOutcome:
+    """What ``cc-motiongen train`` prints and its exit status."""
+
+    exit_code: int
+    message: str | None = None
+    to_stderr: bool = False
+
+
+def resume_mode(flag: str | None) -> ResumeMode:
+    """``--resume`` (``latest``), ``--resume auto`` or none (``never``)."""
+    if flag is None:
+        return "never"
+    if flag not in RESUME_FLAGS:
+        raise ConfigError("bad --resume value", key="--resume", expected="auto", found=flag)
+    return RESUME_FLAGS[flag]
+
+
+def train_command(
+    out: str,
+    data_root: str | None,
+    settings: Settings,
+    *,
+    smoke: bool = False,
+    resume: str | None = None,
+    export_only: bool = False,
+) -> CommandOutcome:
+    """``cc-motiongen train`` after parsing: export only, or train (under torchrun with DDP).
+
+    Ranks other than 0 log errors only and print nothing; a preempted run exits with 143.
+    """
+    mode = resume_mode(resume)
+    quiet = quiet_unless_main()
+    level = logging.ERROR if quiet else logging.INFO
+    logging.basicConfig(level=level, format="%(levelname)s %(name)s: %(message)s")
+    if export_only:
+        return CommandOutcome(0, f"exported {export_run(out, settings)}")
+    if data_root is None:
+        raise ConfigError("train needs --data DIR|gs://bucket/prefix", key="--data")
+    if smoke:
+        settings = smoke_settings(settings)
+    with distributed(settings.distributed, resolve_device(settings.device)) as dist:
+        result = train(data_root, out, settings, resume=mode, dist=dist)
+    if quiet:
+        return CommandOutcome(PREEMPTED_EXIT if result.preempted else 0)
+    if result.preempted:
+        note = f"preempted: checkpoint {result.checkpoint} at step {result.step}"
+        return CommandOutcome(PREEMPTED_EXIT, note, to_stderr=True)
+    return CommandOutcome(
+        0,
+        f"trained to optimizer step {result.step} (epoch {result.epoch}, loss "
+        f"{result.loss:.4f}); checkpoint {result.checkpoint}; model {result.model_dir}",
+    )

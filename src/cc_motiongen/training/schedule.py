@@ -63,4 +63,3 @@ class EMA:
         torch._foreach_lerp_(ema, live, 1.0 - self.decay)
         for ema_b, b in self._buffers:
             ema_b.copy_(b)
-
