@@ -33,20 +33,15 @@ from typing import Any
 
 import numpy as np
 import torch
-from cc_motiongen.training.sampler import (
-    ResumableSampler,
-    TrainData,
-    collate_draws,
-    prepare_train_data,
-)
 
 from cc_motiongen.config import Settings, load_settings
 from cc_motiongen.data.synthetic import synth_corpus
 from cc_motiongen.device import PRECISIONS, resolve_device
 from cc_motiongen.model.diffusion import GaussianDiffusion
 from cc_motiongen.model.unet import build_denoiser
-from cc_motiongen.training.run import with_data_widths
+from cc_motiongen.training.data_order import ResumableOrder
 from cc_motiongen.training.schedule import amp_dtype
+from cc_motiongen.training.train_data import TrainData, collate_draws, prepare_train_data
 from cc_motiongen.training.trainer import Trainer
 
 
@@ -114,12 +109,12 @@ def bare(
 ) -> tuple[float, float]:
     device = torch.device(resolve_device(settings.device))
     torch.manual_seed(settings.training.seed)
-    model = build_denoiser(settings.unet).to(device).train()
+    model = build_denoiser(data.unet_config(settings.unet)).to(device).train()
     diffusion = GaussianDiffusion(settings.diffusion).to(device)
     cfg = settings.training
     opt = torch.optim.AdamW(model.parameters(), lr=cfg.lr, weight_decay=cfg.weight_decay)
     total = (warmup + steps) * cfg.batch_size
-    keys = list(ResumableSampler(len(data.train), seed=cfg.seed, stop=total))
+    keys = list(ResumableOrder(len(data.train), seed=cfg.seed, stop=total))
     batches = []
     for k in range(warmup + steps):
         chunk = keys[k * cfg.batch_size : (k + 1) * cfg.batch_size]  # the batches ours draws
@@ -165,7 +160,6 @@ def main() -> None:
         settings = _settings(args)
         synth_corpus(root, settings.audio, settings.motion, tracks=args.tracks, progress=False)
         data = prepare_train_data(str(root), settings)
-        settings = with_data_widths(settings, data, resumed=False)
         ours_rates, bare_rates = [], []
         for k in range(args.repeats):
             bare_rates.append(bare(settings, data, args.warmup, args.steps, args.clock))

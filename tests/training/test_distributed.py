@@ -16,12 +16,6 @@ from pathlib import Path
 
 import pytest
 import torch
-from cc_motiongen.training.sampler import (
-    STREAM_TRAIN,
-    ResumableSampler,
-    prepare_train_data,
-    sample_seed,
-)
 from safetensors.torch import load_file
 from training_corpus import TINY, write_config
 
@@ -29,12 +23,14 @@ from cc_motiongen.checkpoint import FAULT_ENV, FAULT_RANK_ENV, load_checkpoint
 from cc_motiongen.config import load_settings
 from cc_motiongen.data.normalize import Normalizer
 from cc_motiongen.errors import ConfigError, DistributedError
+from cc_motiongen.training.data_order import STREAM_TRAIN, sample_seed
 from cc_motiongen.training.distributed import (
     DistContext,
     pack_files,
     torchrun_world,
     unpack_files,
 )
+from cc_motiongen.training.train_data import prepare_train_data
 from cc_motiongen.training.trainer import STATE_DUMP_ENV
 
 RUN_TIMEOUT_S = 300
@@ -42,30 +38,6 @@ KILLED_JOB_BOUND_S = 120  # the job must end this soon after a rank dies (it tak
 FINAL = "step-00000012"
 
 # ---------------------------------------------------------------- the global batch over ranks
-
-
-def _batches(stream: ResumableSampler, size: int) -> list[list[tuple[int, int]]]:
-    keys = list(stream)
-    return [keys[i : i + size] for i in range(0, len(keys), size)]
-
-
-@pytest.mark.parametrize("world", [2, 3])
-def test_ranks_split_every_global_batch_of_the_single_process_stream(world: int) -> None:
-    n, batch, stop = 9, 6, 42  # 9 phrases: batches straddle epoch ends, 9 is not a multiple of 2
-    single = _batches(ResumableSampler(n, seed=5, stop=stop), batch)
-    local = batch // world
-    ranks = [
-        _batches(ResumableSampler(n, seed=5, stop=stop // world, rank=r, world_size=world), local)
-        for r in range(world)
-    ]
-    assert len(single) == 7 and all(len(r) == 7 for r in ranks)
-    for k, global_batch in enumerate(single):
-        shares = [key for r in range(world) for key in ranks[r][k]]
-        assert sorted(shares) == sorted(global_batch)  # the same samples and the same seeds
-        assert all(len(ranks[r][k]) == local for r in range(world))
-    # resuming at a global position starts each rank at position / world
-    resumed = ResumableSampler(n, seed=5, start=12 // world, stop=stop // world, world_size=world)
-    assert list(resumed) == [key for b in ranks[0][12 // batch :] for key in b]
 
 
 def test_the_global_batch_must_split_evenly_over_the_ranks() -> None:

@@ -1,4 +1,5 @@
-"""Exact resume: seeded data order, per-sample draws, and SIGKILL at any optimizer step.
+"""Exact resume: SIGKILL at any optimizer step (the seeded data order and per-sample draws it
+rests on are pinned in test_data_order.py and test_train_data.py).
 
 The end-to-end test trains in subprocesses through the real CLI, kills them with SIGKILL at
 chosen optimizer steps (one of them inside a checkpoint write, two with gradient accumulation 2),
@@ -21,14 +22,6 @@ from pathlib import Path
 
 import pytest
 import torch
-from cc_motiongen.training.sampler import (
-    STREAM_TRAIN,
-    STREAM_VALIDATION,
-    ResumableSampler,
-    SeededDiffusionSamples,
-    prepare_train_data,
-    sample_seed,
-)
 from safetensors.torch import save_file
 from training_corpus import write_config
 
@@ -40,65 +33,9 @@ from cc_motiongen.checkpoint import (
     latest_checkpoint,
     load_checkpoint,
 )
-from cc_motiongen.config import load_settings
 
 FINAL_STEP = 12
 KILL_TIMEOUT_S = 180.0
-
-# ---------------------------------------------------------------- the sampler
-
-
-def _order(num: int, seed: int, epoch: int) -> list[int]:
-    stream = ResumableSampler(num, seed=seed, start=epoch * num, stop=(epoch + 1) * num)
-    return [i for i, _ in stream]
-
-
-def test_epoch_order_is_a_function_of_seed_and_epoch() -> None:
-    first = _order(10, 3, 2)
-    assert first == _order(10, 3, 2) and sorted(first) == list(range(10))
-    assert first != _order(10, 3, 3) and first != _order(10, 4, 2)
-
-
-def test_resuming_skips_exactly_the_consumed_keys_across_epochs() -> None:
-    full = list(ResumableSampler(11, seed=0, stop=40))
-    assert [i for i, _ in full[11:22]] == _order(11, 0, 1)  # epochs follow one another
-    for start in (0, 1, 6, 11, 17, 40):
-        stream = ResumableSampler(11, seed=0, start=start, stop=40)
-        assert len(stream) == 40 - start
-        assert list(stream) == full[start:]
-
-
-def test_ranks_take_equal_shares_of_one_permutation() -> None:
-    shares = [list(ResumableSampler(10, seed=1, stop=4, rank=r, world_size=3)) for r in range(3)]
-    assert {len(s) for s in shares} == {4}
-    covered = {i for share in shares for i, _ in share}
-    assert covered == set(range(10))
-    interleaved = [shares[k % 3][k // 3][0] for k in range(10)]
-    assert interleaved == _order(10, 1, 0)  # rank r takes positions r, r + 3, ... of one order
-
-
-def test_sample_seeds_differ_by_stream_epoch_and_index() -> None:
-    seeds = {
-        sample_seed(7, stream, epoch, index)
-        for stream in (STREAM_TRAIN, STREAM_VALIDATION)
-        for epoch in range(3)
-        for index in range(5)
-    }
-    assert len(seeds) == 30
-
-
-def test_per_sample_draws_are_identical_for_the_same_key(corpus: Path) -> None:
-    settings = load_settings(data={"target_frames": 16, "time_stretch": 0.2})
-    data = prepare_train_data(str(corpus), settings)
-    key = (2, sample_seed(0, STREAM_TRAIN, 4, 2))
-    a, b = data.train[key], data.train[key]
-    for name in ("motion", "audio", "noise", "t"):
-        assert torch.equal(a[name], b[name]), name
-    assert a["drop"] == b["drop"]
-    other = data.train[(2, sample_seed(0, STREAM_TRAIN, 5, 2))]
-    assert not torch.equal(a["noise"], other["noise"])
-    assert isinstance(data.train, SeededDiffusionSamples)
-
 
 # ---------------------------------------------------------------- kill and resume
 

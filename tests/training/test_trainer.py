@@ -16,8 +16,8 @@ from cc_motiongen.checkpoint import Progress, latest_checkpoint, load_checkpoint
 from cc_motiongen.config import Settings, load_settings, settings_to_dict
 from cc_motiongen.device import capabilities
 from cc_motiongen.errors import CheckpointError, ConfigError, DataError, TrainingDivergedError
-from cc_motiongen.training.data_order import STREAM_TRAIN, sample_seed
 from cc_motiongen.training.cloud import run_location
+from cc_motiongen.training.data_order import STREAM_TRAIN, sample_seed
 from cc_motiongen.training.run import check_data_widths, resumed_settings, smoke_settings, train
 from cc_motiongen.training.schedule import amp_dtype, lr_factor
 from cc_motiongen.training.train_data import prepare_train_data

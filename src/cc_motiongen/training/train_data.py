@@ -94,7 +94,7 @@ def batch_loader(
     return DataLoader(
         dataset,
         batch_size=batch_size,
-        sampler=order,  # type: ignore[arg-type]
+        sampler=order,
         collate_fn=collate_draws,
         num_workers=workers,
         generator=torch.Generator().manual_seed(seed & SEED_MASK),
