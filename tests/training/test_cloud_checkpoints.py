@@ -315,3 +315,25 @@ def test_a_run_uploads_and_a_run_resumed_from_the_bucket_matches_an_uninterrupte
                 local = _tree(tmp_path / name / rel)
                 remote = {n.rsplit("/", 1)[1]: b for n, b in objects.items() if n.startswith(rel)}
                 assert {n: b.download_as_bytes() for n, b in remote.items()} == local
+
+
+@pytest.mark.slow
+def test_smoke_trains_into_the_bucket_that_out_names(corpus: Path, tmp_path: Path) -> None:
+    # The README's cloud path: no cloud.* setting, so the prefix is --out's and not the default.
+    with gcs_emulator(mode="process") as host:
+        create_bucket(host, BUCKET)
+        env = _env(host, XDG_CACHE_HOME=str(tmp_path / "cache"), CCMG_RUN__MAX_STEPS="2")
+        cmd = [sys.executable, "-m", "cc_motiongen", "train", "--data", str(corpus), "--out",
+               f"gs://{BUCKET}/run1", "--smoke"]  # fmt: skip
+        proc = subprocess.Popen(cmd, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+        out, err = proc.communicate(timeout=RUN_TIMEOUT_S)
+        assert proc.returncode == 0, err.decode()[-3000:]
+        assert b"trained to optimizer step 2" in out
+        objects = _objects("run1")
+        assert f"{STEP.format(2)}/{MANIFEST_NAME}" in objects
+        assert f"model/{MANIFEST_NAME}" in objects
+        local = tmp_path / "cache" / "cc_motiongen" / "runs" / BUCKET / "run1"
+        assert (
+            objects["model/model.safetensors"].download_as_bytes()
+            == (local / "model" / "model.safetensors").read_bytes()
+        )
