@@ -10,7 +10,7 @@ import signal
 import threading
 from collections.abc import Iterator
 from contextlib import contextmanager
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Any
 
 
@@ -22,26 +22,36 @@ class StopRequest:
     distributed: bool
     signal: int | None = None
     agreed: bool = False  # distributed: some rank had a signal at the last sum
+    _previous: Any = field(default=None, repr=False)  # the handler to put back
+    _installed: bool = field(default=False, repr=False)
 
     @property
     def now(self) -> bool:
         return self.agreed if self.distributed else self.signal is not None
 
+    def install(self) -> None:
+        """Take SIGTERM (only the main thread can take signals: elsewhere, never set)."""
+        if threading.current_thread() is threading.main_thread():
+            self._previous = signal.signal(signal.SIGTERM, self._on_sigterm)
+            self._installed = True
+
+    def release(self) -> None:
+        """Give SIGTERM back: from here on it ends the process again (idempotent)."""
+        if self._installed:
+            signal.signal(signal.SIGTERM, self._previous)
+            self._installed = False
+
+    def _on_sigterm(self, signum: int, frame: Any) -> None:
+        self.signal = signum
+
 
 @contextmanager
 def sigterm_stops(distributed: bool) -> Iterator[StopRequest]:
-    """While inside, SIGTERM sets the yielded request instead of ending the process (only the
-    main thread can take signals: elsewhere the request is never set)."""
+    """While inside (or until ``release``), SIGTERM sets the yielded request instead of ending
+    the process."""
     stop = StopRequest(distributed=distributed)
-    if threading.current_thread() is not threading.main_thread():
-        yield stop
-        return
-
-    def on_sigterm(signum: int, frame: Any) -> None:
-        stop.signal = signum
-
-    previous = signal.signal(signal.SIGTERM, on_sigterm)
+    stop.install()
     try:
         yield stop
     finally:
-        signal.signal(signal.SIGTERM, previous)
+        stop.release()

@@ -146,13 +146,8 @@ class Trainer:
         if ckpt.scaler:
             self.scaler.load_state_dict(ckpt.scaler)
         p = ckpt.progress
-        self.epoch, self.step, self.position, self.samples_seen = (
-            p.epoch,
-            p.step,
-            p.position,
-            p.samples_seen,
-        )
-        self.saved = (p.step, path)
+        self.epoch, self.step, self.position = p.epoch, p.step, p.position
+        self.samples_seen, self.saved = p.samples_seen, (p.step, path)
         ckpt.rng.restore()
 
     def save(self) -> Path | None:
@@ -211,7 +206,7 @@ class Trainer:
                 for i, batch in enumerate(window):
                     with self._grad_sync(i == len(window) - 1):
                         acc.add(self._forward_backward(batch))
-                totals = self._step_totals(acc, stop)
+                totals = self._step_totals(acc, stop)  # one sum over the ranks
                 loss = totals.loss
                 if not math.isfinite(loss):  # nothing of this step reaches a checkpoint
                     raise TrainingDivergedError(self.step + 1, loss, file=self.run_dir)
@@ -220,6 +215,7 @@ class Trainer:
                     self.params, self.cfg.grad_clip, foreach=True
                 )
                 lr = self.optimizer.param_groups[0]["lr"]
+                # the optimizer step, then the schedule and the EMA (counted in optimizer steps)
                 self.scaler.step(self.optimizer)
                 self.scaler.update()
                 self.optimizer.zero_grad(set_to_none=True)
@@ -245,6 +241,7 @@ class Trainer:
                 # stop only at an optimizer step: no batch is drawn that the position would skip
                 if self.step >= self.total_steps or stop.now:
                     break
+            stop.release()  # a SIGTERM while finishing ends the process, as without a handler
             return self._finish(monitor, stop.now, loss)
 
     def _forward_backward(self, batch: dict[str, Any]) -> MicroBatch:
