@@ -68,10 +68,10 @@ def install() -> None:
     """Wrap the three fault points into this process's copy of the package."""
     from cc_motiongen.checkpoint import folder
     from cc_motiongen.training.cloud import BucketMirror
-    from cc_motiongen.training.trainer import Trainer
+    from cc_motiongen.training.monitor import Monitor
 
-    def after_step(trainer: Trainer, *_: Any) -> None:
-        fault_point("step", trainer.step)
+    def after_step(monitor: Monitor, step: int) -> None:
+        fault_point("step", step)
 
     def before_manifest(staging: Path, kind: str, step: int, files: Any) -> None:
         fault_point(kind, step)
@@ -80,7 +80,7 @@ def install() -> None:
         if path.name == folder.MANIFEST_NAME:  # the data files are up, the manifest is next
             fault_point("upload", int(json.loads(path.read_bytes()).get("step", 0)))
 
-    _before(Trainer, "_cadences", after_step)  # called once per optimizer step, after it
+    _before(Monitor, "advance", after_step)  # every rank, once per optimizer step, after it
     _before(folder, "write_manifest", before_manifest)
     _before(BucketMirror, "_upload", before_upload)
 

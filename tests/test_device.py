@@ -109,7 +109,7 @@ def test_device_resolution(monkeypatch: pytest.MonkeyPatch) -> None:
 
 
 def test_a_sampler_asked_for_a_precision_the_cpu_lacks_refuses_before_sampling(cpu_with) -> None:
-    from cc_motiongen.checkpoint import load_model
+    from cc_motiongen.checkpoint.exported import load_model
     from cc_motiongen.config import load_settings
     from cc_motiongen.inference.generation import resolve_model
     from cc_motiongen.inference.sampler import SpeculativeSampler

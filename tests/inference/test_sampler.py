@@ -23,7 +23,7 @@ from stub_model import (
     non_finite,
 )
 
-from cc_motiongen.checkpoint import load_model
+from cc_motiongen.checkpoint.exported import load_model
 from cc_motiongen.config import SamplingConfig, load_settings
 from cc_motiongen.errors import ConfigError
 from cc_motiongen.inference.generation import BUNDLED_MODEL, jsonable

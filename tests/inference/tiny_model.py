@@ -41,8 +41,9 @@ def train_tiny_model(corpus: Path, run: Path) -> Path:
     from cc_motiongen.checkpoint.exported import export_model
     from cc_motiongen.checkpoint.tensors import unwrapped_state
     from cc_motiongen.config import load_settings, settings_to_dict
-    from cc_motiongen.data.dataset import Normalizer, PhraseDataset, collate_phrases
+    from cc_motiongen.data.dataset import PhraseDataset, collate_phrases
     from cc_motiongen.data.loader import PhraseLoader
+    from cc_motiongen.data.normalize import Normalizer
     from cc_motiongen.model.denoiser import build_denoiser
     from cc_motiongen.model.diffusion import GaussianDiffusion
 
