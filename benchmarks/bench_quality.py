@@ -37,12 +37,13 @@ import numpy as np
 
 from cc_motiongen.checkpoint import load_model
 from cc_motiongen.config import Settings, load_settings
+from cc_motiongen.data.condition import song_condition
 from cc_motiongen.data.features import analyze_audio
 from cc_motiongen.data.loader import PhraseLoader
 from cc_motiongen.data.synthetic import synth_corpus
 from cc_motiongen.inference.generation import frames_for, resolve_model, sampling_with
 from cc_motiongen.inference.sampler import SpeculativeSampler
-from cc_motiongen.inference.song import merge_short, song_condition
+from cc_motiongen.inference.song import merge_short
 from cc_motiongen.types import AudioCondition
 from cc_motiongen.validation.beats import beat_alignment_batch
 
@@ -182,7 +183,7 @@ def real_music(
             analysis = analyze_audio(clip, settings.audio)
             for start, end, _ in merge_short(list(analysis.phrases), 1.0):
                 items.append(
-                    (song_condition(analysis, start, end), frames_for(end - start, sampler.fps))
+                    (song_condition(analysis, (start, end)), frames_for(end - start, sampler.fps))
                 )
     tally = Tally()
     for i, (condition, frames) in enumerate(items):

@@ -14,6 +14,24 @@ import typer
 import yaml
 
 from cc_motiongen import __version__
+from cc_motiongen.cli_options import (
+    DEMO_OUT,
+    AllOption,
+    AudioOption,
+    CountOption,
+    DemoOutOption,
+    EtaOption,
+    FeaturesOption,
+    GuidanceOption,
+    JsonOption,
+    MaxCandidatesOption,
+    MinPassingOption,
+    ModelOption,
+    MotionFpsOption,
+    RefineOption,
+    SeedOption,
+    StepsOption,
+)
 from cc_motiongen.config import Settings, load_settings, settings_to_dict
 from cc_motiongen.errors import CCMGError
 
@@ -78,22 +96,7 @@ def main() -> None:
 # ---------------------------------------------------------------- commands
 # Each command below is thin: it parses options, resolves settings and calls the module that
 # does the work (imported inside the command so that --help stays fast).
-
-
-# ---------------------------------------------------------------- score (issue 6: selection)
-
-FeaturesOption = Annotated[
-    Path | None,
-    typer.Option(
-        "--features",
-        help="A <phrase_id>.audio.npz of the on-disk format; its track's metadata gives tempo, "
-        "beats and motion fps.",
-    ),
-]
-AudioOption = Annotated[
-    Path | None,
-    typer.Option("--audio", help="A song file (WAV/OGG/FLAC/MP3) to featurize first."),
-]
+# score (issue 6), generate and report (issue 9), demo (issue 10): option types in cli_options.
 
 
 @app.command("score")
@@ -101,11 +104,8 @@ def score(
     motion: Annotated[Path, typer.Argument(help="Motion latents, a float .npy of shape (F, 25).")],
     features: FeaturesOption = None,
     audio: AudioOption = None,
-    fps: Annotated[
-        float | None,
-        typer.Option("--fps", help="Motion frame rate (default: the track's motion_fps, else 30)."),
-    ] = None,
-    as_json: Annotated[bool, typer.Option("--json", help="Print one strict JSON object.")] = False,
+    fps: MotionFpsOption = None,
+    as_json: JsonOption = False,
     config: ConfigOption = None,
 ) -> None:
     """Run the sanity checks and, with music, the musicality scorer on a motion file.
@@ -114,73 +114,33 @@ def score(
     """
     import json
 
-    if features is not None and audio is not None:
-        raise typer.BadParameter("give --features or --audio, not both", param_hint="--features")
-    from cc_motiongen.validation import score_file
+    from cc_motiongen.validation.score_file import format_table, score_file
 
-    settings = settings_for(config)
-    data = score_file.read_motion(motion, settings)
-    condition, stated_fps = score_file.read_condition(features, audio, settings)
-    rate = fps if fps is not None else (stated_fps or settings.motion.fps)
-    result = score_file.evaluate(data, rate, condition, settings)
-    if as_json:
-        typer.echo(json.dumps(result, allow_nan=False))
-    else:
-        typer.echo(score_file.format_table(result))
-
-
-# ---------------------------------------------------------------- generate, report (issue 9)
+    result = score_file(motion, settings_for(config), features=features, audio=audio, fps=fps)
+    typer.echo(json.dumps(result, allow_nan=False) if as_json else format_table(result))
 
 
 @app.command("generate")
 def generate_command(
     out: Annotated[Path, typer.Option("--out", help="Folder for best.npy, candidates.npz, ...")],
-    model: Annotated[
-        Path | None,
-        typer.Option("--model", help="Exported model folder (RUN/model/) or a run folder."),
-    ] = None,
-    features: Annotated[
-        Path | None, typer.Option("--features", help="A stored phrase: ROOT/TRACK/P.audio.npz.")
-    ] = None,
-    audio: Annotated[
-        Path | None, typer.Option("--audio", help="An audio file (WAV/OGG/FLAC/MP3).")
-    ] = None,
-    candidates: Annotated[
-        int | None,
-        typer.Option("--candidates", help="Candidates N (default sampling.num_candidates)."),
-    ] = None,
-    steps: Annotated[
-        int | None, typer.Option("--steps", help="DDIM steps (default sampling.steps).")
-    ] = None,
-    guidance: Annotated[
-        float | None,
-        typer.Option("--guidance", help="Guidance scale (default sampling.guidance_scale)."),
-    ] = None,
-    eta: Annotated[
-        float | None, typer.Option("--eta", help="DDIM eta (default sampling.eta).")
-    ] = None,
-    seed: Annotated[
-        int | None, typer.Option("--seed", help="Base seed; candidate k uses seed + k.")
-    ] = None,
-    all_candidates: Annotated[
-        bool, typer.Option("--all", help="Keep every candidate's motion in candidates.npz.")
-    ] = False,
-    refine: Annotated[
-        bool | None,
-        typer.Option("--refine/--no-refine", help="Proximal refinement (default refine.enabled)."),
-    ] = None,
-    min_passing: Annotated[
-        int | None, typer.Option("--min-passing", help="Adaptive: stop once K candidates pass.")
-    ] = None,
-    max_candidates: Annotated[
-        int | None, typer.Option("--max-candidates", help="Adaptive: draw at most M in all.")
-    ] = None,
+    model: ModelOption = None,
+    features: FeaturesOption = None,
+    audio: AudioOption = None,
+    candidates: CountOption = None,
+    steps: StepsOption = None,
+    guidance: GuidanceOption = None,
+    eta: EtaOption = None,
+    seed: SeedOption = None,
+    all_candidates: AllOption = False,
+    refine: RefineOption = None,
+    min_passing: MinPassingOption = None,
+    max_candidates: MaxCandidatesOption = None,
     config: ConfigOption = None,
 ) -> None:
     """Generate motion for a phrase (--features) or a whole song (--audio, phrase by phrase with
     continuity); write best.npy, candidates.npz, result.json and the report. Without --model the
     bundled model is used."""
-    from cc_motiongen.inference.generation import generate_to_folder
+    from cc_motiongen.inference.generation import generate_to_folder, summary_lines
 
     result = generate_to_folder(
         out,
@@ -189,26 +149,19 @@ def generate_command(
         features=features,
         audio=audio,
         store_all=all_candidates,
+        refine=refine,
         num_candidates=candidates,
         steps=steps,
         guidance_scale=guidance,
         eta=eta,
         seed=seed,
-        refine=refine,
         min_passing=min_passing,
         max_candidates=max_candidates,
     )
-    m = result.metrics
-    if not m.selected_passed:
-        typer.echo(f"warning: {m.extra['message']}", err=True)
-    else:
-        typer.echo(m.extra["message"])
-    typer.echo(
-        f"{m.num_samples} candidates, pass rate {m.sanity_pass_rate:.0%}, best score "
-        f"{m.best_score:.3f}; time {m.total_time_s:.2f} s (diffusion {m.diffusion_time_s:.2f}, "
-        f"validation {m.validation_time_s:.2f}, refinement {m.refinement_time_s:.2f})"
-    )
-    typer.echo(f"wrote {out}/best.npy, candidates.npz, result.json, report.png, report.html")
+    verdict, *lines = summary_lines(result, out)
+    passed = result.metrics.selected_passed
+    typer.echo(verdict if passed else f"warning: {verdict}", err=not passed)
+    typer.echo("\n".join(lines))
 
 
 @app.command("report")
@@ -216,7 +169,7 @@ def report_command(
     out: Annotated[Path, typer.Argument(help="A folder written by `cc-motiongen generate`.")],
 ) -> None:
     """Re-render report.png and report.html of a generation folder from its files."""
-    from cc_motiongen.report import render_report
+    from cc_motiongen.report.render import render_report
 
     png, html_page = render_report(out)
     typer.echo(f"wrote {png} and {html_page}")
@@ -430,12 +383,8 @@ def encode_bvh_command(
 
 @app.command("demo")
 def demo_command(
-    out: Annotated[Path, typer.Option("--out", help="Folder for the music and the report.")] = Path(
-        "demo-out"
-    ),
-    model: Annotated[
-        Path | None, typer.Option("--model", help="Model folder (default: the bundled model).")
-    ] = None,
+    out: DemoOutOption = DEMO_OUT,
+    model: ModelOption = None,
     config: ConfigOption = None,
 ) -> None:
     """Make a piece of music, generate motion for it with the bundled model, write the report."""

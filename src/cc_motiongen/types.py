@@ -16,8 +16,8 @@ The latent contract, shared by every encoder, the built-in corpus and the sanity
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
-from typing import Any, ClassVar, NamedTuple
+from dataclasses import dataclass
+from typing import ClassVar, NamedTuple
 
 import numpy as np
 
@@ -317,6 +317,7 @@ class AudioCondition:
 
 
 # ---------------------------------------------------------------- results (STYLE point 10)
+# The checks' and the scorer's results; a generation's record is in cc_motiongen/results.py.
 
 
 @dataclass(frozen=True)
@@ -372,25 +373,3 @@ class Candidate:
     sanity: SanityReport
     score: MusicalityScore | None
     beat_alignment: BeatAlignment | None = None
-
-
-@dataclass(frozen=True)
-class GenerationMetrics:
-    num_samples: int
-    sanity_pass_rate: float
-    selected_passed: bool
-    diffusion_time_s: float
-    validation_time_s: float
-    refinement_time_s: float
-    total_time_s: float
-    best_score: float
-    mean_score: float
-    extra: dict[str, Any] = field(default_factory=dict)
-
-
-@dataclass(frozen=True)
-class GenerationResult:
-    best: Candidate
-    candidates: tuple[Candidate, ...]
-    metrics: GenerationMetrics
-    fps: float

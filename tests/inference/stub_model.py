@@ -8,9 +8,11 @@ returns the predicted x0, so candidate k is bank row k, drawn with seed ``seed +
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import numpy as np
 import torch
-from inference_fixtures import FPS, SANITY, good_motion
+from inference_fixtures import FPS, SANITY, condition, good_motion
 
 from cc_motiongen.config import (
     DiffusionConfig,
@@ -22,6 +24,7 @@ from cc_motiongen.config import (
 from cc_motiongen.data.dataset import Normalizer
 from cc_motiongen.inference.sampler import SpeculativeSampler
 from cc_motiongen.model.diffusion import GaussianDiffusion
+from cc_motiongen.output.folder import write_generation
 from cc_motiongen.types import MotionDim, time_derivative
 
 SETTINGS = load_settings()
@@ -121,3 +124,10 @@ def make_sampler(
         musicality=SETTINGS.musicality,
         refine=RefineConfig(enabled=refine),
     )
+
+
+def stub_generation(out: Path, refine: bool = True) -> Path:
+    """A generation folder of the bank (every candidate kept), written by the real writer."""
+    cond = condition()
+    result = make_sampler(BANK, refine=refine).generate(cond, FRAMES)
+    return write_generation(out, result, cond, store_all=True, info={"input": {"features": "x"}})

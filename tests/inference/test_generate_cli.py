@@ -11,7 +11,8 @@ import pytest
 from cli_runner import cli
 from tiny_model import TinyRun, shared_data
 
-from cc_motiongen.inference.generation import BUNDLED_MODEL, METRIC_NAMES
+from cc_motiongen.inference.generation import BUNDLED_MODEL
+from cc_motiongen.output.folder import METRIC_NAMES
 
 pytestmark = pytest.mark.slow
 OUTPUTS = ("best.npy", "candidates.npz", "result.json", "report.png", "report.html")

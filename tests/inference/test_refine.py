@@ -81,14 +81,15 @@ def test_velocity_incoherent_candidate_is_repaired_within_the_stated_distance() 
     candidate = _candidate(bad, checker, scorer)
     assert "velocity_coherence" in candidate.sanity.failed
     outcome = refine_candidate(candidate, refiner, checker, scorer, condition(), FPS, 0.02)
-    assert outcome.accepted, outcome.reason
-    assert outcome.candidate.sanity.passed and outcome.passed_after and not outcome.passed_before
+    record = outcome.record
+    assert record.accepted, record.reason
+    assert outcome.candidate.sanity.passed and record.passed_after and not record.passed_before
     scale = channel_scale(bad, None)
     moved = scaled_distance(outcome.candidate.motion, bad, scale)
     assert 0 < moved <= scaled_distance(good, bad, scale) * (1 + 1e-6)
     for group in ("quaternion", "phase", "momentum", "tension", "angular_velocity"):
-        assert outcome.max_change[group] <= STATED_DISTANCE, (group, outcome.max_change[group])
-    assert outcome.violations_after["velocity"] < 1e-6 < outcome.violations_before["velocity"]
+        assert record.max_change[group] <= STATED_DISTANCE, (group, record.max_change[group])
+    assert record.violations_after["velocity"] < 1e-6 < record.violations_before["velocity"]
 
 
 def test_coherent_projection_is_the_nearest_coherent_motion() -> None:
@@ -124,8 +125,8 @@ def test_jerky_candidate_is_smoothed_below_the_jerk_threshold() -> None:
     candidate = _candidate(jerky.astype(np.float32), checker, scorer)
     assert {"jerk_max", "jerk_percentile"} <= set(candidate.sanity.failed)
     outcome = refine_candidate(candidate, refiner, checker, scorer, condition(), FPS, 1.0)
-    assert outcome.passed_after, outcome.candidate.sanity.summary()
-    assert outcome.max_change["position"] < 0.1  # the noise is 0.02; the path stays put
+    assert outcome.record.passed_after, outcome.candidate.sanity.summary()
+    assert outcome.record.max_change["position"] < 0.1  # the noise is 0.02; the path stays put
 
 
 def test_jumpy_orientation_with_smooth_position_is_repaired() -> None:
@@ -138,7 +139,7 @@ def test_jumpy_orientation_with_smooth_position_is_repaired() -> None:
     candidate = _candidate(jumpy.astype(np.float32), checker, scorer)
     assert set(candidate.sanity.failed) == {"quaternion_continuity"}, candidate.sanity.failed
     outcome = refine_candidate(candidate, refiner, checker, scorer, condition(), FPS, 1.0)
-    assert outcome.passed_after, outcome.candidate.sanity.summary()
+    assert outcome.record.passed_after, outcome.candidate.sanity.summary()
 
 
 def test_backward_phase_is_made_monotone() -> None:
@@ -180,9 +181,9 @@ def test_refinement_that_costs_more_than_the_margin_is_discarded() -> None:
     outcome = refine_candidate(
         candidate, refiner, checker, scorer, condition(), FPS, margin, scale=scale
     )
-    assert outcome.passed_after  # refinement alone would be plausible ...
-    assert outcome.score_after < outcome.score_before - margin  # ... but less musical
-    assert not outcome.accepted and "margin" in outcome.reason
+    assert outcome.record.passed_after  # refinement alone would be plausible ...
+    assert outcome.record.score_after < outcome.record.score_before - margin  # ... less musical
+    assert not outcome.record.accepted and "margin" in outcome.record.reason
     assert outcome.candidate is candidate  # kept unrefined, bit for bit
 
 

@@ -1,78 +1,26 @@
-"""The generation folder (inference/generation.py) and its report (report.py)."""
+"""The report of a generation folder (cc_motiongen/report/): PNG, self-contained HTML, words."""
 
 from __future__ import annotations
 
 import base64
-import io
-import json
 import re
-import zipfile
 from pathlib import Path
 
-import numpy as np
 import pytest
-from inference_fixtures import condition
-from stub_model import BANK, EXPECTED_ORDER, FRAMES, make_sampler
+from stub_model import stub_generation
 
-from cc_motiongen.errors import DataError
-from cc_motiongen.inference.generation import (
-    METRIC_NAMES,
-    ZIP_EPOCH,
-    jsonable,
-    load_generation,
-    npz_bytes,
-    write_generation,
-    write_json,
-)
-from cc_motiongen.report import headline, render_report
+from cc_motiongen.output.folder import METRIC_NAMES
+from cc_motiongen.report.render import render_report
+from cc_motiongen.report.summary import headline, refinement_summary
 
 PNG_SIGNATURE = b"\x89PNG\r\n\x1a\n"
 
 
 @pytest.fixture(scope="module")
 def generation(tmp_path_factory: pytest.TempPathFactory) -> Path:
-    out = tmp_path_factory.mktemp("generation")
-    cond = condition()
-    result = make_sampler(BANK, refine=True).generate(cond, FRAMES)
-    write_generation(out, result, cond, store_all=True, info={"input": {"features": "x"}})
+    out = stub_generation(tmp_path_factory.mktemp("generation"))
     render_report(out)
     return out
-
-
-def test_npz_has_fixed_timestamps_and_loads_with_numpy() -> None:
-    arrays = {"a": np.arange(5, dtype=np.float32), "b": np.array([True, False])}
-    data = npz_bytes(arrays)
-    assert data == npz_bytes(dict(arrays))
-    with zipfile.ZipFile(io.BytesIO(data)) as archive:
-        assert {info.date_time for info in archive.infolist()} == {ZIP_EPOCH}
-
-
-def test_json_is_strict(tmp_path: Path) -> None:
-    doc = {"x": float("nan"), "y": [np.float32(1.5), np.int64(3), np.bool_(True)], "z": np.inf}
-    write_json(tmp_path / "r.json", doc)
-    text = (tmp_path / "r.json").read_text()
-    assert json.loads(text) == {"x": None, "y": [1.5, 3, True], "z": None}
-    assert "NaN" not in text and "Infinity" not in text
-    assert jsonable(np.zeros(2)) == [0.0, 0.0]
-
-
-def test_generation_folder_round_trip(generation: Path) -> None:
-    data = load_generation(generation)
-    result = data.result
-    assert list(result["metrics"]) == list(METRIC_NAMES)
-    assert [c["index"] for c in result["candidates"]] == EXPECTED_ORDER
-    assert result["selected"] == {"index": 3, "seed": 3, "passed": True, "refined": True}
-    assert result["refinement"]["accepted"] and result["status"] == "ok"
-    first = result["candidates"][0]
-    assert {"seed", "checks", "score", "beat_alignment"} <= set(first)
-    assert {"music_to_motion", "motion_to_music", "sigma_s", "fps"} == set(first["beat_alignment"])
-    assert len(first["checks"]) == 11 and set(first["score"]["components"]) >= {"energy_match"}
-    assert data.best.shape == (FRAMES, 25) and data.best.dtype == np.float32
-    arrays = data.arrays
-    assert arrays["motion"].shape == (8, FRAMES, 25)  # store_all
-    assert list(arrays["index"]) == EXPECTED_ORDER and list(arrays["seed"]) == EXPECTED_ORDER
-    assert np.isnan(arrays["score"][~arrays["passed"]]).all()
-    assert float(arrays["audio_fps"]) == pytest.approx(22050 / 512)
 
 
 def test_png_and_self_contained_html(generation: Path) -> None:
@@ -86,6 +34,15 @@ def test_png_and_self_contained_html(generation: Path) -> None:
     assert page.count("<tr>") >= 8 + 1 + len(METRIC_NAMES)  # every candidate and metric
     for name in ("velocity_coherence", "energy_match", "BAS music→motion", "diffusion_time_s"):
         assert name in page
+    assert "<h2>Phrases</h2>" not in page  # one phrase: no phrase table
+
+
+def test_html_summary_says_the_refinement_was_kept_and_what_it_cost(generation: Path) -> None:
+    page = (generation / "report.html").read_text(encoding="utf-8")
+    summary = re.search(r'<p class="summary">([^<]*)</p>', page)
+    assert summary is not None
+    assert summary.group(1).startswith("Refinement: kept (refined motion passes")
+    assert re.search(r"\d+\.\d\d s of \d+\.\d\d s went to refinement", summary.group(1))
 
 
 def test_report_re_renders_from_the_files_alone(generation: Path) -> None:
@@ -105,6 +62,8 @@ def test_headline_says_plainly_when_nothing_passed() -> None:
     assert text.startswith("No candidate passed") and "FAILED" in text and "0 of 4" in text
 
 
-def test_not_a_generation_folder(tmp_path: Path) -> None:
-    with pytest.raises(DataError, match="not a generation folder"):
-        load_generation(tmp_path)
+def test_refinement_summary_when_refinement_is_off() -> None:
+    result = {"metrics": {"refinement_time_s": 0.0, "total_time_s": 2.5}, "refinement": None}
+    assert refinement_summary(result) == (
+        "Refinement: not attempted; 0.00 s of 2.50 s went to refinement"
+    )

@@ -25,8 +25,9 @@ from stub_model import (
 
 from cc_motiongen.config import SamplingConfig
 from cc_motiongen.errors import ConfigError
-from cc_motiongen.inference.generation import jsonable
-from cc_motiongen.inference.sampler import plan, rank_candidates
+from cc_motiongen.inference.ranking import rank_candidates
+from cc_motiongen.inference.sampler import plan
+from cc_motiongen.output.folder import jsonable
 
 
 def test_candidates_are_the_bank_rows_with_their_seeds() -> None:
@@ -53,7 +54,8 @@ def test_ranking_passed_by_score_then_failed_least_bad_first() -> None:
     assert m.num_samples == 8 and m.sanity_pass_rate == 0.5 and m.selected_passed
     assert m.best_score == pytest.approx(scores[0])
     assert m.mean_score == pytest.approx(np.mean(scores))
-    assert m.extra["status"] == "ok" and "4 of 8 passed" in m.extra["message"]
+    assert result.verdict.status == "ok" and "4 of 8 passed" in result.verdict.message
+    assert m.refined_fraction == 0.0 and result.refinement is None and not result.refined
     assert all(c.beat_alignment is not None for c in result.candidates)
 
 
@@ -102,9 +104,9 @@ def test_all_fail_is_reported_plainly_and_returns_the_least_bad() -> None:
     m = result.metrics
     assert not result.best.sanity.passed and not m.selected_passed
     assert result.best.index == 2  # jerky: two checks, least excess
-    assert m.extra["status"] == "no_candidate_passed"
-    assert "none of the 4 candidates passed" in m.extra["message"]
-    assert "marked failed" in m.extra["message"]
+    status, message = result.verdict
+    assert status == "no_candidate_passed"
+    assert "none of the 4 candidates passed" in message and "marked failed" in message
     assert (m.sanity_pass_rate, m.best_score, m.mean_score) == (0.0, 0.0, 0.0)
     numbers = [m.num_samples, m.diffusion_time_s, m.validation_time_s, m.total_time_s]
     assert all(np.isfinite(numbers))
@@ -117,8 +119,9 @@ def test_refinement_can_rescue_an_all_failing_draw() -> None:
     m = result.metrics
     assert result.best.index == 0 and result.best.sanity.passed and m.selected_passed
     assert m.sanity_pass_rate == 0.0  # before refinement
-    assert m.extra["status"] == "rescued_by_refinement"
-    assert m.extra["refinement"]["accepted"] and m.best_score > 0
+    assert result.verdict.status == "rescued_by_refinement"
+    assert result.refinement is not None and result.refinement.accepted and m.best_score > 0
+    assert m.refined_fraction == 1.0 and result.refined
     assert not result.candidates[0].sanity.passed  # the candidate list is as drawn
 
 

@@ -71,5 +71,5 @@ def run_demo(
         report_html=out / "report.html",
         report_png=out / "report.png",
         passed=result.best.sanity.passed,
-        message=str(result.metrics.extra.get("message", "")),
+        message=result.verdict.message,
     )

@@ -27,8 +27,8 @@ from __future__ import annotations
 import time
 from collections.abc import Iterator
 from contextlib import contextmanager
-from dataclasses import dataclass, field
-from typing import Any, Protocol
+from dataclasses import dataclass
+from typing import Protocol
 
 import numpy as np
 import torch
@@ -38,6 +38,7 @@ from scipy.sparse.linalg import splu
 from cc_motiongen.config import RefineConfig, SanityConfig
 from cc_motiongen.errors import ShapeError
 from cc_motiongen.inference.smoothing import least_smoothing
+from cc_motiongen.results import RefinementRecord
 from cc_motiongen.types import (
     AudioCondition,
     Candidate,
@@ -301,34 +302,12 @@ def _one_thread() -> Iterator[None]:
 
 @dataclass(frozen=True)
 class RefinementOutcome:
-    """What refinement did to the selected candidate and whether it was kept."""
+    """The candidate refinement returns (the refined one if kept, else the original), the
+    record of what it did, and how long it took."""
 
-    candidate: Candidate  # the refined candidate if accepted, else the original
-    accepted: bool
-    reason: str
-    passed_before: bool
-    passed_after: bool
-    score_before: float | None
-    score_after: float | None
-    max_change: dict[str, float]  # per MotionDim group, physical units
-    violations_before: dict[str, float] = field(default_factory=dict)
-    violations_after: dict[str, float] = field(default_factory=dict)
+    candidate: Candidate
+    record: RefinementRecord
     time_s: float = 0.0
-
-
-def refinement_record(outcome: RefinementOutcome) -> dict[str, Any]:
-    """Before/after of a refinement, JSON-ready and free of timings."""
-    return {
-        "accepted": outcome.accepted,
-        "reason": outcome.reason,
-        "passed_before": outcome.passed_before,
-        "passed_after": outcome.passed_after,
-        "score_before": outcome.score_before,
-        "score_after": outcome.score_after,
-        "max_change": outcome.max_change,
-        "violations_before": outcome.violations_before,
-        "violations_after": outcome.violations_after,
-    }
 
 
 def max_change(before: np.ndarray, after: np.ndarray) -> dict[str, float]:
@@ -385,8 +364,7 @@ def refine_candidate(
             score=score,
             beat_alignment=candidate.beat_alignment,
         )
-    return RefinementOutcome(
-        candidate=chosen,
+    record = RefinementRecord(
         accepted=accepted,
         reason=reason,
         passed_before=candidate.sanity.passed,
@@ -396,5 +374,5 @@ def refine_candidate(
         max_change=max_change(candidate.motion, refined),
         violations_before=refiner.violation_values(candidate.motion, fps),
         violations_after=refiner.violation_values(refined, fps),
-        time_s=time.perf_counter() - start,
     )
+    return RefinementOutcome(chosen, record, time.perf_counter() - start)

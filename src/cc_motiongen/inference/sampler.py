@@ -12,10 +12,10 @@
    bad), and the best is optionally refined (inference/refine.py) (paper 11.6, 11.7).
 
 Adaptive mode (``min_passing`` K, ``max_candidates`` M) keeps drawing rounds until K candidates
-pass or M are drawn; seeds keep counting. When none passes, the result says so in
-``metrics.extra["status"]`` / ``["message"]`` and still returns the least-bad candidate, marked
-failed; the metrics stay numbers (scores 0.0). Long pieces (a later ``generate_song``) call
-``generate`` once per phrase, passing the previous phrase's tail as ``inpaint``.
+pass or M are drawn; seeds keep counting. When none passes, the result's ``verdict`` says so
+and the least-bad candidate is still returned, marked failed; the metrics stay numbers (scores
+0.0). Whole songs (inference/song.py) call ``generate`` once per phrase, passing the previous
+phrase's tail as ``inpaint``.
 """
 
 from __future__ import annotations
@@ -23,11 +23,11 @@ from __future__ import annotations
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, replace
-from typing import Any
 
 import numpy as np
 import torch
 
+from cc_motiongen.checkpoint import LoadedModel
 from cc_motiongen.config import (
     MusicalityConfig,
     RefineConfig,
@@ -37,20 +37,18 @@ from cc_motiongen.config import (
     UNetConfig,
 )
 from cc_motiongen.data.augment import resample_motion
+from cc_motiongen.data.normalize import Normalizer
 from cc_motiongen.device import resolve_precision
 from cc_motiongen.errors import ConfigError, ShapeError
-from cc_motiongen.inference.refine import (
-    ProximalRefiner,
-    RefinementOutcome,
-    refine_candidate,
-    refinement_record,
-)
+from cc_motiongen.inference.ranking import rank_candidates, verdict
+from cc_motiongen.inference.refine import ProximalRefiner, RefinementOutcome, refine_candidate
+from cc_motiongen.model.diffusion import GaussianDiffusion
+from cc_motiongen.results import GenerationMetrics, GenerationResult
 from cc_motiongen.types import (
     AudioCondition,
     Candidate,
-    GenerationMetrics,
-    GenerationResult,
     MotionDim,
+    MusicalityScore,
     SanityReport,
     resample_time,
 )
@@ -88,36 +86,14 @@ def plan(sampling: SamplingConfig) -> Plan:
     return Plan(min(sampling.max_batch, sampling.num_candidates, m), m, k)
 
 
-def badness(report: SanityReport) -> tuple[float, float, float]:
-    """Sort key of a failed candidate: non-finite worst, then fewer failed checks, then the
-    summed excess ``value / threshold`` of the failed ones."""
-    failed = [c for c in report.checks if c.passed is False]
-    if any(c.name == "finite" for c in failed):
-        return (1.0, float(len(failed)), float("inf"))
-    excess = sum((c.value or 0.0) / max(c.threshold or 0.0, 1e-12) for c in failed)
-    return (0.0, float(len(failed)), excess if np.isfinite(excess) else float("inf"))
-
-
-def rank_candidates(candidates: list[Candidate] | tuple[Candidate, ...]) -> list[Candidate]:
-    """Passed before failed; passed by score (high first), failed least-bad first; ties by
-    index, so the order is total and repeatable."""
-
-    def key(c: Candidate) -> tuple[int, float, tuple[float, float, float], int]:
-        if c.sanity.passed:
-            return (0, -(c.score.total if c.score is not None else 0.0), (0.0, 0.0, 0.0), c.index)
-        return (1, 0.0, badness(c.sanity), c.index)
-
-    return sorted(candidates, key=key)
-
-
 class SpeculativeSampler:
     """Draws, checks, scores, ranks and optionally refines candidates for one condition."""
 
     def __init__(
         self,
         denoiser: torch.nn.Module,
-        diffusion: Any,
-        normalizer: Any,
+        diffusion: GaussianDiffusion,
+        normalizer: Normalizer,
         *,
         fps: float,
         unet: UNetConfig,
@@ -150,7 +126,9 @@ class SpeculativeSampler:
         self.context_dim = unet.context_dim
 
     @classmethod
-    def from_model(cls, loaded: Any, settings: Settings | None = None) -> SpeculativeSampler:
+    def from_model(
+        cls, loaded: LoadedModel, settings: Settings | None = None
+    ) -> SpeculativeSampler:
         """A sampler for a :class:`~cc_motiongen.checkpoint.LoadedModel`. Motion fps and the
         diffusion come from the model; sampling, sanity and musicality from ``settings`` (the
         user's), else from the model's stored settings."""
@@ -214,7 +192,14 @@ class SpeculativeSampler:
             best, outcome = self._refine_ranked(ranked, condition, cfg, timer)
         metrics = self._metrics(candidates, best, outcome, timer, time.perf_counter() - start)
         shown = tuple(ranked) if cfg.return_all else (ranked[0],)
-        return GenerationResult(best=best, candidates=shown, metrics=metrics, fps=self.fps)
+        return GenerationResult(
+            best=best,
+            candidates=shown,
+            metrics=metrics,
+            fps=self.fps,
+            verdict=verdict(candidates, best, outcome),
+            refinement=None if outcome is None else outcome.record,
+        )
 
     def _draw_until_done(
         self,
@@ -317,7 +302,7 @@ class SpeculativeSampler:
         """Score the passing candidates and measure BAS for all (validation time)."""
         tick = time.perf_counter()
         passing = [i for i, r in enumerate(reports) if r.passed]
-        scores: dict[int, Any] = {}
+        scores: dict[int, MusicalityScore] = {}
         if passing:
             batch = self.scorer.score_batch(motions[passing], self.fps, condition)
             scores = dict(zip(passing, batch, strict=True))
@@ -347,7 +332,7 @@ class SpeculativeSampler:
         for candidate in ranked[: self.refine.attempts]:
             outcomes.append(self._refine(candidate, condition, cfg))
             timer["refinement"] += outcomes[-1].time_s
-        rescued = [o for o in outcomes if o.accepted and o.candidate.sanity.passed]
+        rescued = [o for o in outcomes if o.record.accepted and o.candidate.sanity.passed]
         if not rescued:
             return outcomes[0].candidate, outcomes[0]
         best = max(rescued, key=lambda o: o.candidate.score.total if o.candidate.score else 0.0)
@@ -366,7 +351,7 @@ class SpeculativeSampler:
             self.refine.score_margin,
             scale=self.normalizer.motion_std,
         )
-        if not outcome.accepted:
+        if not outcome.record.accepted:
             return outcome
         bas = beat_alignment_batch(
             outcome.candidate.motion[None], self.fps, condition, self.bas_sigma
@@ -383,10 +368,7 @@ class SpeculativeSampler:
     ) -> GenerationMetrics:
         passed = [c for c in candidates if c.sanity.passed]
         scores = [c.score.total for c in passed if c.score is not None]
-        status, message = _status(candidates, passed, best, outcome)
-        extra: dict[str, Any] = {"status": status, "message": message}
-        if outcome is not None:
-            extra["refinement"] = refinement_record(outcome)
+        refined = outcome is not None and outcome.record.accepted
         return GenerationMetrics(
             num_samples=len(candidates),
             sanity_pass_rate=len(passed) / len(candidates),
@@ -397,35 +379,8 @@ class SpeculativeSampler:
             total_time_s=total,
             best_score=best.score.total if best.score is not None else 0.0,
             mean_score=float(np.mean(scores)) if scores else 0.0,
-            extra=extra,
+            refined_fraction=1.0 if refined else 0.0,
         )
-
-
-def _status(
-    candidates: list[Candidate],
-    passed: list[Candidate],
-    best: Candidate,
-    outcome: RefinementOutcome | None,
-) -> tuple[str, str]:
-    """A plain one-line verdict (status key, message)."""
-    n = len(candidates)
-    refined = outcome is not None and outcome.accepted
-    if passed:
-        score = best.score.total if best.score is not None else 0.0
-        note = " (refined)" if refined else ""
-        return "ok", (
-            f"candidate {best.index} (seed {best.seed}) selected{note}: {len(passed)} of {n} "
-            f"passed the sanity checks; score {score:.3f}"
-        )
-    if refined and best.sanity.passed:
-        return "rescued_by_refinement", (
-            f"none of the {n} candidates passed the sanity checks; refinement made the least-bad "
-            f"one (candidate {best.index}, seed {best.seed}) pass"
-        )
-    return "no_candidate_passed", (
-        f"none of the {n} candidates passed the sanity checks; returning the least-bad one "
-        f"(candidate {best.index}, seed {best.seed}), marked failed: {best.sanity.summary()}"
-    )
 
 
 def resample_motion_frames(motion: np.ndarray, frames: int) -> np.ndarray:

@@ -11,6 +11,10 @@ than the sampler's minimum are merged into a neighbour. The stitched motion is c
 and jerk/rotation objective as for one phrase) is applied to the stitched motion and kept only if
 it then passes.
 
+The result is one :class:`GenerationResult` whose ``phrases`` say per phrase what was drawn,
+what passed before refinement, what was refined and how long it took; its metrics aggregate them
+(:func:`song_metrics`) and its verdict says the same in words.
+
 Frame bookkeeping: phrase ``i`` covers frames ``round(start_i * fps)`` to ``round(end_i * fps)``
 of the song, so the phrases tile ``round(duration * fps)`` frames exactly.
 """
@@ -18,7 +22,7 @@ of the song, so the phrases tile ``round(duration * fps)`` frames exactly.
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import Any
 
 import numpy as np
@@ -26,53 +30,31 @@ import torch
 
 from cc_motiongen.config import SamplingConfig
 from cc_motiongen.data.augment import resample_motion
-from cc_motiongen.data.features import PhraseSpan, SongAnalysis, slice_features
+from cc_motiongen.data.condition import song_condition
+from cc_motiongen.data.features import PhraseSpan, SongAnalysis
+from cc_motiongen.inference.refine import RefinementOutcome, refine_candidate
 from cc_motiongen.inference.sampler import MIN_FRAMES, SpeculativeSampler
-from cc_motiongen.types import (
-    AudioCondition,
-    Candidate,
+from cc_motiongen.results import (
     GenerationMetrics,
     GenerationResult,
+    SongPhrase,
+    Verdict,
 )
+from cc_motiongen.types import AudioCondition, Candidate
 from cc_motiongen.validation.beats import beat_alignment_batch
 
-
-@dataclass(frozen=True)
-class SongPhrase:
-    """One generated phrase of a song: where it sits and what its own generation measured."""
-
-    index: int
-    kind: str
-    start_frame: int
-    end_frame: int
-    start_time: float
-    end_time: float
-    result: GenerationResult
+Span = tuple[float, float, str]  # start (s), end (s), kind
 
 
 @dataclass(frozen=True)
 class SongResult:
-    """The stitched song as one GenerationResult, its whole-song condition and its phrases."""
+    """The stitched song as one GenerationResult (its ``phrases`` filled) and its condition."""
 
     result: GenerationResult
     condition: AudioCondition
-    phrases: tuple[SongPhrase, ...]
 
 
-def song_condition(analysis: SongAnalysis, start: float, end: float) -> AudioCondition:
-    """The condition of ``[start, end)`` seconds of the song; times relative to ``start``."""
-    features = slice_features(analysis.features, start, end)
-    beats, bars = analysis.beat_times, analysis.bar_times
-    return AudioCondition(
-        features=features.stack(),
-        fps=features.fps,
-        tempo=float(analysis.tempo),
-        beat_times=beats[(beats >= start) & (beats < end)] - start,
-        bar_times=bars[(bars >= start) & (bars < end)] - start,
-    )
-
-
-def merge_short(spans: list[PhraseSpan], min_s: float) -> list[tuple[float, float, str]]:
+def merge_short(spans: list[PhraseSpan], min_s: float) -> list[Span]:
     """``(start, end, kind)`` of the phrases, with any shorter than ``min_s`` merged into the
     next one (the last into the previous one), so that every phrase can be generated."""
     merged: list[list[Any]] = []
@@ -125,27 +107,53 @@ def generate_song(
     spans = merge_short(list(analysis.phrases), (MIN_FRAMES + 1) / fps) or [
         (0.0, analysis.duration, "phrase")
     ]
-    pieces: list[np.ndarray] = []
-    phrases: list[SongPhrase] = []
     bounds = [round(s * fps) for s, _, _ in spans] + [total]
     bounds[0] = 0
-    iterator = _progress(spans, progress)
-    for i, (start, end, kind) in enumerate(iterator):
+    pieces: list[np.ndarray] = []
+    phrases: list[SongPhrase] = []
+    for i, (start, end, kind) in enumerate(_progress(spans, progress)):
         first, last = bounds[i], max(bounds[i + 1], bounds[i] + 1)
-        overlap = min(sampling.overlap_frames, first) if pieces else 0
-        frames = max(last - first + overlap, MIN_FRAMES)
-        seg_start = (first - overlap) / fps
-        condition = song_condition(analysis, seg_start, seg_start + frames / fps)
-        previous = np.concatenate(pieces)[-overlap:] if overlap else None
-        inpaint = None if previous is None else _inpaint(sampler, previous, overlap, frames)
-        phrase_sampling = replace_seed(sampling, sampling.seed + 1000 * i)
-        result = sampler.generate(condition, frames, phrase_sampling, inpaint)
-        pieces.append(result.best.motion[overlap : overlap + last - first])
-        phrases.append(SongPhrase(i, kind, first, last, start, end, result))
+        result, piece = _phrase(sampler, analysis, sampling, pieces, i, first, last)
+        pieces.append(piece)
+        phrases.append(SongPhrase(i, kind, first, last, start, end, result, result.refined))
     motion = np.concatenate(pieces)[:total].astype(np.float32)
-    condition = song_condition(analysis, 0.0, analysis.duration)
-    song = _song_result(sampler, motion, condition, phrases, sampling, start_clock)
-    return SongResult(song, condition, tuple(phrases))
+    condition = song_condition(analysis, (0.0, analysis.duration))
+    best, outcome = _stitched(sampler, motion, condition, sampling)
+    if outcome is not None and outcome.record.accepted:  # the whole song moved: every phrase
+        phrases = [replace(p, refined=True) for p in phrases]
+    song = GenerationResult(
+        best=best,
+        candidates=(best,),
+        metrics=song_metrics(phrases, best, outcome, time.perf_counter() - start_clock),
+        fps=fps,
+        verdict=song_verdict(phrases, best, outcome),
+        refinement=None if outcome is None else outcome.record,
+        phrases=tuple(phrases),
+    )
+    return SongResult(song, condition)
+
+
+def _phrase(
+    sampler: SpeculativeSampler,
+    analysis: SongAnalysis,
+    sampling: SamplingConfig,
+    pieces: list[np.ndarray],
+    i: int,
+    first: int,
+    last: int,
+) -> tuple[GenerationResult, np.ndarray]:
+    """Phrase ``i`` (song frames ``first:last``) drawn after ``pieces``; its result and the
+    frames it adds to the song."""
+    fps = sampler.fps
+    overlap = min(sampling.overlap_frames, first) if pieces else 0
+    frames = max(last - first + overlap, MIN_FRAMES)
+    seg_start = (first - overlap) / fps
+    condition = song_condition(analysis, (seg_start, seg_start + frames / fps))
+    previous = np.concatenate(pieces)[-overlap:] if overlap else None
+    inpaint = None if previous is None else _inpaint(sampler, previous, overlap, frames)
+    phrase_sampling = replace_seed(sampling, sampling.seed + 1000 * i)
+    result = sampler.generate(condition, frames, phrase_sampling, inpaint)
+    return result, result.best.motion[overlap : overlap + last - first]
 
 
 def replace_seed(sampling: SamplingConfig, seed: int) -> SamplingConfig:
@@ -153,7 +161,7 @@ def replace_seed(sampling: SamplingConfig, seed: int) -> SamplingConfig:
     return sampling.model_copy(update={"seed": seed})
 
 
-def _progress(spans: list[tuple[float, float, str]], on: bool) -> Any:
+def _progress(spans: list[Span], on: bool) -> Any:
     if not on:
         return spans
     from tqdm import tqdm
@@ -161,87 +169,79 @@ def _progress(spans: list[tuple[float, float, str]], on: bool) -> Any:
     return tqdm(spans, desc="phrases", unit="phrase")
 
 
-def _song_result(
+def _stitched(
     sampler: SpeculativeSampler,
     motion: np.ndarray,
     condition: AudioCondition,
-    phrases: list[SongPhrase],
     sampling: SamplingConfig,
-    start_clock: float,
-) -> GenerationResult:
-    """The stitched song checked and scored as one candidate, with aggregated metrics."""
+) -> tuple[Candidate, RefinementOutcome | None]:
+    """The stitched song checked and scored as one candidate; refined when it fails (and
+    refinement is on), the refinement kept only if the song then passes."""
     fps = sampler.fps
     report = sampler.checker.check_batch(motion[None], fps, condition.tempo)[0]
-    refine_s = 0.0
-    if not report.passed and sampler.refine.enabled:
-        tick = time.perf_counter()
-        refined = sampler.refiner.refine(
-            motion, fps, scale=sampler.normalizer.motion_std, tempo=condition.tempo
-        )
-        refined_report = sampler.checker.check_batch(refined[None], fps, condition.tempo)[0]
-        if refined_report.passed:
-            motion, report = refined.astype(np.float32), refined_report
-        refine_s = time.perf_counter() - tick
     score = sampler.scorer.score_batch(motion[None], fps, condition)[0] if report.passed else None
-    bas = beat_alignment_batch(motion[None], fps, condition, sampler.bas_sigma)[0]
-    best = Candidate(0, sampling.seed, motion, report, score, bas)
-    song_score = None if score is None else score.total
-    elapsed = time.perf_counter() - start_clock
-    metrics = _aggregate(phrases, report.passed, refine_s, elapsed, song_score)
-    return GenerationResult(best=best, candidates=(best,), metrics=metrics, fps=fps)
+    song = Candidate(0, sampling.seed, motion, report, score)
+    outcome = None
+    if not report.passed and sampler.refine.enabled:
+        outcome = refine_candidate(
+            song,
+            sampler.refiner,
+            sampler.checker,
+            sampler.scorer,
+            condition,
+            fps,
+            sampler.refine.score_margin,
+            scale=sampler.normalizer.motion_std,
+        )
+        song = outcome.candidate
+    bas = beat_alignment_batch(song.motion[None], fps, condition, sampler.bas_sigma)[0]
+    return replace(song, beat_alignment=bas), outcome
 
 
-def _aggregate(
+def song_metrics(
     phrases: list[SongPhrase],
-    passed: bool,
-    song_refine_s: float,
+    best: Candidate,
+    outcome: RefinementOutcome | None,
     total_s: float,
-    song_score: float | None,
 ) -> GenerationMetrics:
-    """Song metrics with the one-phrase names: counts and times summed, pass rate over every
-    candidate drawn, scores weighted by phrase length."""
+    """Song metrics with the one-phrase names: counts and times summed (the song's own
+    refinement included), pass rate over every candidate drawn, scores weighted by phrase
+    length, ``refined_fraction`` the share of phrases refined."""
     ms = [p.result.metrics for p in phrases]
     drawn = sum(m.num_samples for m in ms)
     weights = np.array([p.end_frame - p.start_frame for p in phrases], dtype=np.float64)
     weights /= weights.sum()
-    message = (
-        f"{len(phrases)} phrases stitched; the whole song "
-        + ("passes" if passed else "fails")
-        + " the sanity checks"
-    )
     return GenerationMetrics(
         num_samples=drawn,
         sanity_pass_rate=sum(m.sanity_pass_rate * m.num_samples for m in ms) / max(drawn, 1),
-        selected_passed=passed,
+        selected_passed=best.sanity.passed,
         diffusion_time_s=sum(m.diffusion_time_s for m in ms),
         validation_time_s=sum(m.validation_time_s for m in ms),
-        refinement_time_s=sum(m.refinement_time_s for m in ms) + song_refine_s,
+        refinement_time_s=sum(m.refinement_time_s for m in ms)
+        + (0.0 if outcome is None else outcome.time_s),
         total_time_s=total_s,
         best_score=float(np.dot(weights, [m.best_score for m in ms])),
         mean_score=float(np.dot(weights, [m.mean_score for m in ms])),
-        extra={
-            "status": "ok" if passed else "song_failed_sanity",
-            "message": message,
-            "song_score": song_score,
-        },
+        refined_fraction=sum(p.refined for p in phrases) / len(phrases),
     )
 
 
-def phrase_records(song: SongResult) -> list[dict[str, Any]]:
-    """The ``phrases`` list of result.json: each phrase's span and its own metrics."""
-    from cc_motiongen.inference.generation import METRIC_NAMES
-
-    return [
-        {
-            "index": p.index,
-            "kind": p.kind,
-            "start_time": p.start_time,
-            "end_time": p.end_time,
-            "start_frame": p.start_frame,
-            "end_frame": p.end_frame,
-            "selected_seed": p.result.best.seed,
-            "selected_passed": p.result.best.sanity.passed,
-            "metrics": {name: getattr(p.result.metrics, name) for name in METRIC_NAMES},
-        }
-        for p in song.phrases
-    ]
+def song_verdict(
+    phrases: list[SongPhrase], best: Candidate, outcome: RefinementOutcome | None
+) -> Verdict:
+    """The song's verdict: whether the stitched song passes, what passed as drawn, how many
+    phrases were refined (no timings: result.json repeats bit for bit)."""
+    ms = [p.result.metrics for p in phrases]
+    raw, drawn = sum(m.raw_passed for m in ms), sum(m.num_samples for m in ms)
+    refined = sum(p.refined for p in phrases)
+    passed = best.sanity.passed
+    message = (
+        f"{len(phrases)} phrases stitched; the whole song "
+        + ("passes" if passed else "fails")
+        + f" the sanity checks; {raw} of {drawn} candidates passed before refinement; "
+        + f"{refined} of {len(phrases)} phrases refined"
+    )
+    if outcome is not None:
+        kept = "kept" if outcome.record.accepted else "not kept"
+        message += f"; the stitched song was refined at its seams ({kept})"
+    return Verdict("ok" if passed else "song_failed_sanity", message)

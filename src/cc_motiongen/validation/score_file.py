@@ -1,8 +1,9 @@
 """``cc-motiongen score``: the sanity checks, musicality and Beat Alignment Score of a motion file.
 
-:func:`read_motion` and :func:`read_condition` read and check the inputs (a float ``(F, 25)``
-``.npy``; a phrase's ``.audio.npz`` in a track folder, or a song file featurized on the spot),
-:func:`evaluate` gives one strict-JSON-safe dict, :func:`format_table` its text form.
+:func:`score_file` is the command: :func:`read_motion` and :func:`read_condition` read and
+check the inputs (a float ``(F, 25)`` ``.npy``; a phrase's ``.audio.npz`` in a track folder, or
+a song file featurized on the spot, both through ``data.condition``), :func:`evaluate` gives one
+strict-JSON-safe dict, :func:`format_table` its text form.
 """
 
 from __future__ import annotations
@@ -16,7 +17,7 @@ import numpy as np
 
 from cc_motiongen.config import Settings
 from cc_motiongen.data.safe_arrays import ArrayLimits, read_npy
-from cc_motiongen.errors import DataError, ShapeError
+from cc_motiongen.errors import ConfigError, DataError, ShapeError
 from cc_motiongen.types import AudioCondition, MotionDim
 from cc_motiongen.validation.beats import beat_alignment
 from cc_motiongen.validation.musicality import MusicalityScorer
@@ -44,32 +45,37 @@ def read_motion(path: Path, settings: Settings) -> np.ndarray:
 def read_condition(
     features: Path | None, audio: Path | None, settings: Settings
 ) -> tuple[AudioCondition | None, float | None]:
-    """The music to score against (or None) and the motion fps its track states (or None)."""
+    """The music to score against (or None) and the motion fps its track states (or None):
+    a stored phrase, or a whole song file analysed on the spot."""
+    if features is not None and audio is not None:
+        raise ConfigError("give --features or --audio, not both", key="--features")
     if audio is not None:
-        from cc_motiongen.data.features import analyze_audio  # librosa: only when asked
+        from cc_motiongen.data.condition import song_condition  # librosa: only when asked
+        from cc_motiongen.data.features import analyze_audio
 
-        song = analyze_audio(audio, settings.audio)
-        condition = AudioCondition(
-            features=song.features.stack(),
-            fps=song.features.fps,
-            tempo=song.tempo,
-            beat_times=song.beat_times,
-            bar_times=song.bar_times,
-        )
-        return condition, None
+        return song_condition(analyze_audio(audio, settings.audio)), None
     if features is None:
         return None, None
-    from cc_motiongen.data.loader import AUDIO_SUFFIX, PhraseLoader, PhraseRef
+    from cc_motiongen.data.condition import stored_phrase
 
-    if not features.name.endswith(AUDIO_SUFFIX) or not features.is_file():
-        raise DataError("--features must be an existing <phrase_id>.audio.npz", file=features)
-    track = features.resolve().parent
-    ref = PhraseRef(track.name, features.name[: -len(AUDIO_SUFFIX)])
-    loader = PhraseLoader(str(track.parent), settings.audio, settings.data, settings.motion)
-    if ref not in loader.refs:
-        raise DataError("phrase is not listed in its track's metadata.json", file=features)
-    phrase = loader.load(loader.refs.index(ref))
+    phrase = stored_phrase(features, settings)
     return phrase.to_condition(), phrase.motion_fps
+
+
+def score_file(
+    motion: Path,
+    settings: Settings,
+    *,
+    features: Path | None = None,
+    audio: Path | None = None,
+    fps: float | None = None,
+) -> dict[str, Any]:
+    """``cc-motiongen score``: read the motion and the music, :func:`evaluate` them. The motion
+    fps is ``fps``, else the one the phrase's track states, else ``motion.fps``."""
+    data = read_motion(motion, settings)
+    condition, stated_fps = read_condition(features, audio, settings)
+    rate = fps if fps is not None else (stated_fps or settings.motion.fps)
+    return evaluate(data, rate, condition, settings)
 
 
 def evaluate(

@@ -1,33 +1,24 @@
-"""Plots and the HTML/PNG report of a generation (paper 11.6, 14.3; DESIGN section 8).
+"""The report picture of a generation, ``report.png`` (paper 11.6, 14.3; DESIGN section 8).
 
 One picture a person would rather look at than read: the audio's RMS and onset strength with
 beat and bar lines, above the best candidate's momentum and speed with its accents (momentum
 peaks) and kinematic beats (speed minima) marked on the same time axis; the root path seen from
-above; where the time went; and a table of every candidate with pass/fail per check and its score
-components. ``report.html`` is self-contained: the PNG is inlined as base64, no network, no
-script. Everything is drawn from the files of a generation folder (inference/generation.py), so
-``cc-motiongen report OUT`` re-renders both at any time.
+above; where the time went (and, for a song, how many phrases were refined); and a table of
+every candidate with pass/fail per check and its score components. Drawn from the files of a
+generation folder (output/folder.py) only.
 """
 
 from __future__ import annotations
 
-import base64
-import html
 import io
-from pathlib import Path
 from typing import Any
 
 import numpy as np
 from pydantic import ValidationError
 
 from cc_motiongen.config import MusicalityConfig
-from cc_motiongen.inference.generation import (
-    HTML_NAME,
-    METRIC_NAMES,
-    PNG_NAME,
-    ReportData,
-    load_generation,
-)
+from cc_motiongen.output.folder import ReportData
+from cc_motiongen.report.summary import fmt, headline, raw_passed, refinement_summary, score_columns
 from cc_motiongen.types import MotionDim
 from cc_motiongen.validation.beats import kinematic_beats, local_maxima
 from cc_motiongen.validation.musicality import DEFAULT_BEAT_PERIOD_S, accent_half_window
@@ -35,11 +26,6 @@ from cc_motiongen.validation.musicality import DEFAULT_BEAT_PERIOD_S, accent_hal
 MAX_TABLE_ROWS = 24  # rows drawn in the PNG; the HTML lists every candidate
 HEADER_ROWS = 2  # the table header is two text lines high
 ROW_INCHES = 0.24
-STATUS_TEXT = {
-    "ok": "Selected",
-    "no_candidate_passed": "No candidate passed",
-    "rescued_by_refinement": "Rescued by refinement",
-}
 DPI = 110
 PASS_COLOUR, FAIL_COLOUR, SKIP_COLOUR = "#c8e6c9", "#ffcdd2", "#eeeeee"
 ABBREVIATIONS = {
@@ -118,17 +104,19 @@ def _plot_motion(ax: Any, data: ReportData) -> None:
     twin.plot(kin, speed[idx], "x", color="#2e7d32", ms=6, label="kinematic beats")
     twin.set_ylabel("speed")
     _beat_lines(ax, data)
-    selected = data.result["selected"]
-    verdict = "passed" if selected["passed"] else "FAILED the sanity checks"
-    ax.set_title(
-        f"Best candidate #{selected['index']} (seed {selected['seed']}, {verdict})",
-        loc="left",
-        fontsize=10,
-    )
+    ax.set_title(_motion_title(data.result), loc="left", fontsize=10)
     lines = ax.get_legend_handles_labels()
     more = twin.get_legend_handles_labels()
     ax.legend(lines[0] + more[0], lines[1] + more[1], loc="upper right", fontsize=8, ncol=4)
     ax.set_xlabel("time (s)")
+
+
+def _motion_title(result: dict[str, Any]) -> str:
+    selected = result["selected"]
+    verdict = "passed" if selected["passed"] else "FAILED the sanity checks"
+    if result.get("phrases"):
+        return f"Returned motion: the song's {len(result['phrases'])} phrases stitched ({verdict})"
+    return f"Best candidate #{selected['index']} (seed {selected['seed']}, {verdict})"
 
 
 def _plot_path(ax: Any, best: np.ndarray) -> None:
@@ -158,20 +146,20 @@ def _plot_timing(ax: Any, result: dict[str, Any]) -> None:
     ax.set_xlabel("seconds")
     ax.set_ylim(-0.6, 1.4)
     ax.legend(fontsize=8, loc="upper left", ncol=4, frameon=False)
-    best = "n/a" if m["best_score"] is None else f"{m['best_score']:.3f}"
     ax.set_title(
-        f"{m['num_samples']} candidates, pass rate {m['sanity_pass_rate']:.0%}, best score "
-        f"{best}, total {float(m['total_time_s'] or 0.0):.2f} s",
+        f"{m['num_samples']} candidates, {raw_passed(m)} passed as drawn "
+        f"({m['sanity_pass_rate']:.0%}), best score {fmt(m['best_score'])}, total "
+        f"{float(m['total_time_s'] or 0.0):.2f} s\n{refinement_summary(result)}",
         loc="left",
-        fontsize=10,
+        fontsize=9,
+        wrap=True,
     )
 
 
 def _table_rows(result: dict[str, Any]) -> tuple[list[str], list[list[str]], list[list[str]]]:
     """Header, cell texts and cell colours of the candidate table."""
     cands = result["candidates"]
-    check_names = [c["name"] for c in cands[0]["checks"]] if cands else []
-    comp_names = next((list(c["score"]["components"]) for c in cands if c["score"]), [])
+    check_names, comp_names = score_columns(cands)
     header = ["rank", "cand", "seed", "pass", *map(_short, check_names), "score"]
     header += [*map(_short, comp_names), "BAS\nmus→mot", "BAS\nmot→mus"]
     texts, colours = [], []
@@ -186,18 +174,14 @@ def _table_rows(result: dict[str, Any]) -> tuple[list[str], list[list[str]], lis
                 SKIP_COLOUR if passed is None else (PASS_COLOUR if passed else FAIL_COLOUR)
             )
         score = c["score"] or {}
-        row.append(_fmt(score.get("total")))
-        row += [_fmt(score.get("components", {}).get(name)) for name in comp_names]
+        row.append(fmt(score.get("total")))
+        row += [fmt(score.get("components", {}).get(name)) for name in comp_names]
         bas = c["beat_alignment"] or {}
-        row += [_fmt(bas.get("music_to_motion")), _fmt(bas.get("motion_to_music"))]
+        row += [fmt(bas.get("music_to_motion")), fmt(bas.get("motion_to_music"))]
         colour += ["white"] * (len(row) - len(colour))
         texts.append(row)
         colours.append(colour)
     return header, texts, colours
-
-
-def _fmt(value: Any) -> str:
-    return "–" if value is None else f"{float(value):.3f}"
 
 
 def _plot_table(ax: Any, result: dict[str, Any]) -> None:
@@ -223,19 +207,6 @@ def _plot_table(ax: Any, result: dict[str, Any]) -> None:
     ax.set_title(f"Candidates in rank order{more}", loc="left", fontsize=10)
 
 
-def headline(result: dict[str, Any]) -> str:
-    """One line: the verdict, the selected candidate, pass count and score."""
-    sel, m = result["selected"], result["metrics"]
-    status = STATUS_TEXT.get(result.get("status", ""), result.get("status", ""))
-    passed = round(m["sanity_pass_rate"] * m["num_samples"])
-    verdict = "passes" if sel["passed"] else "FAILED the sanity checks"
-    refined = ", refined" if sel["refined"] else ""
-    return (
-        f"{status}: candidate {sel['index']} (seed {sel['seed']}) {verdict}{refined}; "
-        f"{passed} of {m['num_samples']} candidates passed; score {_fmt(m['best_score'])}"
-    )
-
-
 def render_png(data: ReportData) -> bytes:
     """The report picture as PNG bytes (matplotlib, Agg backend, no display needed)."""
     import matplotlib
@@ -259,100 +230,3 @@ def render_png(data: ReportData) -> bytes:
     fig.savefig(buffer, format="png", metadata={"Software": None})
     plt.close(fig)
     return buffer.getvalue()
-
-
-# ---------------------------------------------------------------- HTML
-
-STYLE = """
-body{font-family:system-ui,sans-serif;margin:1.5em;color:#212121}
-table{border-collapse:collapse;font-size:12px;margin:.5em 0}
-td,th{border:1px solid #bdbdbd;padding:2px 6px;text-align:right}
-th{background:#f5f5f5} .pass{background:#c8e6c9} .fail{background:#ffcdd2}
-.skip{background:#eeeeee;color:#757575} .status{font-size:1.1em;padding:.4em;border-radius:4px}
-img{max-width:100%}
-"""
-
-
-def _html_table(header: list[str], rows: list[list[str]]) -> str:
-    head = "".join(f"<th>{h}</th>" for h in header)
-    body = "".join("<tr>" + "".join(rows_i) + "</tr>" for rows_i in rows)
-    return f"<table><tr>{head}</tr>{body}</table>"
-
-
-def _cell(text: Any, css: str = "", title: str = "") -> str:
-    attrs = (f' class="{css}"' if css else "") + (f' title="{html.escape(title)}"' if title else "")
-    return f"<td{attrs}>{html.escape(str(text))}</td>"
-
-
-def _candidate_html(result: dict[str, Any]) -> str:
-    cands = result["candidates"]
-    if not cands:
-        return "<p>no candidates</p>"
-    check_names = [c["name"] for c in cands[0]["checks"]]
-    comp_names = next((list(c["score"]["components"]) for c in cands if c["score"]), [])
-    header = ["rank", "candidate", "seed", "passed", *check_names, "score", *comp_names]
-    header += ["BAS music→motion", "BAS motion→music"]
-    rows = []
-    for c in cands:
-        row = [_cell(c["rank"]), _cell(c["index"]), _cell(c["seed"])]
-        row.append(_cell("yes" if c["passed"] else "no", "pass" if c["passed"] else "fail"))
-        for ch in c["checks"]:
-            css = "skip" if ch["passed"] is None else ("pass" if ch["passed"] else "fail")
-            value = "skipped" if ch["value"] is None else f"{ch['value']:.4g}"
-            row.append(_cell(value, css, f"threshold {ch['threshold']}"))
-        score = c["score"] or {}
-        row.append(_cell(_fmt(score.get("total"))))
-        row += [_cell(_fmt(score.get("components", {}).get(n))) for n in comp_names]
-        bas = c["beat_alignment"] or {}
-        row += [_cell(_fmt(bas.get("music_to_motion"))), _cell(_fmt(bas.get("motion_to_music")))]
-        rows.append(row)
-    return _html_table([html.escape(h) for h in header], rows)
-
-
-def _value_text(value: Any) -> str:
-    if isinstance(value, dict):
-        return ", ".join(f"{k}={_value_text(v)}" for k, v in value.items())
-    if isinstance(value, float):
-        return f"{value:.4g}"
-    return str(value)
-
-
-def _key_values(doc: dict[str, Any] | None) -> str:
-    if not doc:
-        return "<p>none</p>"
-    return _html_table(
-        ["name", "value"], [[_cell(k), _cell(_value_text(v))] for k, v in doc.items()]
-    )
-
-
-def render_html(data: ReportData, png: bytes) -> str:
-    """A self-contained page: status, the inlined picture, metrics, refinement, candidates."""
-    result = data.result
-    ok = result["selected"]["passed"]
-    metrics = {name: result["metrics"].get(name) for name in METRIC_NAMES}
-    image = base64.b64encode(png).decode("ascii")
-    parts = [
-        '<!doctype html><html lang="en"><head><meta charset="utf-8">',
-        f"<title>cc-motiongen report</title><style>{STYLE}</style></head><body>",
-        "<h1>cc-motiongen generation</h1>",
-        f'<p class="status {"pass" if ok else "fail"}">'
-        f"{html.escape(result.get('message') or result.get('status', ''))}</p>",
-        f'<img alt="generation report" src="data:image/png;base64,{image}">',
-        "<h2>Metrics</h2>" + _key_values(metrics),
-        "<h2>Refinement</h2>" + _key_values(result.get("refinement")),
-        "<h2>Candidates (rank order)</h2>" + _candidate_html(result),
-        "<h2>Condition</h2>" + _key_values(result.get("condition")),
-        "<h2>Sampling</h2>" + _key_values(result.get("sampling")),
-        "</body></html>",
-    ]
-    return "\n".join(parts) + "\n"
-
-
-def render_report(out: str | Path) -> tuple[Path, Path]:
-    """(Re-)render ``report.png`` and ``report.html`` of a generation folder from its files."""
-    out = Path(out)
-    data = load_generation(out)
-    png = render_png(data)
-    (out / PNG_NAME).write_bytes(png)
-    (out / HTML_NAME).write_text(render_html(data, png), encoding="utf-8")
-    return out / PNG_NAME, out / HTML_NAME

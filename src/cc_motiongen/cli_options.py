@@ -1,0 +1,65 @@
+"""Typer option declarations of the commands that read music and draw motion (``score``,
+``generate``, ``demo``): one name, one help text per option, so the commands stay short."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Annotated
+
+import typer
+
+FeaturesOption = Annotated[
+    Path | None,
+    typer.Option(
+        "--features",
+        help="A <phrase_id>.audio.npz of the on-disk format; its track's metadata gives tempo, "
+        "beats and motion fps.",
+    ),
+]
+AudioOption = Annotated[
+    Path | None,
+    typer.Option("--audio", help="A song file (WAV/OGG/FLAC/MP3) to featurize first."),
+]
+MotionFpsOption = Annotated[
+    float | None,
+    typer.Option("--fps", help="Motion frame rate (default: the track's motion_fps, else 30)."),
+]
+JsonOption = Annotated[bool, typer.Option("--json", help="Print one strict JSON object.")]
+
+ModelOption = Annotated[
+    Path | None,
+    typer.Option(
+        "--model",
+        help="Exported model folder (RUN/model/) or a run folder (default: the bundled model).",
+    ),
+]
+CountOption = Annotated[
+    int | None, typer.Option("--candidates", help="Candidates N (default sampling.num_candidates).")
+]
+StepsOption = Annotated[
+    int | None, typer.Option("--steps", help="DDIM steps (default sampling.steps).")
+]
+GuidanceOption = Annotated[
+    float | None,
+    typer.Option("--guidance", help="Guidance scale (default sampling.guidance_scale)."),
+]
+EtaOption = Annotated[float | None, typer.Option("--eta", help="DDIM eta (default sampling.eta).")]
+SeedOption = Annotated[
+    int | None, typer.Option("--seed", help="Base seed; candidate k uses seed + k.")
+]
+AllOption = Annotated[
+    bool, typer.Option("--all", help="Keep every candidate's motion in candidates.npz.")
+]
+RefineOption = Annotated[
+    bool | None,
+    typer.Option("--refine/--no-refine", help="Proximal refinement (default refine.enabled)."),
+]
+MinPassingOption = Annotated[
+    int | None, typer.Option("--min-passing", help="Adaptive: stop once K candidates pass.")
+]
+MaxCandidatesOption = Annotated[
+    int | None, typer.Option("--max-candidates", help="Adaptive: draw at most M in all.")
+]
+
+DEMO_OUT = Path("demo-out")
+DemoOutOption = Annotated[Path, typer.Option("--out", help="Folder for the music and the report.")]

@@ -1,0 +1,1 @@
+"""cc_motiongen.output: the generation folder that ``cc-motiongen generate`` writes."""

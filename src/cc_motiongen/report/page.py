@@ -1,0 +1,126 @@
+"""The report page of a generation, ``report.html`` (paper 11.6, 14.3; DESIGN section 8).
+
+Self-contained: the PNG (report/figure.py) inlined as base64, no network, no script. The verdict
+and a summary of what refinement did and cost come first; then the picture, the metrics, the
+refinement record, for a song a table of its phrases (drawn, passed as drawn, refined, times),
+every candidate (check values with thresholds on hover), the condition and the sampling
+settings.
+"""
+
+from __future__ import annotations
+
+import base64
+import html
+from typing import Any
+
+from cc_motiongen.output.folder import METRIC_NAMES, ReportData
+from cc_motiongen.report.summary import (
+    PHRASE_HEADER,
+    fmt,
+    phrase_rows,
+    refinement_summary,
+    score_columns,
+)
+
+STYLE = """
+body{font-family:system-ui,sans-serif;margin:1.5em;color:#212121}
+table{border-collapse:collapse;font-size:12px;margin:.5em 0}
+td,th{border:1px solid #bdbdbd;padding:2px 6px;text-align:right}
+th{background:#f5f5f5} .pass{background:#c8e6c9} .fail{background:#ffcdd2}
+.skip{background:#eeeeee;color:#757575} .status{font-size:1.1em;padding:.4em;border-radius:4px}
+img{max-width:100%}
+"""
+
+
+def _html_table(header: list[str], rows: list[list[str]]) -> str:
+    head = "".join(f"<th>{h}</th>" for h in header)
+    body = "".join("<tr>" + "".join(rows_i) + "</tr>" for rows_i in rows)
+    return f"<table><tr>{head}</tr>{body}</table>"
+
+
+def _cell(text: Any, css: str = "", title: str = "") -> str:
+    attrs = (f' class="{css}"' if css else "") + (f' title="{html.escape(title)}"' if title else "")
+    return f"<td{attrs}>{html.escape(str(text))}</td>"
+
+
+def _candidate_html(result: dict[str, Any]) -> str:
+    cands = result["candidates"]
+    if not cands:
+        return "<p>no candidates</p>"
+    check_names, comp_names = score_columns(cands)
+    header = ["rank", "candidate", "seed", "passed", *check_names, "score", *comp_names]
+    header += ["BAS music→motion", "BAS motion→music"]
+    rows = []
+    for c in cands:
+        row = [_cell(c["rank"]), _cell(c["index"]), _cell(c["seed"])]
+        row.append(_cell("yes" if c["passed"] else "no", "pass" if c["passed"] else "fail"))
+        for ch in c["checks"]:
+            css = "skip" if ch["passed"] is None else ("pass" if ch["passed"] else "fail")
+            value = "skipped" if ch["value"] is None else f"{ch['value']:.4g}"
+            row.append(_cell(value, css, f"threshold {ch['threshold']}"))
+        score = c["score"] or {}
+        row.append(_cell(fmt(score.get("total"))))
+        row += [_cell(fmt(score.get("components", {}).get(n))) for n in comp_names]
+        bas = c["beat_alignment"] or {}
+        row += [_cell(fmt(bas.get("music_to_motion"))), _cell(fmt(bas.get("motion_to_music")))]
+        rows.append(row)
+    return _html_table([html.escape(h) for h in header], rows)
+
+
+def _value_text(value: Any) -> str:
+    if isinstance(value, dict):
+        return ", ".join(f"{k}={_value_text(v)}" for k, v in value.items())
+    if isinstance(value, float):
+        return f"{value:.4g}"
+    return str(value)
+
+
+def _key_values(doc: dict[str, Any] | None) -> str:
+    if not doc:
+        return "<p>none</p>"
+    return _html_table(
+        ["name", "value"], [[_cell(k), _cell(_value_text(v))] for k, v in doc.items()]
+    )
+
+
+def _phrases_html(result: dict[str, Any]) -> str:
+    """A song's phrases: what each drew, what passed as drawn, whether and how it was refined,
+    and how long each took (empty for one phrase)."""
+    rows = phrase_rows(result)
+    if not rows:
+        return ""
+    cells = [[_cell(text) for text in row] for row in rows]
+    return "<h2>Phrases</h2>" + _html_table([html.escape(h) for h in PHRASE_HEADER], cells)
+
+
+def _refinement_html(result: dict[str, Any]) -> str:
+    record = result.get("refinement")
+    if record is None and result.get("phrases"):
+        return "<p>the stitched song was not refined as a whole (see the phrases)</p>"
+    return _key_values(record)
+
+
+def render_html(data: ReportData, png: bytes) -> str:
+    """A self-contained page: verdict, refinement summary, the inlined picture, metrics,
+    refinement, a song's phrases, candidates, condition and sampling."""
+    result = data.result
+    ok = result["selected"]["passed"]
+    metrics = {name: result["metrics"].get(name) for name in METRIC_NAMES}
+    image = base64.b64encode(png).decode("ascii")
+    parts = [
+        '<!doctype html><html lang="en"><head><meta charset="utf-8">',
+        f"<title>cc-motiongen report</title><style>{STYLE}</style></head><body>",
+        "<h1>cc-motiongen generation</h1>",
+        f'<p class="status {"pass" if ok else "fail"}">'
+        f"{html.escape(result.get('message') or result.get('status', ''))}</p>",
+        f'<p class="summary">{html.escape(refinement_summary(result))}</p>',
+        f'<img alt="generation report" src="data:image/png;base64,{image}">',
+        "<h2>Metrics</h2>" + _key_values(metrics),
+        "<h2>Refinement</h2>" + _refinement_html(result),
+        _phrases_html(result),
+        "<h2>Candidates (rank order)</h2>" + _candidate_html(result),
+        "<h2>Condition</h2>" + _key_values(result.get("condition")),
+        "<h2>Sampling</h2>" + _key_values(result.get("sampling")),
+        "</body></html>",
+    ]
+    return "\n".join(parts) + "\n"

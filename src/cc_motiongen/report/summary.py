@@ -1,0 +1,126 @@
+"""The report's words: the headline, what refinement did and what it cost, the tables' rows.
+
+Everything here reads a ``result.json`` document (``output.folder``), so the picture
+(report/figure.py) and the page (report/page.py) say the same thing in the same words. For a
+song the words come from its ``phrases``: what each drew, what passed before refinement, which
+were refined, and how long each took.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+STATUS_TEXT = {
+    "ok": "Selected",
+    "no_candidate_passed": "No candidate passed",
+    "rescued_by_refinement": "Rescued by refinement",
+}
+PHRASE_HEADER = (
+    "phrase",
+    "kind",
+    "start s",
+    "end s",
+    "drawn",
+    "passed as drawn",
+    "refined",
+    "refinement",
+    "score",
+    "refinement s",
+    "total s",
+)
+
+
+def fmt(value: Any) -> str:
+    """A score-like number in three decimals, '–' when absent."""
+    return "–" if value is None else f"{float(value):.3f}"
+
+
+def score_columns(candidates: list[dict[str, Any]]) -> tuple[list[str], list[str]]:
+    """Names of the checks and of the score components, in the order of the records."""
+    check_names = [c["name"] for c in candidates[0]["checks"]] if candidates else []
+    comp_names = next((list(c["score"]["components"]) for c in candidates if c["score"]), [])
+    return check_names, comp_names
+
+
+def raw_passed(metrics: dict[str, Any]) -> int:
+    """Candidates that passed the sanity checks as drawn (before refinement)."""
+    return round(metrics["sanity_pass_rate"] * metrics["num_samples"])
+
+
+def headline(result: dict[str, Any]) -> str:
+    """One line: the verdict, what was selected, how many passed as drawn, and the score."""
+    if result.get("phrases"):
+        return _song_headline(result)
+    sel, m = result["selected"], result["metrics"]
+    status = STATUS_TEXT.get(result.get("status", ""), result.get("status", ""))
+    verdict = "passes" if sel["passed"] else "FAILED the sanity checks"
+    refined = ", refined" if sel["refined"] else ""
+    return (
+        f"{status}: candidate {sel['index']} (seed {sel['seed']}) {verdict}{refined}; "
+        f"{raw_passed(m)} of {m['num_samples']} candidates passed as drawn; "
+        f"score {fmt(m['best_score'])}"
+    )
+
+
+def _song_headline(result: dict[str, Any]) -> str:
+    phrases, m = result["phrases"], result["metrics"]
+    verdict = "passes" if result["selected"]["passed"] else "FAILED the sanity checks"
+    refined = sum(p.get("refined", False) for p in phrases)
+    return (
+        f"Song of {len(phrases)} phrases {verdict}; {raw_passed(m)} of {m['num_samples']} "
+        f"candidates passed as drawn; {refined} of {len(phrases)} phrases refined; "
+        f"score {fmt(m['best_score'])}"
+    )
+
+
+def refinement_summary(result: dict[str, Any]) -> str:
+    """What refinement did and what it cost, e.g. 'Refinement: 4 of 4 phrases refined; 3.25 s
+    of 4.56 s went to refinement'."""
+    m = result["metrics"]
+    cost = (
+        f"{float(m['refinement_time_s'] or 0.0):.2f} s of "
+        f"{float(m['total_time_s'] or 0.0):.2f} s went to refinement"
+    )
+    phrases = result.get("phrases")
+    if phrases:
+        refined = sum(p.get("refined", False) for p in phrases)
+        text = f"Refinement: {refined} of {len(phrases)} phrases refined; {cost}"
+        seams = result.get("refinement")
+        if seams is not None:
+            kept = "kept" if seams["accepted"] else "not kept"
+            text += f"; the stitched song was refined at its seams ({kept}: {seams['reason']})"
+        return text
+    record = result.get("refinement")
+    if record is None:
+        return f"Refinement: not attempted; {cost}"
+    kept = "kept" if record["accepted"] else "tried, not kept"
+    return f"Refinement: {kept} ({record['reason']}); {cost}"
+
+
+def phrase_rows(result: dict[str, Any]) -> list[list[str]]:
+    """One row per phrase of a song, in the columns of :data:`PHRASE_HEADER`."""
+    return [_phrase_row(p) for p in result.get("phrases") or []]
+
+
+def _phrase_row(phrase: dict[str, Any]) -> list[str]:
+    m, record = phrase["metrics"], phrase.get("refinement")
+    refined = bool(phrase.get("refined", False))  # absent from result.json of older versions
+    if record is not None:
+        how = ("kept: " if record["accepted"] else "not kept: ") + record["reason"]
+    else:
+        how = "not attempted"
+    if refined and not (record and record["accepted"]):
+        how += "; refined with the song's seams"
+    return [
+        str(phrase["index"]),
+        str(phrase["kind"]),
+        f"{phrase['start_time']:.2f}",
+        f"{phrase['end_time']:.2f}",
+        str(m["num_samples"]),
+        f"{raw_passed(m)} ({m['sanity_pass_rate']:.0%})",
+        "yes" if refined else "no",
+        how,
+        fmt(m["best_score"]),
+        f"{float(m['refinement_time_s'] or 0.0):.2f}",
+        f"{float(m['total_time_s'] or 0.0):.2f}",
+    ]

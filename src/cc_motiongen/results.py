@@ -1,0 +1,103 @@
+"""The record of a generation (paper 11.6, 14.3; STYLE point 10): metrics, verdict, refinement,
+and for a song its phrases.
+
+:class:`GenerationResult` is what ``SpeculativeSampler.generate`` returns for one phrase and
+``generate_song`` for a whole song; ``output/folder.py`` writes it as ``result.json`` and the
+report draws from that file. Every field is typed: nothing travels as a string-keyed dict.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Literal, NamedTuple, get_args
+
+from cc_motiongen.types import Candidate
+
+Status = Literal["ok", "no_candidate_passed", "rescued_by_refinement", "song_failed_sanity"]
+STATUSES: tuple[Status, ...] = get_args(Status)
+
+
+class Verdict(NamedTuple):
+    """A plain one-line verdict: a status key of :data:`STATUSES` and its message."""
+
+    status: Status
+    message: str
+
+
+@dataclass(frozen=True)
+class RefinementRecord:
+    """What proximal refinement did to one motion and whether it was kept. Timings are in
+    :class:`GenerationMetrics` only, so a record repeats bit for bit."""
+
+    accepted: bool
+    reason: str
+    passed_before: bool
+    passed_after: bool
+    score_before: float | None
+    score_after: float | None
+    max_change: dict[str, float]  # per MotionDim group, physical units
+    violations_before: dict[str, float] = field(default_factory=dict)
+    violations_after: dict[str, float] = field(default_factory=dict)
+
+
+@dataclass(frozen=True)
+class GenerationMetrics:
+    """The numbers of a generation (``result.json["metrics"]``, always numbers).
+
+    ``sanity_pass_rate`` is over every candidate drawn, before refinement; ``refined_fraction``
+    is the share of phrases whose returned motion was refined (one phrase: 1.0 or 0.0).
+    """
+
+    num_samples: int
+    sanity_pass_rate: float
+    selected_passed: bool
+    diffusion_time_s: float
+    validation_time_s: float
+    refinement_time_s: float
+    total_time_s: float
+    best_score: float
+    mean_score: float
+    refined_fraction: float
+
+    @property
+    def raw_passed(self) -> int:
+        """Candidates that passed the sanity checks as drawn (before refinement)."""
+        return round(self.sanity_pass_rate * self.num_samples)
+
+
+@dataclass(frozen=True)
+class SongPhrase:
+    """One generated phrase of a song: where it sits, its own generation, and whether the
+    song's returned motion over its frames was refined (by its own refinement or the song's)."""
+
+    index: int
+    kind: str
+    start_frame: int
+    end_frame: int
+    start_time: float
+    end_time: float
+    result: GenerationResult
+    refined: bool
+
+
+@dataclass(frozen=True)
+class GenerationResult:
+    """The returned motion (``best``), the ranking, metrics and verdict of one generation.
+
+    ``refinement``: for one phrase the refinement of the selected candidate, for a song that of
+    the stitched motion (None when not attempted). ``phrases``: a song's phrases in order, empty
+    for one phrase.
+    """
+
+    best: Candidate
+    candidates: tuple[Candidate, ...]
+    metrics: GenerationMetrics
+    fps: float
+    verdict: Verdict
+    refinement: RefinementRecord | None = None
+    phrases: tuple[SongPhrase, ...] = ()
+
+    @property
+    def refined(self) -> bool:
+        """Whether the returned motion (any part of it, for a song) was refined."""
+        return self.metrics.refined_fraction > 0
