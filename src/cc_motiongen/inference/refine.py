@@ -253,7 +253,13 @@ class ProximalRefiner:
             active = float(sum(self.violations(anchor, fps)[k] for k in GRADIENT_TERMS))
         if active == 0.0:  # nothing left that needs a gradient: the projection is the answer
             return anchor.numpy().astype(np.float32)
-        s = torch.as_tensor(scales)
+        moved = self._descend(anchor, torch.as_tensor(scales), fps)
+        with torch.no_grad():  # the projection: derivatives follow the moved position
+            refined = self.project(moved, fps)
+        return refined.numpy().astype(np.float32)
+
+    def _descend(self, anchor: torch.Tensor, s: torch.Tensor, fps: float) -> torch.Tensor:
+        """``anchor + s * delta`` after L-BFGS on the violations plus the proximity term."""
         delta = torch.zeros_like(anchor, requires_grad=True)
         # L-BFGS with a strong-Wolfe line search: the active terms are smooth hinges on
         # position and rotation steps, where quasi-Newton steps remove high-frequency jerk in a
@@ -277,9 +283,7 @@ class ProximalRefiner:
 
         with _one_thread():
             optimizer.step(objective)
-        with torch.no_grad():  # the projection: derivatives follow the moved position
-            refined = self.project(anchor + s * delta, fps)
-        return refined.numpy().astype(np.float32)
+        return (anchor + s * delta).detach()
 
     def violation_values(self, motion: np.ndarray, fps: float) -> dict[str, float]:
         """The violations of a numpy motion as plain floats (for reports)."""
