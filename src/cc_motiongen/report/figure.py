@@ -204,7 +204,10 @@ def _plot_table(ax: Any, result: dict[str, Any]) -> None:
         cell.set_height(row_height * (HEADER_ROWS if row == 0 else 1))
     hidden = len(texts) - len(shown)
     more = f" ({hidden} more in report.html)" if hidden > 0 else ""
-    ax.set_title(f"Candidates in rank order{more}", loc="left", fontsize=10)
+    title = f"Candidates in rank order{more}"
+    if result.get("phrases"):
+        title = "The stitched song, checked and scored as one (its phrases: report.html)"
+    ax.set_title(title, loc="left", fontsize=10)
 
 
 def render_png(data: ReportData) -> bytes:
