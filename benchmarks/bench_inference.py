@@ -101,7 +101,7 @@ def refine_study(
     settings: Settings, phrases: list[PhraseData], count: int, scale: np.ndarray
 ) -> list[dict]:
     checker, scorer = SanityChecker(settings.sanity), MusicalityScorer(settings.musicality)
-    refiner = ProximalRefiner(settings.sampling, settings.sanity)
+    refiner = ProximalRefiner(settings.refine, settings.sanity)
     fps, margin = settings.motion.fps, settings.refine.score_margin
     chosen = phrases[:count]
     rows = []

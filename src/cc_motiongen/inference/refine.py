@@ -27,8 +27,8 @@ from __future__ import annotations
 import time
 from collections.abc import Iterator
 from contextlib import contextmanager
-from dataclasses import dataclass, field
-from typing import Any, Protocol
+from dataclasses import dataclass
+from typing import Protocol
 
 import numpy as np
 import torch
@@ -38,6 +38,7 @@ from scipy.sparse.linalg import splu
 from cc_motiongen.config import RefineConfig, SanityConfig
 from cc_motiongen.errors import ShapeError
 from cc_motiongen.inference.smoothing import least_smoothing
+from cc_motiongen.results import RefinementRecord
 from cc_motiongen.types import (
     AudioCondition,
     Candidate,
@@ -245,7 +246,13 @@ class ProximalRefiner:
             active = float(sum(self.violations(anchor, fps)[k] for k in GRADIENT_TERMS))
         if active == 0.0:  # nothing left that needs a gradient: the projection is the answer
             return anchor.numpy().astype(np.float32)
-        s = torch.as_tensor(scales)
+        moved = self._descend(anchor, torch.as_tensor(scales), fps)
+        with torch.no_grad():  # the projection: derivatives follow the moved position
+            refined = self.project(moved, fps)
+        return refined.numpy().astype(np.float32)
+
+    def _descend(self, anchor: torch.Tensor, s: torch.Tensor, fps: float) -> torch.Tensor:
+        """``anchor + s * delta`` after L-BFGS on the violations plus the proximity term."""
         delta = torch.zeros_like(anchor, requires_grad=True)
         # L-BFGS with a strong-Wolfe line search: the active terms are smooth hinges on
         # position and rotation steps, where quasi-Newton steps remove high-frequency jerk in a
@@ -269,9 +276,7 @@ class ProximalRefiner:
 
         with _one_thread():
             optimizer.step(objective)
-        with torch.no_grad():  # the projection: derivatives follow the moved position
-            refined = self.project(anchor + s * delta, fps)
-        return refined.numpy().astype(np.float32)
+        return (anchor + s * delta).detach()
 
     def violation_values(self, motion: np.ndarray, fps: float) -> dict[str, float]:
         """The violations of a numpy motion as plain floats (for reports)."""
@@ -294,34 +299,12 @@ def _one_thread() -> Iterator[None]:
 
 @dataclass(frozen=True)
 class RefinementOutcome:
-    """What refinement did to the selected candidate and whether it was kept."""
+    """The candidate refinement returns (the refined one if kept, else the original), the
+    record of what it did, and how long it took."""
 
-    candidate: Candidate  # the refined candidate if accepted, else the original
-    accepted: bool
-    reason: str
-    passed_before: bool
-    passed_after: bool
-    score_before: float | None
-    score_after: float | None
-    max_change: dict[str, float]  # per MotionDim group, physical units
-    violations_before: dict[str, float] = field(default_factory=dict)
-    violations_after: dict[str, float] = field(default_factory=dict)
+    candidate: Candidate
+    record: RefinementRecord
     time_s: float = 0.0
-
-
-def refinement_record(outcome: RefinementOutcome) -> dict[str, Any]:
-    """Before/after of a refinement, JSON-ready and free of timings."""
-    return {
-        "accepted": outcome.accepted,
-        "reason": outcome.reason,
-        "passed_before": outcome.passed_before,
-        "passed_after": outcome.passed_after,
-        "score_before": outcome.score_before,
-        "score_after": outcome.score_after,
-        "max_change": outcome.max_change,
-        "violations_before": outcome.violations_before,
-        "violations_after": outcome.violations_after,
-    }
 
 
 def max_change(before: np.ndarray, after: np.ndarray) -> dict[str, float]:
@@ -378,8 +361,7 @@ def refine_candidate(
             score=score,
             beat_alignment=candidate.beat_alignment,
         )
-    return RefinementOutcome(
-        candidate=chosen,
+    record = RefinementRecord(
         accepted=accepted,
         reason=reason,
         passed_before=candidate.sanity.passed,
@@ -389,5 +371,5 @@ def refine_candidate(
         max_change=max_change(candidate.motion, refined),
         violations_before=refiner.violation_values(candidate.motion, fps),
         violations_after=refiner.violation_values(refined, fps),
-        time_s=time.perf_counter() - start,
     )
+    return RefinementOutcome(chosen, record, time.perf_counter() - start)
