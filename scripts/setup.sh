@@ -1,13 +1,52 @@
 #!/usr/bin/env bash
 # Create .venv in the project folder and install cc-motiongen with its pinned dependencies.
-# A CPU build of torch==2.13.0 is installed first when no torch is importable, so that pip never
-# pulls a multi-GB CUDA build; a torch the user already has (system site-packages) is kept.
+#   scripts/setup.sh        the runtime set, requirements/runtime.txt: what `make demo` needs
+#   scripts/setup.sh dev    the dev set on top, requirements/dev.txt: what `make test` needs
+# A CPU build of torch==2.13.0 is installed first when no torch is importable, so that the
+# installer never pulls a multi-GB CUDA build; a torch the user already has (system site-packages)
+# is kept. Packages are installed with uv (pinned in requirements/uv.txt), which takes a few
+# seconds where pip takes minutes, from the indexes and find-links pip is configured with; with pip
+# where uv cannot be installed. Run again, it keeps what is installed and adds what is missing.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 PYTHON="${PYTHON:-python3}"
-EXTRAS="${1:-gcs,dev}"
+SET="${1:-runtime}"
+VENV_PY=.venv/bin/python
 
-if [ ! -x .venv/bin/python ]; then
+case "$SET" in
+    runtime | dev) ;;
+    *) echo "setup: unknown set '$SET' (expected: runtime or dev)" >&2 && exit 2 ;;
+esac
+
+# pip's value for an option: the environment's (PIP_FIND_LINKS, ...), else its config files'.
+pip_option() {
+    "$VENV_PY" -m pip config list 2>/dev/null \
+        | sed -n -E "s/^(:env:|global|install)\.$1='(.*)'$/\2/p" | head -n 1
+}
+
+# uv reads none of pip's settings: hand it the same sources, and pip's rule of taking the best
+# version across all indexes (uv's default stops at the first index that has the package).
+uv_sources() {
+    local url
+    UV_ARGS=(--index-strategy unsafe-best-match)
+    url="$(pip_option index-url)"
+    [ -z "$url" ] || UV_ARGS+=(--index-url "$url")
+    for url in $(pip_option extra-index-url); do UV_ARGS+=(--extra-index-url "$url"); done
+    for url in $(pip_option find-links); do UV_ARGS+=(--find-links "$url"); done
+    for url in $(pip_option constraint); do UV_ARGS+=(--constraint "$url"); done
+    url="$(pip_option cert)"
+    [ -z "$url" ] || export SSL_CERT_FILE="${SSL_CERT_FILE:-$url}"
+}
+
+install() {
+    if [ -x .venv/bin/uv ]; then
+        .venv/bin/uv pip install --quiet --python "$VENV_PY" "${UV_ARGS[@]}" "$@"
+    else
+        "$VENV_PY" -m pip install -q "$@"
+    fi
+}
+
+if [ ! -x "$VENV_PY" ]; then
     if "$PYTHON" -c "import torch" >/dev/null 2>&1; then
         echo "setup: using the torch already installed for $PYTHON"
         "$PYTHON" -m venv --system-site-packages .venv
@@ -15,11 +54,13 @@ if [ ! -x .venv/bin/python ]; then
         "$PYTHON" -m venv .venv
     fi
 fi
-if ! .venv/bin/python -c "import torch" >/dev/null 2>&1; then
-    .venv/bin/python -m pip install -q torch==2.13.0
+if [ ! -x .venv/bin/uv ] && ! "$VENV_PY" -m pip install -q -r requirements/uv.txt; then
+    echo "setup: uv could not be installed; installing with pip (slower)"
 fi
-.venv/bin/python -m pip install -q -r requirements/runtime.txt
-if [[ "$EXTRAS" == *dev* ]]; then
-    .venv/bin/python -m pip install -q -r requirements/dev.txt
+uv_sources
+if ! "$VENV_PY" -c "import torch" >/dev/null 2>&1; then
+    install torch==2.13.0
 fi
-.venv/bin/python -m pip install -q --no-deps -e .
+install -r "requirements/$SET.txt"
+# The package itself, editable; the build backend (setuptools) is pinned in runtime.txt.
+install --no-deps --no-build-isolation -e .
