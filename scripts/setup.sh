@@ -24,14 +24,16 @@ pip_option() {
         | sed -n -E "s/^(:env:|global|install)\.$1='(.*)'$/\2/p" | head -n 1
 }
 
-# uv reads none of pip's settings: hand it the same sources, and pip's rule of taking the best
-# version across all indexes (uv's default stops at the first index that has the package).
+# uv reads none of pip's settings: hand it the same sources. pip takes the best wheel across all
+# indexes; uv takes a version from the first index that has it, so pip's main index goes first
+# (a local mirror holding only a pure-Python wheel of soundfile must not win over PyPI's, which
+# bundles libsndfile), then pip's extra indexes and find-links.
 uv_sources() {
-    local url
-    UV_ARGS=(--index-strategy unsafe-best-match)
-    url="$(pip_option index-url)"
-    [ -z "$url" ] || UV_ARGS+=(--index-url "$url")
-    for url in $(pip_option extra-index-url); do UV_ARGS+=(--extra-index-url "$url"); done
+    local url main
+    main="$(pip_option index-url)"
+    main="${main:-https://pypi.org/simple}"
+    UV_ARGS=(--index-strategy unsafe-best-match --index "$main" --default-index "$main")
+    for url in $(pip_option extra-index-url); do UV_ARGS+=(--index "$url"); done
     for url in $(pip_option find-links); do UV_ARGS+=(--find-links "$url"); done
     for url in $(pip_option constraint); do UV_ARGS+=(--constraint "$url"); done
     url="$(pip_option cert)"
