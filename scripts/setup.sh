@@ -20,8 +20,7 @@ esac
 
 # pip's value for an option: the environment's (PIP_FIND_LINKS, ...), else its config files'.
 pip_option() {
-    "$VENV_PY" -m pip config list 2>/dev/null \
-        | sed -n -E "s/^(:env:|global|install)\.$1='(.*)'$/\2/p" | head -n 1
+    sed -n -E "s/^(:env:|global|install)\.$1='(.*)'$/\2/p" <<<"$PIP_CONFIG" | head -n 1
 }
 
 # uv reads none of pip's settings: hand it the same sources. pip takes the best wheel across all
@@ -30,6 +29,7 @@ pip_option() {
 # bundles libsndfile), then pip's extra indexes and find-links.
 uv_sources() {
     local url main
+    PIP_CONFIG="$("$VENV_PY" -m pip config list 2>/dev/null || true)"
     main="$(pip_option index-url)"
     main="${main:-https://pypi.org/simple}"
     UV_ARGS=(--index-strategy unsafe-best-match --index "$main" --default-index "$main")
@@ -60,9 +60,13 @@ if [ ! -x .venv/bin/uv ] && ! "$VENV_PY" -m pip install -q -r requirements/uv.tx
     echo "setup: uv could not be installed; installing with pip (slower)"
 fi
 uv_sources
-if ! "$VENV_PY" -c "import torch" >/dev/null 2>&1; then
+# find_spec, not an import: importing torch takes seconds, and this runs on every make.
+if ! "$VENV_PY" -c "import importlib.util as u, sys; sys.exit(not u.find_spec('torch'))"; then
     install torch==2.13.0
 fi
-install -r "requirements/$SET.txt"
+install -r requirements/runtime.txt
+if [ "$SET" = dev ]; then
+    install -r requirements/dev.txt
+fi
 # The package itself, editable; the build backend (setuptools) is pinned in runtime.txt.
 install --no-deps --no-build-isolation -e .
