@@ -66,7 +66,8 @@ def import_graph(root: Path) -> Graph:
             for candidate in _imported(name, is_package, node):
                 target = _known(candidate, modules)
                 if target is not None and target != name:
-                    graph[name].setdefault(target, node.lineno)
+                    line = min(node.lineno, graph[name].get(target, node.lineno))
+                    graph[name][target] = line  # ast.walk is breadth-first, not in line order
     return graph
 
 
@@ -159,7 +160,8 @@ def test_graph_resolves_relative_absolute_dotted_and_function_level_imports(tmp_
             "pkg/sub/__init__.py": "from . import leaf\n",
             "pkg/sub/leaf.py": "from ..base import thing\n",
             "pkg/sub/other.py": "import pkg.sub.leaf\nfrom .leaf import name\n",
-            "pkg/top.py": "def f():\n    from pkg import base\n    from .sub import other\n",
+            "pkg/top.py": "def f():\n    from pkg import base\n    from .sub import other\n"
+            "import pkg.base\n",
             "pkg/star.py": "from .sub.leaf import *\nfrom . import missing_name\n",
         },
     )
