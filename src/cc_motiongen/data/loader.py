@@ -28,15 +28,15 @@ from typing import Any, NamedTuple
 import numpy as np
 
 from cc_motiongen.config import AudioConfig, DataConfig, MotionConfig
-from cc_motiongen.data.safe_arrays import ArrayLimits, read_npy, read_npz
+from cc_motiongen.data.safe_arrays import ArrayLimits, check_array, read_npy, read_npz
 from cc_motiongen.data.schema import (
-    MAX_TEMPO_BPM,
     METADATA_NAME,
-    MIN_TEMPO_BPM,
     PhraseMetadata,
     TrackMetadata,
+    even_beat_grid,
     is_valid_id,
     parse_metadata,
+    phrase_tempo,
 )
 from cc_motiongen.data.storage import file_version, is_local, open_filesystem
 from cc_motiongen.errors import DataError
@@ -248,7 +248,7 @@ class PhraseLoader:
         motion = self._load_motion(entry) if entry.has_motion else None
         self._check_durations(features, motion, motion_fps, phrase.duration, audio_file)
         beats = self._beat_times(arrays.get("beat_times"), phrase, audio_file)
-        tempo = _tempo(phrase.tempo or track.tempo, beats)
+        tempo = phrase_tempo(phrase.tempo or track.tempo, beats)
         if beats is None:
             beats = even_beat_grid(tempo, phrase.duration)
         return PhraseData(
@@ -286,7 +286,7 @@ class PhraseLoader:
         frames = arrays["rms"].shape[0] if arrays["rms"].ndim == 1 else -1
         for key in required:
             want = (frames, widths[key]) if key in widths else (frames,)
-            _check_array(arrays[key], want, file, key)
+            check_array(arrays[key], want, file, key)
         if frames < MIN_FRAMES:
             raise DataError(
                 "audio has too few frames",
@@ -307,7 +307,7 @@ class PhraseLoader:
         raw = self._read(file, self.data.max_npz_bytes, f"{entry.ref.track_id}/{name}")
         motion = read_npy(raw, file, self.limits, key="motion")
         frames = motion.shape[0] if motion.ndim == 2 else -1
-        _check_array(motion, (frames, self.motion.channels), file, "motion")
+        check_array(motion, (frames, self.motion.channels), file, "motion")
         if frames < MIN_FRAMES:
             raise DataError(
                 "motion has too few frames",
@@ -350,7 +350,7 @@ class PhraseLoader:
         if stored is None:
             return None if phrase.beat_times is None else np.asarray(phrase.beat_times, float)
         beats = stored.astype(np.float64)
-        _check_array(beats, (beats.shape[0] if beats.ndim == 1 else -1,), file, "beat_times")
+        check_array(beats, (beats.shape[0] if beats.ndim == 1 else -1,), file, "beat_times")
         tol = self.data.duration_tolerance_s
         if beats.size and (beats[0] < -tol or beats[-1] > phrase.duration + tol):
             raise DataError(
@@ -363,49 +363,3 @@ class PhraseLoader:
         if beats.size > 1 and np.any(np.diff(beats) <= 0):
             raise DataError("beat_times must be strictly increasing", file=file, key="beat_times")
         return beats
-
-
-def _shape_text(shape: tuple[int, ...]) -> str:
-    dims = ["T" if k == 0 else str(n) for k, n in enumerate(shape)]
-    text = "(" + ", ".join(dims) + ("," if len(dims) == 1 else "") + ")"
-    return text if shape[0] < 0 else f"{text} with T = {shape[0]}"
-
-
-def _check_array(arr: np.ndarray, shape: tuple[int, ...], file: str, key: str) -> None:
-    """Shape (``-1`` as the first dimension: the time axis is itself malformed) and finiteness."""
-    if shape[0] < 0 or arr.shape != shape:
-        raise DataError(
-            "array has the wrong shape",
-            file=file,
-            key=key,
-            expected=_shape_text(shape),
-            found=arr.shape,
-        )
-    finite = np.isfinite(arr)
-    if not finite.all():
-        bad = int(arr.size - np.count_nonzero(finite))
-        raise DataError(
-            "array has non-finite values (NaN or Inf)",
-            file=file,
-            key=key,
-            expected="finite",
-            found=f"{bad} non-finite of {arr.size}",
-        )
-
-
-def _tempo(stated: float | None, beats: np.ndarray | None) -> float | None:
-    """Stated tempo, else one estimated from the median beat interval (when plausible)."""
-    if stated is not None:
-        return float(stated)
-    if beats is None or beats.size < 2:
-        return None
-    estimate = 60.0 / float(np.median(np.diff(beats)))
-    return estimate if MIN_TEMPO_BPM <= estimate <= MAX_TEMPO_BPM else None
-
-
-def even_beat_grid(tempo: float | None, duration: float) -> np.ndarray:
-    """Beats every ``60 / tempo`` seconds from the phrase start (paper 4.5); empty without tempo."""
-    if tempo is None:
-        return np.zeros(0, dtype=np.float64)
-    period = 60.0 / tempo
-    return np.arange(0.0, duration - 1e-9, period, dtype=np.float64)

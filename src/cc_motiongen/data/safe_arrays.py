@@ -254,3 +254,32 @@ def read_npz(
         raise
     except _PARSE_ERRORS as exc:
         raise DataError(f"not a valid .npz archive: {exc}", file=file) from exc
+
+
+def _shape_text(shape: tuple[int, ...]) -> str:
+    dims = ["T" if k == 0 else str(n) for k, n in enumerate(shape)]
+    text = "(" + ", ".join(dims) + ("," if len(dims) == 1 else "") + ")"
+    return text if shape[0] < 0 else f"{text} with T = {shape[0]}"
+
+
+def check_array(arr: np.ndarray, shape: tuple[int, ...], file: str, key: str) -> None:
+    """A loaded array's shape (``-1`` as the first dimension: the time axis is itself
+    malformed) and finiteness, with an error naming the file and key."""
+    if shape[0] < 0 or arr.shape != shape:
+        raise DataError(
+            "array has the wrong shape",
+            file=file,
+            key=key,
+            expected=_shape_text(shape),
+            found=arr.shape,
+        )
+    finite = np.isfinite(arr)
+    if not finite.all():
+        bad = int(arr.size - np.count_nonzero(finite))
+        raise DataError(
+            "array has non-finite values (NaN or Inf)",
+            file=file,
+            key=key,
+            expected="finite",
+            found=f"{bad} non-finite of {arr.size}",
+        )

@@ -12,7 +12,9 @@ of phrases. Everything is validated once, here, before any array is read:
   increasing and inside the phrase, tempos lie in [:data:`MIN_TEMPO_BPM`, :data:`MAX_TEMPO_BPM`].
 
 Every failure is a :class:`~cc_motiongen.errors.DataError` naming the file and the JSON path of
-the bad value (``$.phrases[2].end_time``).
+the bad value (``$.phrases[2].end_time``). What the metadata implies for timing lives here too: a
+phrase's tempo (stated, else from its beat intervals) and the even beat grid of a phrase without
+beat times (paper 4.5).
 """
 
 from __future__ import annotations
@@ -22,6 +24,7 @@ import re
 from pathlib import Path
 from typing import Annotated, Any
 
+import numpy as np
 from pydantic import (
     AfterValidator,
     BaseModel,
@@ -217,3 +220,21 @@ def _expected(error: Any) -> str | None:
 def _short(value: Any, limit: int = 80) -> str:
     text = repr(value)
     return text if len(text) <= limit else text[: limit - 3] + "..."
+
+
+def phrase_tempo(stated: float | None, beats: np.ndarray | None) -> float | None:
+    """Stated tempo, else one estimated from the median beat interval (when plausible)."""
+    if stated is not None:
+        return float(stated)
+    if beats is None or beats.size < 2:
+        return None
+    estimate = 60.0 / float(np.median(np.diff(beats)))
+    return estimate if MIN_TEMPO_BPM <= estimate <= MAX_TEMPO_BPM else None
+
+
+def even_beat_grid(tempo: float | None, duration: float) -> np.ndarray:
+    """Beats every ``60 / tempo`` seconds from the phrase start (paper 4.5); empty without tempo."""
+    if tempo is None:
+        return np.zeros(0, dtype=np.float64)
+    period = 60.0 / tempo
+    return np.arange(0.0, duration - 1e-9, period, dtype=np.float64)
