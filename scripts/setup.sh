@@ -48,6 +48,22 @@ install() {
     fi
 }
 
+# Bytecode for everything installed. uv leaves it to the first import, pip writes it at install;
+# where PYTHONDONTWRITEBYTECODE is set, no import writes it either, and every process of the test
+# suite compiled torch again (pytest took 650 s instead of 377 s). The demo does without: its one
+# process compiles what it imports, as pip would have at install.
+# Once per requirements change (a marker in .venv), so a re-run stays quick. torch ships one test
+# helper in Python 3.12 syntax, which 3.11 cannot compile: skipped by name.
+compile_bytecode() {
+    local marker=.venv/.bytecode-compiled site
+    if [ "$marker" -nt requirements/runtime.txt ] && [ "$marker" -nt requirements/dev.txt ]; then
+        return
+    fi
+    site="$("$VENV_PY" -c 'import sysconfig; print(sysconfig.get_path("purelib"))')"
+    "$VENV_PY" -m compileall -q -j 0 -x 'torch/testing/_internal/py312_intrinsics\.py' "$site" >/dev/null
+    touch "$marker"
+}
+
 if [ ! -x "$VENV_PY" ]; then
     if "$PYTHON" -c "import torch" >/dev/null 2>&1; then
         echo "setup: using the torch already installed for $PYTHON"
@@ -67,6 +83,7 @@ fi
 install -r requirements/runtime.txt
 if [ "$SET" = dev ]; then
     install -r requirements/dev.txt
+    compile_bytecode
 fi
 # The package itself, editable; the build backend (setuptools) is pinned in runtime.txt.
 install --no-deps --no-build-isolation -e .
