@@ -163,7 +163,9 @@ def moved_key_error(old: str, new: str, value: Any) -> ConfigError:
         hint = f"none -> float32, bf16 -> bfloat16, fp16 -> float16: set {new}: {mapped}"
     else:
         hint = f"set {new}: {value!r}"
-    return ConfigError(f"{old} has moved to {new} ({hint})", key=old, expected=new, found=old)
+    return ConfigError(
+        f"{old} has moved to {new} ({hint})", key=old, expected=new, found=f"{old}: {value!r}"
+    )
 
 
 def migrate_stored(doc: dict[str, Any]) -> dict[str, Any]:
