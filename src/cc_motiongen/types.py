@@ -17,14 +17,16 @@ The latent contract, shared by every encoder, the built-in corpus and the sanity
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import ClassVar, NamedTuple, TypeVar
+from typing import TYPE_CHECKING, ClassVar, NamedTuple, TypeVar
 
 import numpy as np
-import torch
 
 from cc_motiongen.errors import DataError, ShapeError
 
-Array = TypeVar("Array", np.ndarray, torch.Tensor)  # time_derivative: NumPy (dtype kept), torch
+if TYPE_CHECKING:
+    import torch
+
+Array = TypeVar("Array", "np.ndarray", "torch.Tensor")  # time_derivative: NumPy (dtype kept), torch
 
 
 class MotionDim:
@@ -71,6 +73,8 @@ def time_derivative(x: Array, fps: float | Array, axis: int = -2) -> Array:
     last = (frames(-1, None) - frames(-2, -1)) * fps
     if isinstance(x, np.ndarray):
         return np.concatenate([first, inner, last], axis=axis).astype(x.dtype, copy=False)
+    import torch  # here, not at the top: the light layers (config, data) need no torch
+
     return torch.cat([first, inner, last], dim=axis)
 
 
