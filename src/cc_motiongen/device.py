@@ -124,12 +124,21 @@ def _cpu_capabilities(flags: frozenset[str], name: str) -> Capabilities:
 
 
 @functools.cache
-def cpu_flags() -> frozenset[str]:
-    """The CPU's feature flags (Linux ``/proc/cpuinfo``; torch's own probes elsewhere)."""
+def _cpuinfo(*keys: str) -> str | None:
+    """The value of the first ``/proc/cpuinfo`` line starting with one of ``keys`` (Linux)."""
     if CPUINFO.is_file():
         for line in CPUINFO.read_text(encoding="utf-8", errors="replace").splitlines():
-            if line.startswith(("flags", "Features")):
-                return frozenset(line.split(":", 1)[1].split())
+            if line.startswith(keys):
+                return line.split(":", 1)[1].strip()
+    return None
+
+
+@functools.cache
+def cpu_flags() -> frozenset[str]:
+    """The CPU's feature flags (Linux ``/proc/cpuinfo``; torch's own probes elsewhere)."""
+    flags = _cpuinfo("flags", "Features")
+    if flags is not None:
+        return frozenset(flags.split())
     probes = {
         "avx512_bf16": getattr(torch.cpu, "_is_avx512_bf16_supported", None),
         "amx_bf16": getattr(torch.cpu, "_is_amx_tile_supported", None),
@@ -141,11 +150,7 @@ def cpu_flags() -> frozenset[str]:
 @functools.cache
 def cpu_name() -> str:
     """The CPU's model name, for benchmarks and messages."""
-    if CPUINFO.is_file():
-        for line in CPUINFO.read_text(encoding="utf-8", errors="replace").splitlines():
-            if line.startswith("model name"):
-                return line.split(":", 1)[1].strip()
-    return platform.processor() or platform.machine() or "unknown CPU"
+    return _cpuinfo("model name") or platform.processor() or platform.machine() or "unknown CPU"
 
 
 def resolve_precision(requested: str, device_type: str, key: str) -> torch.dtype:

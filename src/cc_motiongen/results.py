@@ -40,6 +40,11 @@ class RefinementRecord:
     violations_after: dict[str, float] = field(default_factory=dict)
 
 
+def passed_count(pass_rate: float, drawn: int) -> int:
+    """How many of ``drawn`` candidates passed, from their pass rate (what result.json keeps)."""
+    return round(pass_rate * drawn)
+
+
 @dataclass(frozen=True)
 class GenerationMetrics:
     """The numbers of a generation (``result.json["metrics"]``, always numbers).
@@ -62,7 +67,7 @@ class GenerationMetrics:
     @property
     def raw_passed(self) -> int:
         """Candidates that passed the sanity checks as drawn (before refinement)."""
-        return round(self.sanity_pass_rate * self.num_samples)
+        return passed_count(self.sanity_pass_rate, self.num_samples)
 
 
 @dataclass(frozen=True)

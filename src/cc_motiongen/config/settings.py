@@ -133,11 +133,8 @@ class Settings(BaseSettings):
     @classmethod
     def _refuse_moved_keys(cls, data: Any) -> Any:
         if isinstance(data, dict):
-            for old, new in MOVED_KEYS.items():
-                section, key = old.split(".")
-                values = data.get(section)
-                if isinstance(values, dict) and key in values:
-                    raise moved_key_error(old, new, values[key])
+            for old, new, values, key in moved_keys_in(data):
+                raise moved_key_error(old, new, values[key])
         return data
 
     @model_validator(mode="after")
@@ -156,6 +153,17 @@ class Settings(BaseSettings):
         return self
 
 
+def moved_keys_in(doc: dict[str, Any]) -> list[tuple[str, str, dict[str, Any], str]]:
+    """``(old, new, section dict, key)`` of every moved key present in a settings dict."""
+    found = []
+    for old, new in MOVED_KEYS.items():
+        section, key = old.split(".")
+        values = doc.get(section)
+        if isinstance(values, dict) and key in values:
+            found.append((old, new, values, key))
+    return found
+
+
 def moved_key_error(old: str, new: str, value: Any) -> ConfigError:
     """The error for a key that moved: where it lives now, and the value to write there."""
     if old == "training.amp":
@@ -171,11 +179,7 @@ def moved_key_error(old: str, new: str, value: Any) -> ConfigError:
 def migrate_stored(doc: dict[str, Any]) -> dict[str, Any]:
     """A stored settings dict in today's layout: keys of older layouts moved to their sections."""
     out = {k: dict(v) if isinstance(v, dict) else v for k, v in doc.items()}
-    for old, new in MOVED_KEYS.items():
-        section, key = old.split(".")
-        values = out.get(section)
-        if not isinstance(values, dict) or key not in values:
-            continue
+    for old, new, values, key in moved_keys_in(out):
         value = values.pop(key)
         if old == "training.amp":
             value = AMP_PRECISION.get(value, value)

@@ -179,7 +179,7 @@ class SpeculativeSampler:
         ranked = rank_candidates(candidates)
         best, outcome = ranked[0], None
         if self.refine.enabled:
-            best, outcome = self._refine_ranked(ranked, condition, cfg, timer)
+            best, outcome = self._refine_ranked(ranked, condition, timer)
         metrics = self._metrics(candidates, best, outcome, timer, time.perf_counter() - start)
         shown = tuple(ranked) if cfg.return_all else (ranked[0],)
         return GenerationResult(
@@ -307,7 +307,6 @@ class SpeculativeSampler:
         self,
         ranked: list[Candidate],
         condition: AudioCondition,
-        cfg: SamplingConfig,
         timer: dict[str, float],
     ) -> tuple[Candidate, RefinementOutcome]:
         """Refine the top candidate. When none passed, refine the first
@@ -315,12 +314,12 @@ class SpeculativeSampler:
         refinement makes pass (else the top candidate's outcome): without raw passes the
         ranking cannot use musicality, refinement plus scoring can."""
         if ranked[0].sanity.passed:
-            outcome = self._refine(ranked[0], condition, cfg)
+            outcome = self._refine(ranked[0], condition)
             timer["refinement"] += outcome.time_s
             return outcome.candidate, outcome
         outcomes = []
         for candidate in ranked[: self.refine.attempts]:
-            outcomes.append(self._refine(candidate, condition, cfg))
+            outcomes.append(self._refine(candidate, condition))
             timer["refinement"] += outcomes[-1].time_s
         rescued = [o for o in outcomes if o.record.accepted and o.candidate.sanity.passed]
         if not rescued:
@@ -328,9 +327,7 @@ class SpeculativeSampler:
         best = max(rescued, key=lambda o: o.candidate.score.total if o.candidate.score else 0.0)
         return best.candidate, best
 
-    def _refine(
-        self, best: Candidate, condition: AudioCondition, cfg: SamplingConfig
-    ) -> RefinementOutcome:
+    def _refine(self, best: Candidate, condition: AudioCondition) -> RefinementOutcome:
         outcome = refine_candidate(
             best,
             self.refiner,

@@ -10,6 +10,8 @@ from __future__ import annotations
 
 from typing import Any
 
+from cc_motiongen.results import passed_count
+
 STATUS_TEXT = {
     "ok": "Selected",
     "no_candidate_passed": "No candidate passed",
@@ -44,7 +46,7 @@ def score_columns(candidates: list[dict[str, Any]]) -> tuple[list[str], list[str
 
 def raw_passed(metrics: dict[str, Any]) -> int:
     """Candidates that passed the sanity checks as drawn (before refinement)."""
-    return round(metrics["sanity_pass_rate"] * metrics["num_samples"])
+    return passed_count(metrics["sanity_pass_rate"], metrics["num_samples"])
 
 
 def headline(result: dict[str, Any]) -> str:
