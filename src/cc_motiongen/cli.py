@@ -35,6 +35,7 @@ from cc_motiongen.cli_options import (
 )
 from cc_motiongen.config import Settings, load_settings, settings_to_dict
 from cc_motiongen.errors import CCMGError
+from cc_motiongen.evaluation.command import evaluate_command
 
 app = typer.Typer(
     name="cc-motiongen",
@@ -354,6 +355,9 @@ def encode_bvh_command(
 
 
 # ---------------------------------------------------------------- demo (issue 10)
+
+
+app.command("evaluate")(evaluate_command)
 
 
 @app.command("demo")

@@ -20,7 +20,9 @@ phrase's tail as ``inpaint``.
 
 from __future__ import annotations
 
+import hashlib
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, replace
 
 import numpy as np
@@ -122,6 +124,9 @@ class SpeculativeSampler:
         self.precision = resolve_precision(sampling.precision, device_type, "sampling.precision")
         self.audio_channels = unet.audio_channels  # the width the model was trained on
         self.context_dim = unet.context_dim
+        # cc-motiongen evaluate selects from the same draws many ways: it sets a dict here so
+        # a candidate is refined once per condition (None: every call refines).
+        self.refine_memo: dict[tuple[bytes, int, int], RefinementOutcome] | None = None
 
     @classmethod
     def from_model(
@@ -175,8 +180,31 @@ class SpeculativeSampler:
         start = time.perf_counter()
         timer = {"diffusion": 0.0, "validation": 0.0, "refinement": 0.0}
         motions, seeds, reports = self._draw_until_done(condition, frames, cfg, inpaint, timer)
+        return self.select(motions, seeds, reports, condition, cfg, timer=timer, start=start)
+
+    def select(
+        self,
+        motions: np.ndarray,
+        seeds: list[int],
+        reports: list[SanityReport],
+        condition: AudioCondition,
+        cfg: SamplingConfig | None = None,
+        *,
+        order: Callable[[list[Candidate]], list[Candidate]] = rank_candidates,
+        timer: dict[str, float] | None = None,
+        start: float | None = None,
+    ) -> GenerationResult:
+        """Steps 3-4 of :meth:`generate` on drawn candidates: score, rank (``order``), refine.
+
+        ``motions (n, F, 25)`` physical with their ``seeds`` and sanity ``reports``; ``timer``
+        and ``start`` carry the drawing's time into the metrics (``cc-motiongen evaluate`` draws
+        once and selects many ways).
+        """
+        cfg = cfg or self.sampling
+        start = time.perf_counter() if start is None else start
+        timer = timer or {"diffusion": 0.0, "validation": 0.0, "refinement": 0.0}
         candidates = self._assess(motions, seeds, reports, condition, timer)
-        ranked = rank_candidates(candidates)
+        ranked = order(candidates)
         best, outcome = ranked[0], None
         if self.refine.enabled:
             best, outcome = self._refine_ranked(ranked, condition, timer)
@@ -328,6 +356,20 @@ class SpeculativeSampler:
         return best.candidate, best
 
     def _refine(self, best: Candidate, condition: AudioCondition) -> RefinementOutcome:
+        """Refine ``best``; with ``refine_memo`` set, a candidate refined before for the same
+        condition object returns its recorded outcome (time included) without recomputing."""
+        key = None
+        if self.refine_memo is not None:
+            digest = hashlib.blake2b(best.motion.tobytes(), digest_size=16).digest()
+            key = (digest, best.index, id(condition))
+            if key in self.refine_memo:
+                return self.refine_memo[key]
+        outcome = self._refine_now(best, condition)
+        if key is not None and self.refine_memo is not None:
+            self.refine_memo[key] = outcome
+        return outcome
+
+    def _refine_now(self, best: Candidate, condition: AudioCondition) -> RefinementOutcome:
         outcome = refine_candidate(
             best,
             self.refiner,

@@ -74,6 +74,14 @@ def merge_short(spans: list[PhraseSpan], min_s: float) -> list[Span]:
     return [(float(s), float(e), str(k)) for s, e, k in merged]
 
 
+def song_spans(analysis: SongAnalysis, fps: float) -> list[Span]:
+    """The phrases a song is generated in: its phrase spans, those too short for a phrase of
+    ``MIN_FRAMES + 1`` frames merged into a neighbour (the whole song when it has none)."""
+    return merge_short(list(analysis.phrases), (MIN_FRAMES + 1) / fps) or [
+        (0.0, analysis.duration, "phrase")
+    ]
+
+
 def _inpaint(
     sampler: SpeculativeSampler, previous: np.ndarray, overlap: int, frames: int
 ) -> tuple[torch.Tensor, torch.Tensor]:
@@ -104,9 +112,7 @@ def generate_song(
     start_clock = time.perf_counter()
     fps = sampler.fps
     total = max(round(analysis.duration * fps), MIN_FRAMES)
-    spans = merge_short(list(analysis.phrases), (MIN_FRAMES + 1) / fps) or [
-        (0.0, analysis.duration, "phrase")
-    ]
+    spans = song_spans(analysis, fps)
     bounds = [round(s * fps) for s, _, _ in spans] + [total]
     bounds[0] = 0
     pieces: list[np.ndarray] = []

@@ -1,0 +1,136 @@
+"""Drawing the candidates of a grid once, for every candidate count at the same time.
+
+Candidate ``k`` of a phrase is drawn with its own generator seeded ``sampling.seed + k`` (as
+``SpeculativeSampler.generate`` draws it), so the first ``N`` candidates of a draw of ``M >= N``
+are exactly the candidates ``generate`` would draw for ``N``. A grid over candidate counts
+{1, 4, 16} therefore draws 16 per phrase, in rounds that end at every count (1, then 3, then 12,
+each split at ``sampling.max_batch``), and times the rounds: the draw time of the cell with ``N``
+candidates is the time of the rounds up to ``N``, as a generation of ``N`` would spend it.
+
+Phrases share the model's draw grid (``data.target_frames``), so a round is drawn for several
+phrases in one batch (each row with its phrase's audio), ``phrase_batch`` rows at most; each
+phrase is charged its share of the batch's time. Rows are independent (one generator each), so
+batching changes no sample.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+
+import numpy as np
+import torch
+
+from cc_motiongen.config import SamplingConfig
+from cc_motiongen.evaluation.sets import EvalPhrase
+from cc_motiongen.inference.sampler import SpeculativeSampler, resample_motion_frames
+from cc_motiongen.types import SanityReport
+
+
+@dataclass(frozen=True)
+class PhraseDraws:
+    """Every candidate drawn for one phrase at one (steps, guidance), with its checks."""
+
+    motions: np.ndarray  # (M, frames, 25) physical
+    seeds: list[int]
+    reports: list[SanityReport]  # the sampler's checker, one per candidate
+    ends: tuple[int, ...]  # candidate counts at which a round ended
+    draw_s: tuple[float, ...]  # seconds of drawing and checking up to each end
+
+    def seconds_for(self, count: int) -> float:
+        """Draw + check time of the first ``count`` candidates (``count`` is a round end)."""
+        return self.draw_s[self.ends.index(count)]
+
+
+def round_ends(counts: list[int], max_batch: int) -> list[int]:
+    """Candidate counts where a round ends: every requested count, and every ``max_batch``
+    inside a span between two counts (as ``generate`` splits a draw of one count)."""
+    ends, start = [], 0
+    for count in sorted(set(counts)):
+        while start + max_batch < count:
+            start += max_batch
+            ends.append(start)
+        if count > start:
+            ends.append(count)
+            start = count
+    return ends
+
+
+def draw_phrases(
+    sampler: SpeculativeSampler,
+    phrases: list[EvalPhrase],
+    counts: list[int],
+    sampling: SamplingConfig,
+    phrase_batch: int,
+) -> list[PhraseDraws]:
+    """The candidates of every phrase for the largest of ``counts``, at ``sampling``'s steps,
+    guidance and seed; rounds end at every count (see the module docstring). Phrases are
+    batched with the others of the same draw grid."""
+    by_grid: dict[int, list[int]] = {}
+    for i, phrase in enumerate(phrases):
+        by_grid.setdefault(sampler.draw_frames(phrase.frames), []).append(i)
+    draws: dict[int, PhraseDraws] = {}
+    for grid, members in by_grid.items():
+        group = [phrases[i] for i in members]
+        done = _draw_group(sampler, group, grid, counts, sampling, phrase_batch)
+        draws.update(zip(members, done, strict=True))
+    return [draws[i] for i in range(len(phrases))]
+
+
+def _draw_group(
+    sampler: SpeculativeSampler,
+    phrases: list[EvalPhrase],
+    grid: int,
+    counts: list[int],
+    sampling: SamplingConfig,
+    phrase_batch: int,
+) -> list[PhraseDraws]:
+    """:func:`draw_phrases` for phrases drawn on one grid of ``grid`` frames."""
+    ends = round_ends(counts, sampling.max_batch)
+    audio = [sampler.condition_tensors(p.condition, grid)[0] for p in phrases]
+    motions: list[list[np.ndarray]] = [[] for _ in phrases]
+    reports: list[list[SanityReport]] = [[] for _ in phrases]
+    clock = np.zeros((len(phrases), len(ends)))
+    start = 0
+    for r, end in enumerate(ends):
+        seeds = [sampling.seed + k for k in range(start, end)]
+        per_batch = max(1, phrase_batch // len(seeds))
+        for first in range(0, len(phrases), per_batch):
+            chunk = list(range(first, min(first + per_batch, len(phrases))))
+            tick = time.perf_counter()
+            rows = _stack([audio[i] for i in chunk], len(seeds))
+            batch = sampler.draw(rows, None, seeds * len(chunk), grid, sampling)
+            shared = (time.perf_counter() - tick) / len(chunk)
+            for j, i in enumerate(chunk):
+                tick = time.perf_counter()
+                drawn = _to_frames(batch[j * len(seeds) : (j + 1) * len(seeds)], phrases[i].frames)
+                tempo = phrases[i].condition.tempo
+                reports[i] += sampler.checker.check_batch(drawn, sampler.fps, tempo)
+                motions[i].append(drawn)
+                clock[i, r] = shared + time.perf_counter() - tick
+        start = end
+    seeds_all = [sampling.seed + k for k in range(ends[-1])]
+    return [
+        PhraseDraws(
+            np.concatenate(motions[i]),
+            seeds_all,
+            reports[i],
+            tuple(ends),
+            tuple(np.cumsum(clock[i]).tolist()),
+        )
+        for i in range(len(phrases))
+    ]
+
+
+def _stack(audio: list[torch.Tensor | None], repeat: int) -> torch.Tensor | None:
+    """``(len(audio) * repeat, D, G)``: each phrase's audio repeated for its candidates."""
+    if audio[0] is None:
+        return None
+    return torch.cat([a.expand(repeat, -1, -1) for a in audio if a is not None])
+
+
+def _to_frames(batch: np.ndarray, frames: int) -> np.ndarray:
+    """Candidates on the draw grid -> the phrase's own frames (as ``generate`` resamples)."""
+    if batch.shape[1] == frames:
+        return batch
+    return np.stack([resample_motion_frames(m, frames) for m in batch])
