@@ -144,7 +144,9 @@ class UNetConfig(Section):
     dropout: float = Field(0.0, ge=0, lt=1)
     time_embed_dim: int = Field(256, gt=0)
     context_dim: int = Field(0, ge=0, description="0 disables context FiLM")
-    conditioner: Literal["concat", "conv"] = "concat"
+    conditioner: Literal["concat", "conv", "none"] = Field(
+        "concat", description="raw audio concatenated, the learned conv encoder, or no audio"
+    )
     conditioner_channels: int = Field(64, gt=0)
     conditioner_layers: int = Field(2, gt=0)
     context_history: int = Field(8, gt=0, description="phrase embeddings the context attends to")

@@ -2,8 +2,10 @@
 
 :func:`build_denoiser` is the one place a config becomes a network. With
 ``unet.conditioner == "conv"`` it is a :class:`ConditionedDenoiser` (the learned audio encoder of
-``conditioning.py`` in front of the ``unet.py`` U-Net), otherwise the bare
-:class:`~cc_motiongen.model.unet.TemporalUNet`. Both have the forward
+``conditioning.py`` in front of the ``unet.py`` U-Net); with ``"none"`` an
+:class:`AudioFreeDenoiser` (the no-audio ablation: a U-Net without audio input, which ignores the
+audio it is given); otherwise the bare :class:`~cc_motiongen.model.unet.TemporalUNet`. All have the
+forward
 ``(x_t (B, 25, T), t (B,), audio (B, A, T) | None, context (B, E) | None) -> (B, 25, T)``.
 """
 
@@ -37,9 +39,30 @@ class ConditionedDenoiser(nn.Module):
         return self.unet(x, t, self.conditioner(audio), context)
 
 
+class AudioFreeDenoiser(nn.Module):
+    """The U-Net without audio input (``unet.conditioner == "none"``), for the no-audio ablation.
+
+    The config keeps the data's ``audio_channels`` (the sampler featurises and checks audio with
+    it); the U-Net inside is built with none, and the audio argument is accepted and ignored.
+    """
+
+    def __init__(self, config: UNetConfig) -> None:
+        super().__init__()
+        self.config = config
+        self.unet = TemporalUNet(UNetConfig.model_validate({**config.model_dump(), "audio_channels": 0}))
+
+    def forward(
+        self, x: Tensor, t: Tensor, audio: Tensor | None = None, context: Tensor | None = None
+    ) -> Tensor:
+        return self.unet(x, t, None, context)
+
+
 def build_denoiser(config: UNetConfig) -> nn.Module:
     """The denoiser of a config: the U-Net, behind the AudioConditioner when
-    ``conditioner == "conv"`` (both with the forward ``(x, t, audio, context)``)."""
+    ``conditioner == "conv"``, without audio input when ``"none"`` (all with the forward
+    ``(x, t, audio, context)``)."""
     if config.conditioner == "conv":
         return ConditionedDenoiser(config)
+    if config.conditioner == "none":
+        return AudioFreeDenoiser(config)
     return TemporalUNet(config)

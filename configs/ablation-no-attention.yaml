@@ -1,0 +1,34 @@
+# Ablation "no-attention" (paper 15): configs/bundled.yaml with one change, unet.attention_levels
+# [2] -> [] (the U-Net has no self-attention at any level). Trained like the bundled model:
+#   cc-motiongen synth-data --out corpus --tracks 64 --seed 0
+#   cc-motiongen train --data corpus --out runs/no-attention --config configs/ablation-no-attention.yaml
+# then evaluated with cc-motiongen evaluate --model runs/no-attention/model (docs/evaluation.md).
+# tests/evaluation/test_ablation_configs.py checks that this file differs from bundled.yaml in that
+# key alone.
+diffusion:
+  # x0 prediction: with eps prediction the x0 estimate at near-zero SNR amplifies the eps
+  # error ~34x at the first DDIM steps; an under-trained eps model then locks the sample at
+  # ~3x the data's std (measured), while an x0 model's estimate stays bounded.
+  prediction: x0
+unet:
+  base_channels: 32
+  channel_mults: [1, 2, 4]
+  attention_levels: []  # ablated: bundled.yaml has [2]
+  attention_heads: 4
+training:
+  batch_size: 32
+  lr: 0.0008
+  warmup_steps: 100
+  cond_dropout: 0.1
+  ema_decay: 0.995
+  seed: 0
+run:
+  max_steps: 1200
+  checkpoint_every: 250
+  val_every: 250
+  sample_every: 100000
+  log_every: 25
+data:
+  cache: memory
+  target_frames: 128
+  energy_scale: 0.2
