@@ -64,7 +64,9 @@ def _audio(seed: int) -> torch.Tensor:
 @pytest.mark.parametrize("name", sorted(ABLATIONS))
 def test_an_ablation_differs_from_bundled_in_the_ablated_key_alone(name: str) -> None:
     key, value = ABLATIONS[name]
-    raw = _differences(yaml.safe_load(BUNDLED.read_text()), yaml.safe_load((CONFIGS / name).read_text()))
+    raw = _differences(
+        yaml.safe_load(BUNDLED.read_text()), yaml.safe_load((CONFIGS / name).read_text())
+    )
     assert list(raw) == [key] and raw[key][1] == value
     loaded = _differences(
         settings_to_dict(load_settings(BUNDLED)), settings_to_dict(load_settings(CONFIGS / name))

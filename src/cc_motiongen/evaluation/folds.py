@@ -75,14 +75,14 @@ def cv_folds(
     return [_fold(i, tracks, test, styles or {}) for i, test in enumerate(members)]
 
 
-def _groups(
-    tracks: list[str], by: str, styles: Mapping[str, str | None]
-) -> dict[str, list[str]]:
+def _groups(tracks: list[str], by: str, styles: Mapping[str, str | None]) -> dict[str, list[str]]:
     """Group name -> its tracks: one per track, or one per style."""
     if by == "track":
         return {track: [track] for track in tracks}
     if by != "style":
-        raise ConfigError("unknown fold grouping", key="--cv-by", expected="track | style", found=by)
+        raise ConfigError(
+            "unknown fold grouping", key="--cv-by", expected="track | style", found=by
+        )
     missing = [track for track in tracks if not styles.get(track)]
     if missing:
         raise ConfigError(

@@ -49,7 +49,9 @@ class AudioFreeDenoiser(nn.Module):
     def __init__(self, config: UNetConfig) -> None:
         super().__init__()
         self.config = config
-        self.unet = TemporalUNet(UNetConfig.model_validate({**config.model_dump(), "audio_channels": 0}))
+        self.unet = TemporalUNet(
+            UNetConfig.model_validate({**config.model_dump(), "audio_channels": 0})
+        )
 
     def forward(
         self, x: Tensor, t: Tensor, audio: Tensor | None = None, context: Tensor | None = None
