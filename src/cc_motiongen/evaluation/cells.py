@@ -174,4 +174,3 @@ def _random_first(seed: int) -> Callable[[list[Candidate]], list[Candidate]]:
         return [chosen, *(c for c in rank_candidates(candidates) if c is not chosen)]
 
     return order
-

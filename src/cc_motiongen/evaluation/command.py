@@ -48,7 +48,11 @@ def evaluate_command(
     ] = None,
     data: Annotated[
         str | None,
-        typer.Option("--data", help="A corpus with motion (default: held-out built-in tracks)."),
+        typer.Option(
+            "--data",
+            help="A corpus with motion, or 'builtin' (held-out built-in tracks: the default "
+            "without --audio-dir).",
+        ),
     ] = None,
     grid: GridOption = None,
     ablations: AblationsOption = "all",

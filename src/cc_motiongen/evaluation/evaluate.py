@@ -34,6 +34,7 @@ from cc_motiongen.evaluation.summary import SPACES, FeatureScale, features_of
 from cc_motiongen.inference.generation import resolve_model
 
 SCHEMA_VERSION = 1
+BUILTIN = "builtin"  # --data builtin: held-out built-in tracks
 CORPORA = "corpora"  # under --out: the held-out and reference corpora, built once
 
 
@@ -56,14 +57,22 @@ class Grid:
             grid = cls(tuple(map(int, c)), tuple(map(int, s)), tuple(map(float, g)))
         except ValueError as exc:
             raise ConfigError(
-                "bad grid", key="--grid", expected="CANDIDATES x STEPS x GUIDANCE, e.g. "
-                "1,4,16x10,20,50x0,2.5", found=text,
+                "bad grid",
+                key="--grid",
+                expected="CANDIDATES x STEPS x GUIDANCE, e.g. 1,4,16x10,20,50x0,2.5",
+                found=text,
             ) from exc
-        if not (grid.candidates and grid.steps and grid.guidance) or min(
-            grid.candidates + grid.steps
-        ) < 1 or min(grid.guidance) < 0:
-            raise ConfigError("grid values out of range", key="--grid", expected=">= 1 candidates "
-                              "and steps, guidance >= 0, none empty", found=text)
+        if (
+            not (grid.candidates and grid.steps and grid.guidance)
+            or min(grid.candidates + grid.steps) < 1
+            or min(grid.guidance) < 0
+        ):
+            raise ConfigError(
+                "grid values out of range",
+                key="--grid",
+                expected=">= 1 candidates and steps, guidance >= 0, none empty",
+                found=text,
+            )
         return grid
 
     def cells(self) -> list[Cell]:
@@ -114,14 +123,21 @@ def all_cells(grid: Grid, ablations: Sequence[str], base: Cell) -> list[Cell]:
 
 
 def evaluation_sets(opts: EvaluateOptions, settings: Settings, fps: float) -> list[EvalSet]:
-    """``--audio-dir`` and/or ``--data``; with neither, held-out built-in tracks."""
+    """``--audio-dir`` and/or ``--data`` (``builtin``: held-out built-in tracks, the default
+    when neither is given)."""
     sets = []
     if opts.data is not None or opts.audio_dir is None:
-        root = opts.data or str(
-            held_out_corpus(
-                opts.out / CORPORA / "held-out", settings, opts.held_out_tracks, HELD_OUT_SEED
+        builtin = opts.data in (None, BUILTIN)
+        root = (
+            opts.data
+            if not builtin
+            else str(
+                held_out_corpus(
+                    opts.out / CORPORA / "held-out", settings, opts.held_out_tracks, HELD_OUT_SEED
+                )
             )
         )
+        assert root is not None
         sets.append(data_set(root, settings, fps, opts.max_phrases, opts.tracks))
     if opts.audio_dir is not None:
         sets.append(audio_dir_set(opts.audio_dir, settings, fps, opts.max_phrases))
@@ -129,12 +145,20 @@ def evaluation_sets(opts: EvaluateOptions, settings: Settings, fps: float) -> li
 
 
 def context_for(
-    loaded: LoadedModel, settings: Settings, opts: EvaluateOptions, scale: FeatureScale,
+    loaded: LoadedModel,
+    settings: Settings,
+    opts: EvaluateOptions,
+    scale: FeatureScale,
     reference: dict[str, Any],
 ) -> SetContext:
     return SetContext(
-        Selectors(loaded, settings), settings.sampling, opts.seeds, scale, reference,
-        opts.phrase_batch, opts.progress,
+        Selectors(loaded, settings),
+        settings.sampling,
+        opts.seeds,
+        scale,
+        reference,
+        opts.phrase_batch,
+        opts.progress,
     )
 
 
@@ -171,7 +195,11 @@ def run_evaluation(opts: EvaluateOptions, settings: Settings) -> dict[str, Any]:
             "steps": list(opts.grid.steps),
             "guidance": list(opts.grid.guidance),
         },
-        "base_cell": {"candidates": base.candidates, "steps": base.steps, "guidance": base.guidance},
+        "base_cell": {
+            "candidates": base.candidates,
+            "steps": base.steps,
+            "guidance": base.guidance,
+        },
         "ablations": list(opts.ablations),
         "seeds": list(opts.seeds),
         "bas": {"sigma_s": sampler.bas_sigma, "fps": sampler.fps},

@@ -20,7 +20,6 @@ from cc_motiongen.config import SamplingConfig
 from cc_motiongen.evaluation.cells import Cell, Outcome, Selectors
 from cc_motiongen.evaluation.draws import PhraseDraws, draw_phrases
 from cc_motiongen.evaluation.sets import EvalPhrase, EvalSet
-from cc_motiongen.evaluation.stats import bootstrap_mean
 from cc_motiongen.evaluation.summary import (
     FeatureScale,
     Scoring,
@@ -69,7 +68,7 @@ def mismatched(phrases: Sequence[EvalPhrase]) -> list[int | None]:
     for i, phrase in enumerate(phrases):
         order = [(i + k) % n for k in range(1, n)]
         other = [j for j in order if phrases[j].group != phrase.group]
-        out.append((other or order or [None])[0])
+        out.append((other or order)[0] if order else None)
     return out
 
 
@@ -85,7 +84,10 @@ def draw_all(ctx: SetContext, eset: EvalSet, cells: Sequence[Cell]) -> dict[Any,
     for seed, (steps, guidance) in bar:
         sampling = sampling_with(ctx.sampling, steps=steps, guidance_scale=guidance, seed=seed)
         draws[seed, (steps, guidance)] = draw_phrases(
-            ctx.selectors.shipped, phrases, sorted(counts[steps, guidance]), sampling,
+            ctx.selectors.shipped,
+            phrases,
+            sorted(counts[steps, guidance]),
+            sampling,
             ctx.phrase_batch,
         )
     return draws
@@ -139,11 +141,18 @@ def cell_record(
         rows.append(mean_rows(per_seed))
         returned.append([outcomes[cell, s, i].motion for s in ctx.seeds])
         seconds += float(np.mean([outcomes[cell, s, i].seconds for s in ctx.seeds]))
-    truth = [p.truth for p in eset.phrases] if eset.has_ground_truth else None
+    truth = (
+        [p.truth for p in eset.phrases if p.truth is not None] if eset.has_ground_truth else None
+    )
     fps = scoring.fps
     metrics = phrase_estimates(rows, BOOTSTRAP_SEED)
     metrics |= set_estimates(
-        returned, truth, ctx.reference, ctx.scale, fps, BOOTSTRAP_SEED  # type: ignore[arg-type]
+        returned,
+        truth,
+        ctx.reference,
+        ctx.scale,
+        fps,
+        BOOTSTRAP_SEED,  # type: ignore[arg-type]
     )
     minutes = eset.music_s(fps) / SECONDS_PER_MINUTE
     return {
@@ -208,7 +217,9 @@ def measures_record(
     truth: dict[str, list[float | None]] = {}
     for phrase, d in zip(eset.phrases, draws, strict=True):
         tempo = phrase.condition.tempo
-        _extend(generated, sampler.checker.measure(d.motions[: base.candidates], sampler.fps, tempo))
+        _extend(
+            generated, sampler.checker.measure(d.motions[: base.candidates], sampler.fps, tempo)
+        )
         if phrase.truth is not None:
             _extend(truth, sampler.checker.measure(phrase.truth[None], sampler.fps, tempo))
     cell = replace(base, ablation=None)
@@ -224,7 +235,3 @@ def _extend(into: dict[str, list[float | None]], values: dict[str, np.ndarray]) 
     for name, v in values.items():
         if name != "finite":
             into.setdefault(name, []).extend(x if np.isfinite(x) else None for x in v.tolist())
-
-
-def mean_estimate(values: Sequence[float]) -> dict[str, object]:
-    return bootstrap_mean(np.asarray(values, dtype=float), seed=BOOTSTRAP_SEED).to_json()

@@ -89,7 +89,7 @@ def check_pass_rates(reports: Sequence[SanityReport], names: Sequence[str]) -> d
     """``raw_pass_rate`` and ``raw_pass_rate.<check>`` (NaN where every report skipped it)."""
     rates = {"raw_pass_rate": float(np.mean([r.passed for r in reports]))}
     for k, name in enumerate(names):
-        seen = [r.checks[k].passed for r in reports if r.checks[k].passed is not None]
+        seen = [bool(r.checks[k].passed) for r in reports if r.checks[k].passed is not None]
         rates[f"raw_pass_rate.{name}"] = float(np.mean(seen)) if seen else float("nan")
     return rates
 
@@ -128,20 +128,29 @@ def set_estimates(
     for space in SPACES:
         gen = features_of(flat, fps, space, scale)
         real = None if truth is None else features_of(truth, fps, space, scale)
-
-        def rows(idx: np.ndarray) -> np.ndarray:
-            return np.concatenate([np.flatnonzero(owner == i) for i in idx])
-
-        def fid(idx: np.ndarray, gen: np.ndarray = gen, real: np.ndarray | None = real) -> float:
-            target = reference[space] if real is None else real[idx]
-            return frechet_distance(gen[rows(idx)], target)
-
-        def div(idx: np.ndarray, gen: np.ndarray = gen) -> float:
-            return diversity(gen[rows(idx)])
-
+        fid, div = _set_statistics(gen, owner, real, reference[space])
         out[f"fid_{space}"] = bootstrap_statistic(fid, len(generated), seed=seed)
         out[f"div_{space}"] = bootstrap_statistic(div, len(generated), seed=seed)
     return out
+
+
+def _set_statistics(
+    gen: np.ndarray, owner: np.ndarray, real: np.ndarray | None, reference: np.ndarray
+) -> tuple[Callable[[np.ndarray], float], Callable[[np.ndarray], float]]:
+    """FID and Div of the generated rows of the phrases in an index array (bootstrap-ready):
+    ``owner[r]`` is the phrase of row ``r``; paired ``real`` rows are resampled with them."""
+    members = [np.flatnonzero(owner == i) for i in range(int(owner.max()) + 1)]
+
+    def rows(idx: np.ndarray) -> np.ndarray:
+        return np.concatenate([members[i] for i in idx])
+
+    def fid(idx: np.ndarray) -> float:
+        return frechet_distance(gen[rows(idx)], reference if real is None else real[idx])
+
+    def div(idx: np.ndarray) -> float:
+        return diversity(gen[rows(idx)])
+
+    return fid, div
 
 
 def candidate_diversity(candidates: np.ndarray, scale: FeatureScale, fps: float) -> float:
@@ -152,5 +161,5 @@ def candidate_diversity(candidates: np.ndarray, scale: FeatureScale, fps: float)
     return diversity(features_of(finite, fps, "k", scale))
 
 
-def to_json(estimates: dict[str, Estimate]) -> dict[str, dict[str, object]]:
+def to_json(estimates: dict[str, Estimate]) -> dict[str, dict[str, float | int | None]]:
     return {k: v.to_json() for k, v in sorted(estimates.items())}
