@@ -26,8 +26,9 @@ def parse_list(text: str, kind: type, key: str) -> tuple[Any, ...]:
     try:
         values = tuple(kind(v) for v in text.split(",") if v.strip())
     except ValueError as exc:
-        raise ConfigError("bad list", key=key, expected=f"comma list of {kind.__name__}",
-                          found=text) from exc
+        raise ConfigError(
+            "bad list", key=key, expected=f"comma list of {kind.__name__}", found=text
+        ) from exc
     if not values:
         raise ConfigError("empty list", key=key, expected="at least one value", found=text)
     return values
@@ -46,8 +47,9 @@ def parse_compare(items: Sequence[str]) -> tuple[tuple[str, Path], ...]:
     for item in items:
         name, sep, folder = item.partition("=")
         if not sep or not name or not folder:
-            raise ConfigError("bad --compare", key="--compare", expected="NAME=MODEL_DIR",
-                              found=item)
+            raise ConfigError(
+                "bad --compare", key="--compare", expected="NAME=MODEL_DIR", found=item
+            )
         pairs.append((name, Path(folder)))
     return tuple(pairs)
 
@@ -98,8 +100,11 @@ def headline_lines(doc: dict[str, Any]) -> list[str]:
     lines = []
     for name, record in doc.get("sets", {}).items():
         cell = next(
-            (c for c in record["cells"] if c["ablation"] is None
-             and all(c[k] == v for k, v in base.items())),
+            (
+                c
+                for c in record["cells"]
+                if c["ablation"] is None and all(c[k] == v for k, v in base.items())
+            ),
             record["cells"][0] if record["cells"] else None,
         )
         if cell is None:
