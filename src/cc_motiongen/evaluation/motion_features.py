@@ -28,14 +28,15 @@ Geometric features (``GEOMETRIC_NAMES``, Dg = 11); a phrase's speed scale is
 
     accent_rate            = #accents / T; accent: local max of s (window ±ACCENT_WINDOW_S,
                              prominence ACCENT_PROMINENCE x std_t s, beats.local_maxima) with
-                             s_t > ACCENT_LEVEL σ
+                             s_t > ACCENT_LEVEL σ and s_t - min_window s > MIN_RISE σ
     pause_rate             = #onsets of the pause state / T; pause: s_t < PAUSE_LEVEL σ
     speed_minimum_rate     = #kinematic beats / T (minima of the smoothed speed,
-                             beats.kinematic_beat_mask: AIST++/Bailando's motion beats)
+                             beats.kinematic_beat_mask: AIST++/Bailando's motion beats) with
+                             max_window s - s_t > MIN_RISE σ (no beats from rounding ripples)
     turn_rate              = #onsets of the turn state / T; turn: |ψ_{t+w} - ψ_t| > TURN_ANGLE,
                              ψ the unwrapped heading (yaw of the body's forward axis R(q) e_z
                              about y), w = TURN_WINDOW_S · fps frames (at most F - 1)
-    curvature_extreme_rate = #local maxima of |κ| (as accents) with |κ_t| > CURVATURE_LEVEL c / T
+    curvature_extreme_rate = #peaks of |κ| (as accents, with c for σ and CURVATURE_LEVEL) / T
     phase_wrap_rate        = #phase wraps / T (a drop >= wrap_min, sanity.phase_steps)
     phase_landing          = #wraps within ±LANDING_TOL_S of a kinematic beat or an accent
                              / max(#wraps, 1)   (0 when the phase never wraps)
@@ -55,7 +56,7 @@ from __future__ import annotations
 from collections.abc import Sequence
 
 import numpy as np
-from scipy.ndimage import maximum_filter1d
+from scipy.ndimage import maximum_filter1d, minimum_filter1d
 
 from cc_motiongen.data.latents import quat_conjugate, quat_multiply
 from cc_motiongen.errors import DataError, ShapeError
@@ -108,6 +109,8 @@ CURVATURE_FLOOR = 0.01  # 1/m: curvature scale of a straight path
 ACCENT_WINDOW_S = 0.1  # half window of a speed / curvature peak
 ACCENT_PROMINENCE = 0.5  # x the phrase's std of the series, above the window's minimum
 ACCENT_LEVEL = 1.0  # x σ: an accent is faster than the phrase's mean speed
+MIN_RISE = 1e-3  # x the scale: the least rise of a peak (depth of a dip) in its window: float
+# rounding ripples of a constant series (float32: ~1e-6 of the speed) are not events
 PAUSE_LEVEL = 0.2  # x σ
 FAST_LEVEL = 1.5  # x σ
 TURN_ANGLE = np.pi / 4.0  # rad of heading change within TURN_WINDOW_S
@@ -196,10 +199,29 @@ def onsets(state: np.ndarray) -> np.ndarray:
     return state[:, 0].astype(np.int64) + np.sum(state[:, 1:] & ~state[:, :-1], axis=1)
 
 
-def _peaks(x: np.ndarray, level: np.ndarray, fps: float) -> np.ndarray:
-    """``(N, F)`` local maxima of ``x`` (as accents) that lie above ``level`` ``(N, 1)``."""
+def _window(fps: float) -> tuple[int, int]:
+    """Half window and window size, in frames, of a peak or a dip (``ACCENT_WINDOW_S``)."""
     half = max(1, round(ACCENT_WINDOW_S * fps))
-    return local_maxima(x, half, ACCENT_PROMINENCE) & (x > level)
+    return half, 2 * half + 1
+
+
+def _peaks(x: np.ndarray, scale: np.ndarray, level: float, fps: float) -> np.ndarray:
+    """``(N, F)`` local maxima of ``x`` above ``level x scale`` that rise ``MIN_RISE x scale``.
+
+    ``beats.local_maxima`` measures prominence against the phrase's std, which rounding noise
+    of a constant series also has; the rise floor relative to the scale ``(N, 1)`` rejects that.
+    """
+    half, size = _window(fps)
+    rise = x - minimum_filter1d(x, size=size, axis=1, mode="nearest")
+    return (
+        local_maxima(x, half, ACCENT_PROMINENCE) & (x > level * scale) & (rise > MIN_RISE * scale)
+    )
+
+
+def _dips(x: np.ndarray, mask: np.ndarray, scale: np.ndarray, fps: float) -> np.ndarray:
+    """The minima of ``mask`` that lie ``MIN_RISE x scale`` below their window's maximum."""
+    depth = maximum_filter1d(x, size=_window(fps)[1], axis=1, mode="nearest") - x
+    return mask & (depth > MIN_RISE * scale)
 
 
 def turn_state(motion: np.ndarray, fps: float) -> np.ndarray:
@@ -229,8 +251,8 @@ def geometric_features(motion: np.ndarray, fps: float, wrap_min: float = 0.5) ->
     sigma = np.maximum(speed.mean(axis=1, keepdims=True), SPEED_FLOOR)
     kappa = np.linalg.norm(motion[..., MotionDim.CURVATURE], axis=-1)
     c = np.maximum(kappa.mean(axis=1, keepdims=True), CURVATURE_FLOOR)
-    accents = _peaks(speed, ACCENT_LEVEL * sigma, fps)
-    minima = kinematic_beat_mask(motion, fps)
+    accents = _peaks(speed, sigma, ACCENT_LEVEL, fps)
+    minima = _dips(speed, kinematic_beat_mask(motion, fps), sigma, fps)
     pause, turning = speed < PAUSE_LEVEL * sigma, turn_state(motion, fps)
     wraps, landing = phase_landing(motion, accents | minima, fps, wrap_min)
     columns = [
@@ -238,7 +260,7 @@ def geometric_features(motion: np.ndarray, fps: float, wrap_min: float = 0.5) ->
         onsets(pause) / duration,
         minima.sum(axis=1) / duration,
         onsets(turning) / duration,
-        _peaks(kappa, CURVATURE_LEVEL * c, fps).sum(axis=1) / duration,
+        _peaks(kappa, c, CURVATURE_LEVEL, fps).sum(axis=1) / duration,
         wraps / duration,
         landing,
         pause.mean(axis=1),
@@ -261,7 +283,9 @@ def phrase_features(
     kinetic = np.empty((len(arrays), len(KINETIC_NAMES)))
     geometric = np.empty((len(arrays), len(GEOMETRIC_NAMES)))
     for i, m in enumerate(arrays):  # each phrase checked alone, so an error names its index
-        check_features_input(m[None] if m.ndim == 2 else m, fps, key=f"motions[{i}]")
+        if m.ndim != 2:
+            raise ShapeError("a phrase must be (F, 25)", key=f"motions[{i}]", found=m.shape)
+        check_features_input(m[None], fps, key=f"motions[{i}]")
     by_length: dict[int, list[int]] = {}
     for i, m in enumerate(arrays):
         by_length.setdefault(m.shape[0], []).append(i)
