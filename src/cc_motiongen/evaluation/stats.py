@@ -12,12 +12,14 @@ All NumPy (float64), features as ``(n, d)`` rows (one row per phrase or candidat
   deviation, the deviation floored at ``std_floor`` (Bailando's metrics do this before FID and
   diversity, with ``std + 1e-10``; a floor keeps a feature the reference holds constant finite).
 * :func:`diversity`: the mean Euclidean distance over all unordered pairs of rows.
-* :func:`bootstrap_mean` and :func:`bootstrap_statistic`: percentile bootstrap intervals over
-  items with a seeded ``np.random.default_rng``, returned as an :class:`Estimate`.
+* :func:`bootstrap_mean`, :func:`bootstrap_statistic` and :func:`bootstrap_frechet` (vectorised
+  over resamples): bootstrap intervals over items with a seeded ``np.random.default_rng``,
+  returned as an :class:`Estimate`; percentile intervals, or ``"normal"`` (value ± z x the
+  resamples' std), the default for Fréchet distances, whose resamples sit above the value.
 
-Small samples: a Fréchet distance estimated from ``n`` rows is biased upwards, roughly by
-``O(d / n)`` (the plug-in trace term of two independent samples of the same distribution is not
-0), so distances are only comparable at equal ``n`` and ``d``; docs/evaluation.md says more.
+Small samples: a Fréchet distance estimated from ``n`` rows is biased upwards by an amount that
+grows with ``d`` and falls as ``1 / n`` (two samples of one 12-D Gaussian: about 3.4 at n = 30),
+so distances are only comparable at equal ``n`` and ``d``; docs/evaluation.md says more.
 """
 
 from __future__ import annotations
