@@ -184,8 +184,10 @@ def test_short_constant_and_single_phrases_are_finite() -> None:
     for m in (walk[None], np.zeros((1, MIN_FRAMES, MotionDim.CHANNELS))):
         assert np.isfinite(kinetic_features(m, FPS)).all()
         assert np.isfinite(geometric_features(m, FPS)).all()
-    g = geometric_features(walk[None], FPS)[0]
-    assert g[G["accent_rate"]] == 0.0 and g[G["pause_share"]] == 0.0 and g[G["fast_share"]] == 0.0
+    for dtype in (np.float64, np.float32):  # rounding ripples of a constant speed are no events
+        g = geometric_features(walk[None].astype(dtype), FPS)[0]
+        assert g[G["accent_rate"]] == 0.0 and g[G["speed_minimum_rate"]] == 0.0
+        assert g[G["pause_share"]] == 0.0 and g[G["fast_share"]] == 0.0
 
 
 def test_bad_shapes_nan_and_fps_are_typed_errors() -> None:

@@ -45,10 +45,12 @@ Geometric features (``GEOMETRIC_NAMES``, Dg = 11); a phrase's speed scale is
     turn_share             = mean over the F - w windows of the turn state
     curve_share            = mean_t [|κ_t| > CURVATURE_LEVEL c]
 
-An onset is a frame where a state begins (a state holding at frame 0 counts as one). Rates are
-per second. A static pose gives zero kinetic energies, pause_share 1 and no events. Input must
-be finite (a :class:`~cc_motiongen.errors.DataError` names the phrases that are not) and have at
-least ``MIN_FRAMES`` frames. docs/evaluation.md discusses what these proxies cannot say.
+``KINETIC_STD_FLOOR`` / ``GEOMETRIC_STD_FLOOR`` are the features' resolutions, the floors to pass
+to ``stats.normalize_to_reference``. An onset is a frame where a state begins (a state holding
+at frame 0 counts as one). Rates are per second. A static pose gives zero kinetic energies,
+pause_share 1 and no events. Input must be finite (a :class:`~cc_motiongen.errors.DataError`
+names the phrases that are not) and have at least ``MIN_FRAMES`` frames. docs/evaluation.md
+says what these proxies cannot say.
 """
 
 from __future__ import annotations
@@ -109,8 +111,8 @@ CURVATURE_FLOOR = 0.01  # 1/m: curvature scale of a straight path
 ACCENT_WINDOW_S = 0.1  # half window of a speed / curvature peak
 ACCENT_PROMINENCE = 0.5  # x the phrase's std of the series, above the window's minimum
 ACCENT_LEVEL = 1.0  # x σ: an accent is faster than the phrase's mean speed
-MIN_RISE = 1e-3  # x the scale: the least rise of a peak (depth of a dip) in its window: float
-# rounding ripples of a constant series (float32: ~1e-6 of the speed) are not events
+MIN_RISE = 1e-3  # x the scale: least rise of a peak / depth of a dip in its window, so the
+# rounding ripples of a constant series (float32: ~1e-6 of the speed) are no events
 PAUSE_LEVEL = 0.2  # x σ
 FAST_LEVEL = 1.5  # x σ
 TURN_ANGLE = np.pi / 4.0  # rad of heading change within TURN_WINDOW_S
