@@ -225,6 +225,18 @@ def test_minimal_document_renders_with_grid_figures_only() -> None:
     assert "no file skipped" in page and "no ground truth" in page
 
 
+def test_cells_and_sets_missing_keys_render() -> None:
+    doc = minimal_document()
+    doc["sets"]["empty"] = {"cells": []}  # nothing but a name
+    bare = {"ablation": None, "metrics": {"musicality": {"value": 0.25}}}  # no grid keys
+    doc["sets"]["bare"] = {"source": "x", "cells": [bare, {"metrics": None}], "measures": {}}
+    page = render_evaluation_html(doc)
+    assert "<h2>Set empty</h2>" in page and "no cells" in page
+    assert "0.250 [–, –]" in page
+    assert [alt for alt, _ in _images(page) if alt.startswith("empty")] == []
+    assert len([alt for alt, _ in _images(page) if alt.startswith("bare")]) == 3
+
+
 def test_a_set_of_ablations_only_draws_bars_without_the_grid() -> None:
     doc = minimal_document()
     cells = doc["sets"]["audio_dir"]["cells"]

@@ -123,17 +123,29 @@ def _png(panels: list[tuple[str, Panel]], title: str, columns: int, left: float 
     return buffer.getvalue()
 
 
-def _log_x(ax: Any) -> None:
-    """A log x axis labelled in plain numbers (mathtext powers of ten are slow to lay out)."""
-    from matplotlib.ticker import LogFormatter
+def _log_x(ax: Any, minor: bool) -> None:
+    """A log x axis labelled in plain numbers (mathtext powers of ten are slow to lay out);
+    ``minor`` ticks labelled where the axis spans less than a decade, else none (each tick
+    costs matplotlib milliseconds)."""
+    from matplotlib.ticker import LogFormatter, NullLocator
 
     ax.set_xscale("log")
     ax.xaxis.set_major_formatter(LogFormatter())
-    ax.xaxis.set_minor_formatter(LogFormatter(labelOnlyBase=False, minor_thresholds=(1, 0.5)))
+    if minor:
+        ax.xaxis.set_minor_formatter(LogFormatter(labelOnlyBase=False, minor_thresholds=(1, 0.5)))
+    else:
+        ax.xaxis.set_minor_locator(NullLocator())
 
 
 def _no_values(ax: Any) -> None:
     ax.text(0.5, 0.5, "no values", ha="center", va="center", transform=ax.transAxes)
+
+
+def _errorbar(ax: Any, points: list[tuple[float, Point]], **style: Any) -> None:
+    """Points (x, (value, low, high)) with their intervals as error bars."""
+    values = [point for _, point in points]
+    xs, ys = [x for x, _ in points], [v for v, _, _ in values]
+    ax.errorbar(xs, ys, yerr=_errors(values), capsize=3, **style)
 
 
 def _lines(cells: list[Cell], x_key: str, group: Callable[[Cell], str], metric: str) -> Panel:
@@ -146,19 +158,12 @@ def _lines(cells: list[Cell], x_key: str, group: Callable[[Cell], str], metric: 
         if not groups:
             _no_values(ax)
             return
-        xs_all = set()
-        for label, points in sorted(groups.items()):
-            points.sort()
-            xs = [x for x, _ in points]
-            xs_all.update(xs)
-            values = [p for _, p in points]
-            yerr = _errors(values)
-            ax.errorbar(
-                xs, [v for v, _, _ in values], yerr=yerr, label=label, capsize=3, marker="o"
-            )
-        if min(xs_all) > 0 and len(xs_all) > 1:
+        for label, points in groups.items():  # in the document's order of cells
+            _errorbar(ax, sorted(points), label=label, marker="o")
+        xs = sorted({x for points in groups.values() for x, _ in points})
+        if xs[0] > 0 and len(xs) > 1:
             ax.set_xscale("log", base=2)
-        ax.set_xticks(sorted(xs_all), [f"{x:g}" for x in sorted(xs_all)])
+        ax.set_xticks(xs, [f"{x:g}" for x in xs])
         ax.set_xlabel(x_key)
         ax.set_ylabel(metric)
         ax.legend(fontsize=7)
@@ -167,21 +172,19 @@ def _lines(cells: list[Cell], x_key: str, group: Callable[[Cell], str], metric: 
 
 
 # ------------------------------------------------------------------ (a), (b), (c)
-def pass_rate_png(cells: list[Cell], set_name: str) -> bytes:
-    """(a) Raw pass rate against candidates, one line per steps x guidance."""
-    grid = grid_cells(cells)
-    panel = _lines(
-        grid, "candidates", lambda c: f"s{c['steps']} g{_number(c['guidance'])}", "raw_pass_rate"
-    )
-    return _png(
-        [("raw pass rate (95 % interval)", panel)],
-        f"{set_name}: raw pass rate against candidates",
-        1,
-    )
+def _by_steps_guidance(cell: Cell) -> str:
+    return f"s{cell.get('steps')} g{_number(cell.get('guidance'))}"
 
 
 def _by_guidance(cell: Cell) -> str:
-    return f"guidance {_number(cell['guidance'])}"
+    return f"guidance {_number(cell.get('guidance'))}"
+
+
+def pass_rate_png(cells: list[Cell], set_name: str) -> bytes:
+    """(a) Raw pass rate against candidates, one line per steps x guidance."""
+    panel = _lines(grid_cells(cells), "candidates", _by_steps_guidance, "raw_pass_rate")
+    title = f"{set_name}: raw pass rate against candidates"
+    return _png([("raw pass rate (95 % interval)", panel)], title, 1)
 
 
 def steps_png(cells: list[Cell], set_name: str) -> bytes:
@@ -204,32 +207,16 @@ def _frontier(cells: list[Cell], metric: str) -> Panel:
         if not shown:
             _no_values(ax)
             return
-        for ablated, marker, face, label in (
-            (False, "o", None, "grid"),
-            (True, "s", "white", "ablation"),
-        ):
-            mine = [(x, p) for c, x, p in shown if bool(c.get("ablation")) == ablated]
-            if mine:
-                points = [p for _, p in mine]
-                ax.errorbar(
-                    [x for x, _ in mine],
-                    [v for v, _, _ in points],
-                    yerr=_errors(points),
-                    ls="none",
-                    capsize=2,
-                    marker=marker,
-                    mfc=face,
-                    label=label,
-                )
+        grid = [(x, p) for c, x, p in shown if not c.get("ablation")]
+        ablated = [(x, p) for c, x, p in shown if c.get("ablation")]
+        if grid:
+            _errorbar(ax, grid, ls="none", marker="o", label="grid")
+        if ablated:
+            _errorbar(ax, ablated, ls="none", marker="s", mfc="white", label="ablation")
         for cell, x, point in shown:
-            ax.annotate(
-                cell_label(cell),
-                (x, point[0]),
-                fontsize=6,
-                xytext=(3, 3),
-                textcoords="offset points",
-            )
-        _log_x(ax)
+            label = cell_label(cell)
+            ax.annotate(label, (x, point[0]), fontsize=6, xytext=(3, 3), textcoords="offset points")
+        _log_x(ax, minor=True)
         ax.margins(x=0.15)  # room for the labels of the rightmost points
         ax.set_xlabel("seconds per minute of music")
         ax.set_ylabel(metric)
@@ -318,6 +305,21 @@ def histogram_edges(data: np.ndarray, threshold: Any) -> tuple[np.ndarray, bool]
     return np.histogram_bin_edges(ends, bins=HIST_BINS, range=(min(ends), max(ends))), False
 
 
+def _hist(ax: Any, data: np.ndarray, edges: np.ndarray, colour: str, label: str) -> None:
+    """The fraction of ``data`` per bin (generated and truth differ in n), when there is any."""
+    if data.size:
+        weights = np.full(data.size, 1.0 / data.size)
+        ax.hist(
+            data,
+            edges,
+            weights=weights,
+            histtype="stepfilled",
+            color=colour,
+            alpha=0.5,
+            label=label,
+        )
+
+
 def _measure_panel(generated: Any, truth: Any, threshold: Any) -> tuple[str, Panel]:
     gen, gen_off = finite_values(generated)
     gt, gt_off = finite_values(truth)
@@ -333,25 +335,12 @@ def _measure_panel(generated: Any, truth: Any, threshold: Any) -> tuple[str, Pan
         if not gen.size and not gt.size:
             _no_values(ax)
             return
-        for data, colour, label in (
-            (gen, GENERATED_COLOUR, "generated"),
-            (gt, TRUTH_COLOUR, "truth"),
-        ):
-            if data.size:
-                weights = np.full(data.size, 1.0 / data.size)  # fraction per bin: n may differ
-                ax.hist(
-                    data,
-                    edges,
-                    weights=weights,
-                    histtype="stepfilled",
-                    color=colour,
-                    alpha=0.5,
-                    label=label,
-                )
+        _hist(ax, gen, edges, GENERATED_COLOUR, "generated")
+        _hist(ax, gt, edges, TRUTH_COLOUR, "truth")
         if _is_number(threshold) and (threshold > 0 or not log):
             ax.axvline(float(threshold), color=THRESHOLD_COLOUR, ls="--", lw=1.2, label="threshold")
-        if log:
-            _log_x(ax)
+        if log:  # two decades or more: the powers of ten are ticks enough
+            _log_x(ax, minor=False)
         ax.set_ylabel("fraction")
         ax.legend(fontsize=7)
 
