@@ -30,7 +30,7 @@ from cc_motiongen.evaluation.sets import (
     data_set,
     held_out_corpus,
 )
-from cc_motiongen.evaluation.summary import SPACES, FeatureScale, features_of
+from cc_motiongen.evaluation.summary import FeatureScale
 from cc_motiongen.inference.generation import resolve_model
 
 SCHEMA_VERSION = 1
@@ -171,7 +171,7 @@ def run_evaluation(opts: EvaluateOptions, settings: Settings) -> dict[str, Any]:
     sets = evaluation_sets(opts, data_settings, loaded.settings.motion.fps)
     ref = build_reference(opts.out / CORPORA / "reference", data_settings)
     scale = FeatureScale.of(ref.motions, ref.fps)
-    reference = {s: features_of(ref.motions, ref.fps, s, scale) for s in SPACES}
+    reference = scale.z(ref.motions, ref.fps)
     base = base_cell(opts.grid, settings)
     cells = all_cells(opts.grid, opts.ablations, base)
     ctx = context_for(loaded, settings, opts, scale, reference)

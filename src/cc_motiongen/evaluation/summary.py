@@ -21,9 +21,14 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from cc_motiongen.evaluation.motion_features import geometric_features, kinetic_features
+from cc_motiongen.evaluation.motion_features import (
+    GEOMETRIC_STD_FLOOR,
+    KINETIC_STD_FLOOR,
+    phrase_features,
+)
 from cc_motiongen.evaluation.stats import (
     Estimate,
+    bootstrap_frechet,
     bootstrap_mean,
     bootstrap_statistic,
     diversity,
@@ -33,33 +38,30 @@ from cc_motiongen.types import AudioCondition, SanityReport
 from cc_motiongen.validation.beats import beat_alignment_batch
 from cc_motiongen.validation.musicality import MusicalityScorer
 
-Features = Callable[[np.ndarray, float], np.ndarray]
-SPACES: dict[str, Features] = {"k": kinetic_features, "g": geometric_features}
+SPACES = ("k", "g")  # kinetic, geometric
+FLOORS = {"k": KINETIC_STD_FLOOR, "g": GEOMETRIC_STD_FLOOR}
 
 
 @dataclass(frozen=True)
 class FeatureScale:
-    """Mean and std of the reference set's features: the z-scoring of every set."""
+    """Mean and std (floored per feature) of the reference set's features: the z-scoring of
+    every set."""
 
     mean: dict[str, np.ndarray]
     std: dict[str, np.ndarray]
 
     @classmethod
     def of(cls, motions: Sequence[np.ndarray], fps: float) -> FeatureScale:
-        feats = {s: features_of(motions, fps, s, None) for s in SPACES}
+        feats = dict(zip(SPACES, phrase_features(motions, fps), strict=True))
         return cls(
             {s: f.mean(axis=0) for s, f in feats.items()},
-            {s: np.maximum(f.std(axis=0), 1e-8) for s, f in feats.items()},
+            {s: np.maximum(f.std(axis=0), FLOORS[s]) for s, f in feats.items()},
         )
 
-
-def features_of(
-    motions: Sequence[np.ndarray], fps: float, space: str, scale: FeatureScale | None
-) -> np.ndarray:
-    """``(n, d)`` features of ``space`` ("k" or "g") of motions of any lengths, z-scored with
-    ``scale`` (None: raw)."""
-    rows = np.concatenate([SPACES[space](m[None], fps) for m in motions])
-    return rows if scale is None else (rows - scale.mean[space]) / scale.std[space]
+    def z(self, motions: Sequence[np.ndarray], fps: float) -> dict[str, np.ndarray]:
+        """``{"k": (n, 12), "g": (n, 11)}`` z-scored features of motions of any lengths."""
+        feats = dict(zip(SPACES, phrase_features(motions, fps), strict=True))
+        return {s: (f - self.mean[s]) / self.std[s] for s, f in feats.items()}
 
 
 @dataclass(frozen=True)
@@ -123,13 +125,21 @@ def set_estimates(
     and Div_k, Div_g of the returned motions; ``generated[i]`` holds phrase i's motions (one
     per seed)."""
     owner = np.concatenate([np.full(len(g), i) for i, g in enumerate(generated)])
-    flat = [m for g in generated for m in g]
+    gen = scale.z([m for g in generated for m in g], fps)
+    real = None if truth is None else scale.z(truth, fps)
     out: dict[str, Estimate] = {}
     for space in SPACES:
-        gen = features_of(flat, fps, space, scale)
-        real = None if truth is None else features_of(truth, fps, space, scale)
-        fid, div = _set_statistics(gen, owner, real, reference[space])
-        out[f"fid_{space}"] = bootstrap_statistic(fid, len(generated), seed=seed)
+        paired = None if real is None else real[space]
+        fid, div = _set_statistics(gen[space], owner, paired, reference[space])
+        if len(owner) == len(generated):  # one seed: the vectorised bootstrap (rows = phrases)
+            target = reference[space] if paired is None else paired
+            out[f"fid_{space}"] = bootstrap_frechet(
+                gen[space], target, seed=seed, paired=paired is not None
+            )
+        else:  # the seeds of a phrase are resampled together
+            out[f"fid_{space}"] = bootstrap_statistic(
+                fid, len(generated), seed=seed, interval="normal"
+            )
         out[f"div_{space}"] = bootstrap_statistic(div, len(generated), seed=seed)
     return out
 
@@ -158,7 +168,7 @@ def candidate_diversity(candidates: np.ndarray, scale: FeatureScale, fps: float)
     finite = [m for m in candidates if np.isfinite(m).all()]
     if len(finite) < 2:
         return float("nan")
-    return diversity(features_of(finite, fps, "k", scale))
+    return diversity(scale.z(finite, fps)["k"])
 
 
 def to_json(estimates: dict[str, Estimate]) -> dict[str, dict[str, float | int | None]]:
