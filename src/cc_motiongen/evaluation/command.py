@@ -94,8 +94,13 @@ def evaluate_command(
     )
     if cv is not None:
         from cc_motiongen.evaluation.cross import cross_validate
+        from cc_motiongen.evaluation.cv import FoldPreempted
 
-        doc = cross_validate(opts, settings, k=cv, by=cv_by)
+        try:
+            doc = cross_validate(opts, settings, k=cv, by=cv_by)
+        except FoldPreempted as exc:  # the fold's checkpoint is kept: the next call resumes
+            typer.echo(f"preempted: {exc}", err=True)
+            raise typer.Exit(exc.exit_code) from exc
     else:
         from cc_motiongen.evaluation.evaluate import run_evaluation
 
