@@ -35,6 +35,7 @@ from cc_motiongen.cli_options import (
 )
 from cc_motiongen.config import Settings, load_settings, settings_to_dict
 from cc_motiongen.errors import CCMGError
+from cc_motiongen.render.commands import export_command, render_command
 
 app = typer.Typer(
     name="cc-motiongen",
@@ -352,6 +353,9 @@ def encode_bvh_command(
             "note: motion-only tracks (no .audio.npz); pass --audio SONG to write training pairs"
         )
 
+
+app.command("export")(export_command)  # issue 18: bodies in render/commands.py
+app.command("render")(render_command)
 
 # ---------------------------------------------------------------- demo (issue 10)
 

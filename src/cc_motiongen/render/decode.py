@@ -33,6 +33,7 @@ from cc_motiongen.render.checks import check_fps, check_latent
 from cc_motiongen.render.skeleton import (
     PosePrior,
     Skeleton,
+    fk_numpy,
     fk_torch,
     load_prior,
     stability_of,
@@ -41,8 +42,10 @@ from cc_motiongen.render.skeleton import (
 )
 from cc_motiongen.types import MotionDim, time_derivative
 
-SOLVE_STEPS = 150
-LEARNING_RATE = 0.02
+SOLVE_STEPS = 120
+LEARNING_RATE = 0.03
+SOLVE_THREADS = 1  # many small ops: one thread beats two on a loaded 2-core CPU
+ADAM_BETAS = (0.9, 0.999)
 INIT_SMOOTH_FRAMES = 3.0  # Gaussian sigma of the motion-matched start, frames
 BOUNCE_JOINTS = {"LeftShoulder": 0.35, "RightShoulder": 0.35, "lowerback": 0.08, "Neck": 0.1}
 WEIGHTS = {"targets": 1.0, "floor": 1.0, "contact": 0.05, "limits": 1.0, "smooth": 0.02, "prior": 0.01}
@@ -117,7 +120,7 @@ def matched_start(prior: PosePrior, z: np.ndarray) -> np.ndarray:
 
 def _targets(z: np.ndarray) -> dict[str, torch.Tensor]:
     cols = {"tension": MotionDim.TENSION, "momentum": MotionDim.MOMENTUM, "stability": MotionDim.STABILITY}
-    return {k: torch.as_tensor(z[:, c], dtype=torch.float64) for k, c in cols.items()}
+    return {k: torch.as_tensor(z[:, c], dtype=torch.float32) for k, c in cols.items()}
 
 
 def _loss(
@@ -134,7 +137,8 @@ def _loss(
     below = (torch.relu(-feet) / 0.01) ** 2
     lowest = -0.01 * torch.logsumexp(-feet / 0.01, dim=1)  # soft minimum
     contact = targets["stability"] * (lowest / 0.02) ** 2
-    low, high = torch.as_tensor(prior.low), torch.as_tensor(prior.high)
+    low = torch.as_tensor(prior.low, dtype=local.dtype)
+    high = torch.as_tensor(prior.high, dtype=local.dtype)
     limits = ((torch.relu(local - high) + torch.relu(low - local)) / 0.05) ** 2
     jerk = ((local[2:] - 2 * local[1:-1] + local[:-2]) / 0.02) ** 2 if local.shape[0] > 2 else local[:0]
     w = WEIGHTS
@@ -166,17 +170,35 @@ def decode_motion(
     prior = prior or load_prior()
     sk = prior.skeleton
     position, quat = root_of(prior, z)
-    root_pos = torch.as_tensor(position)
-    root_rot = torch.as_tensor(Rotation.from_quat(quat, scalar_first=True).as_matrix())
-    start = torch.as_tensor(matched_start(prior, z))
+    rot = Rotation.from_quat(quat, scalar_first=True).as_matrix()
+    threads = torch.get_num_threads()
+    torch.set_num_threads(SOLVE_THREADS)
+    try:
+        local = _solve(prior, z, position, rot, fps, steps)
+    finally:
+        torch.set_num_threads(threads)
+    joints = fk_numpy(sk, position, rot, local)
+    return DecodedMotion(sk, fps, position, quat, local, joints)
+
+
+def _solve(
+    prior: PosePrior, z: np.ndarray, position: np.ndarray, rot: np.ndarray, fps: float, steps: int
+) -> np.ndarray:
+    """``(F, R, 3)`` local rotations: Adam (float32) on :func:`_loss` from the matched start."""
+    sk = prior.skeleton
+    root_pos = torch.as_tensor(position, dtype=torch.float32)
+    root_rot = torch.as_tensor(rot, dtype=torch.float32)
+    start = torch.as_tensor(matched_start(prior, z), dtype=torch.float32)
     local = start.clone().requires_grad_(True)
     targets = _targets(z)
-    optimizer = torch.optim.Adam([local], lr=LEARNING_RATE)
-    for _ in range(steps):
-        optimizer.zero_grad()
+    first, second = torch.zeros_like(start), torch.zeros_like(start)
+    for step in range(1, steps + 1):  # Adam by hand: torch.optim's import costs seconds
         loss = _loss(prior, local, start, fk_torch(sk, root_pos, root_rot, local), targets, fps)
-        loss.backward()
-        optimizer.step()
-    with torch.no_grad():
-        joints = fk_torch(sk, root_pos, root_rot, local).numpy()
-    return DecodedMotion(sk, fps, position, quat, local.detach().numpy(), joints)
+        (grad,) = torch.autograd.grad(loss, [local])
+        first.mul_(ADAM_BETAS[0]).add_(grad, alpha=1 - ADAM_BETAS[0])
+        second.mul_(ADAM_BETAS[1]).addcmul_(grad, grad, value=1 - ADAM_BETAS[1])
+        m_hat = first / (1 - ADAM_BETAS[0] ** step)
+        v_hat = second / (1 - ADAM_BETAS[1] ** step)
+        with torch.no_grad():
+            local -= LEARNING_RATE * m_hat / (v_hat.sqrt() + 1e-8)
+    return local.detach().numpy().astype(np.float64)
