@@ -78,7 +78,9 @@ def local_rotations(take: BvhTake, sk: Skeleton) -> tuple[np.ndarray, np.ndarray
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__)
-    parser.add_argument("--mocap", type=Path, default=ROOT.parent.parent / "shared" / "data" / "mocap")
+    parser.add_argument(
+        "--mocap", type=Path, default=ROOT.parent.parent / "shared" / "data" / "mocap"
+    )
     args = parser.parse_args()
     files = sorted(args.mocap.glob("*.bvh"))
     if not files:
@@ -112,9 +114,11 @@ def main() -> None:
     data = save_prior(prior)
     write_atomic(OUT, data)
     write_atomic(CREDIT, CREDIT_TEXT.encode("utf-8"))
-    print(f"wrote {OUT} ({len(data) / 1024:.0f} KiB, {all_poses.shape[0]} poses, "
-          f"tension {prior.tension.min():.3f}..{prior.tension.max():.3f}, "
-          f"hip height {prior.hip_height:.3f} m)")
+    print(
+        f"wrote {OUT} ({len(data) / 1024:.0f} KiB, {all_poses.shape[0]} poses, "
+        f"tension {prior.tension.min():.3f}..{prior.tension.max():.3f}, "
+        f"hip height {prior.hip_height:.3f} m)"
+    )
 
 
 if __name__ == "__main__":

@@ -373,3 +373,4 @@ def demo_command(
     typer.echo(demo.message)
     typer.echo(f"music:  {demo.music}")
     typer.echo(f"report: {demo.report_html.resolve()}")
+    typer.echo(f"bvh:    {demo.bvh.resolve()}\nmp4:    {demo.mp4.resolve()}")

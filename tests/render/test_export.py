@@ -1,4 +1,4 @@
-"""BVH export read back by two readers, the MP4's streams, and bad input (issue 18, parts 3, 4, 7)."""
+"""BVH export through two readers, the MP4 streams, bad input (issue 18, parts 3, 4, 7)."""
 
 from __future__ import annotations
 
@@ -62,15 +62,27 @@ def test_export_and_render_commands_on_a_generation_folder(cmu_latent, tmp_path)
 
     out = generation_folder(tmp_path, cmu_latent[:FRAMES])
     run = [sys.executable, "-m", "cc_motiongen"]
-    done = subprocess.run([*run, "export", str(out), "--bvh", str(out / "d.bvh")],
-                          capture_output=True, text=True, check=False)
+    done = subprocess.run(
+        [*run, "export", str(out), "--bvh", str(out / "d.bvh")],
+        capture_output=True,
+        text=True,
+        check=False,
+    )
     assert done.returncode == 0, done.stderr
     assert parse_bvh(out / "d.bvh").frames.shape[0] == FRAMES
-    done = subprocess.run([*run, "render", str(out), "--mp4", str(out / "d.mp4")],
-                          capture_output=True, text=True, check=False)
+    done = subprocess.run(
+        [*run, "render", str(out), "--mp4", str(out / "d.mp4")],
+        capture_output=True,
+        text=True,
+        check=False,
+    )
     assert done.returncode == 0, done.stderr
-    probe = subprocess.run([imageio_ffmpeg.get_ffmpeg_exe(), "-i", str(out / "d.mp4")],
-                           capture_output=True, text=True, check=False).stderr
+    probe = subprocess.run(
+        [imageio_ffmpeg.get_ffmpeg_exe(), "-i", str(out / "d.mp4")],
+        capture_output=True,
+        text=True,
+        check=False,
+    ).stderr
     assert "Video: h264" in probe and "Audio: aac" in probe
     frames, seconds = imageio_ffmpeg.count_frames_and_secs(str(out / "d.mp4"))
     assert frames == FRAMES
@@ -108,8 +120,12 @@ def test_bad_fps_is_refused(fps) -> None:
 def test_failed_export_leaves_nothing_half_written(cmu_latent, tmp_path) -> None:
     out = generation_folder(tmp_path, cmu_latent[:FRAMES])
     np.save(out / "best.npy", cmu_latent[:FRAMES, :20])
-    done = subprocess.run([sys.executable, "-m", "cc_motiongen", "export", str(out),
-                           "--bvh", str(out / "d.bvh")], capture_output=True, text=True, check=False)
+    done = subprocess.run(
+        [sys.executable, "-m", "cc_motiongen", "export", str(out), "--bvh", str(out / "d.bvh")],
+        capture_output=True,
+        text=True,
+        check=False,
+    )
     assert done.returncode != 0
     assert "best.npy" in done.stdout + done.stderr
     assert not (out / "d.bvh").exists()

@@ -29,6 +29,8 @@ class DemoResult:
     music: Path
     report_html: Path
     report_png: Path
+    bvh: Path
+    mp4: Path
     passed: bool
     message: str
 
@@ -65,11 +67,24 @@ def run_demo(
         num_candidates=candidates,
         steps=steps,
     )
+    bvh, mp4 = see_the_dance(out, music)
     return DemoResult(
         out=out,
+        bvh=bvh,
+        mp4=mp4,
         music=music,
         report_html=out / "report.html",
         report_png=out / "report.png",
         passed=result.best.sanity.passed,
         message=result.verdict.message,
     )
+
+
+def see_the_dance(out: Path, music: Path) -> tuple[Path, Path]:
+    """Decode the returned motion once; write ``dance.bvh`` and ``dance.mp4`` (issue 18)."""
+    from cc_motiongen.render.bvh_out import write_bvh
+    from cc_motiongen.render.commands import decode_generation
+    from cc_motiongen.render.video import write_mp4
+
+    motion, _ = decode_generation(out)
+    return write_bvh(out / "dance.bvh", motion), write_mp4(out / "dance.mp4", motion, music)

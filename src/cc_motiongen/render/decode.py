@@ -48,7 +48,14 @@ SOLVE_THREADS = 1  # many small ops: one thread beats two on a loaded 2-core CPU
 ADAM_BETAS = (0.9, 0.999)
 INIT_SMOOTH_FRAMES = 3.0  # Gaussian sigma of the motion-matched start, frames
 BOUNCE_JOINTS = {"LeftShoulder": 0.35, "RightShoulder": 0.35, "lowerback": 0.08, "Neck": 0.1}
-WEIGHTS = {"targets": 1.0, "floor": 1.0, "contact": 0.05, "limits": 1.0, "smooth": 0.02, "prior": 0.01}
+WEIGHTS = {
+    "targets": 1.0,
+    "floor": 1.0,
+    "contact": 0.05,
+    "limits": 1.0,
+    "smooth": 0.02,
+    "prior": 0.01,
+}
 
 
 @dataclass(frozen=True)
@@ -78,7 +85,9 @@ def smooth_like_encoder(x: torch.Tensor, fps: float) -> torch.Tensor:
     taps = np.exp(-0.5 * (np.arange(-radius, radius + 1) / sigma) ** 2)
     kernel = torch.as_tensor(taps / taps.sum(), dtype=x.dtype)
     flat = x.reshape(x.shape[0], -1).T[:, None, :]  # (C, 1, F)
-    padded = torch.cat([flat[..., :1].expand(-1, -1, radius), flat, flat[..., -1:].expand(-1, -1, radius)], -1)
+    padded = torch.cat(
+        [flat[..., :1].expand(-1, -1, radius), flat, flat[..., -1:].expand(-1, -1, radius)], -1
+    )
     out = torch.nn.functional.conv1d(padded, kernel.flip(0)[None, None])
     return out[:, 0].T.reshape(x.shape)
 
@@ -119,19 +128,28 @@ def matched_start(prior: PosePrior, z: np.ndarray) -> np.ndarray:
 
 
 def _targets(z: np.ndarray) -> dict[str, torch.Tensor]:
-    cols = {"tension": MotionDim.TENSION, "momentum": MotionDim.MOMENTUM, "stability": MotionDim.STABILITY}
+    cols = {
+        "tension": MotionDim.TENSION,
+        "momentum": MotionDim.MOMENTUM,
+        "stability": MotionDim.STABILITY,
+    }
     return {k: torch.as_tensor(z[:, c], dtype=torch.float32) for k, c in cols.items()}
 
 
 def _loss(
-    prior: PosePrior, local: torch.Tensor, start: torch.Tensor, joints: torch.Tensor,
-    targets: dict[str, torch.Tensor], fps: float,
+    prior: PosePrior,
+    local: torch.Tensor,
+    start: torch.Tensor,
+    joints: torch.Tensor,
+    targets: dict[str, torch.Tensor],
+    fps: float,
 ) -> torch.Tensor:
     sk = prior.skeleton
     got = encoder_signals(sk, joints, fps)
     floor = {"tension": 0.05, "momentum": 0.01, "stability": 0.05}
     fit = sum(
-        (((got[k] - t) / torch.clamp(t.abs(), min=floor[k])) ** 2).mean() for k, t in targets.items()
+        (((got[k] - t) / torch.clamp(t.abs(), min=floor[k])) ** 2).mean()
+        for k, t in targets.items()
     )
     feet = joints[:, torch.as_tensor(sk.lower), 1]  # (F, K)
     below = (torch.relu(-feet) / 0.01) ** 2
@@ -140,11 +158,18 @@ def _loss(
     low = torch.as_tensor(prior.low, dtype=local.dtype)
     high = torch.as_tensor(prior.high, dtype=local.dtype)
     limits = ((torch.relu(local - high) + torch.relu(low - local)) / 0.05) ** 2
-    jerk = ((local[2:] - 2 * local[1:-1] + local[:-2]) / 0.02) ** 2 if local.shape[0] > 2 else local[:0]
+    jerk = (
+        ((local[2:] - 2 * local[1:-1] + local[:-2]) / 0.02) ** 2
+        if local.shape[0] > 2
+        else local[:0]
+    )
     w = WEIGHTS
     return (
-        w["targets"] * fit + w["floor"] * below.mean() + w["contact"] * contact.mean()
-        + w["limits"] * limits.mean() + w["smooth"] * jerk.mean()
+        w["targets"] * fit
+        + w["floor"] * below.mean()
+        + w["contact"] * contact.mean()
+        + w["limits"] * limits.mean()
+        + w["smooth"] * jerk.mean()
         + w["prior"] * (((local - start) / 0.5) ** 2).mean()
     )
 

@@ -43,7 +43,9 @@ class InverseReport:
 def filtered(z: np.ndarray, fps: float) -> tuple[np.ndarray, np.ndarray]:
     """z's root position (first frame subtracted) and orientation as the encoder filters them."""
     sigma = SMOOTH_S * fps
-    pos = gaussian_filter1d(z[:, MotionDim.POSITION].astype(np.float64), sigma, axis=0, mode="nearest")
+    pos = gaussian_filter1d(
+        z[:, MotionDim.POSITION].astype(np.float64), sigma, axis=0, mode="nearest"
+    )
     q = sign_continuous(z[:, MotionDim.QUATERNION].astype(np.float64))
     q = quat_normalize(gaussian_filter1d(q, sigma, axis=0, mode="nearest"))
     return pos - pos[0], q
@@ -64,8 +66,12 @@ def _skeleton_figures(motion: DecodedMotion) -> tuple[float, float, float]:
     bones = np.linalg.norm(joints[:, 1:] - joints[:, sk.parents[1:]], axis=2)
     change = float(np.abs(bones - np.linalg.norm(sk.offsets[1:], axis=1)).max())
     feet = joints[:, sk.lower]
-    speed = np.linalg.norm(time_derivative(feet[..., [0, 2]].reshape(motion.frames, -1),
-                                           motion.fps).reshape(motion.frames, -1, 2), axis=2)
+    speed = np.linalg.norm(
+        time_derivative(feet[..., [0, 2]].reshape(motion.frames, -1), motion.fps).reshape(
+            motion.frames, -1, 2
+        ),
+        axis=2,
+    )
     contact = feet[..., 1] < CONTACT_M
     skating = float(speed[contact].mean()) if contact.any() else 0.0
     return change, float(feet[..., 1].min()), skating
@@ -81,8 +87,11 @@ def inverse_report(z: np.ndarray, motion: DecodedMotion) -> InverseReport:
     dots = np.abs(np.sum(sig.quaternion[:n] * q[:n], axis=1)).clip(0, 1)
     omega = angular_velocity(sig.quaternion[:n], fps) - angular_velocity(q[:n], fps)
     relative = {}
-    for name, channel in (("tension", MotionDim.TENSION), ("momentum", MotionDim.MOMENTUM),
-                          ("stability", MotionDim.STABILITY)):
+    for name, channel in (
+        ("tension", MotionDim.TENSION),
+        ("momentum", MotionDim.MOMENTUM),
+        ("stability", MotionDim.STABILITY),
+    ):
         want = z[:n, channel].astype(np.float64)
         err = np.abs(getattr(sig, name)[:n] - want) / np.maximum(np.abs(want), REL_FLOOR[name])
         relative[name] = (float(np.median(err)), float(np.percentile(err, 95)))

@@ -53,7 +53,9 @@ class Skeleton:
     @property
     def lower(self) -> np.ndarray:
         """``(J,)`` the encoder's support joints: below the root by half its rest height."""
-        rest = fk_numpy(self, np.zeros((1, 3)), np.eye(3)[None], np.zeros((1, self.rotating.size, 3)))[0]
+        rest = fk_numpy(
+            self, np.zeros((1, 3)), np.eye(3)[None], np.zeros((1, self.rotating.size, 3))
+        )[0]
         return rest[:, 1] < rest[0, 1] - 0.5 * (rest[0, 1] - rest[:, 1].min())
 
 

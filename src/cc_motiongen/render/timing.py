@@ -28,13 +28,19 @@ def resample_motion(motion: DecodedMotion, fps: float) -> DecodedMotion:
     position = np.stack([np.interp(times, src, motion.root_position[:, k]) for k in range(3)], 1)
     root = Slerp(src, Rotation.from_quat(motion.root_quaternion, scalar_first=True))(times)
     local = np.stack(
-        [Slerp(src, Rotation.from_rotvec(motion.local[:, r]))(times).as_rotvec()
-         for r in range(motion.local.shape[1])],
+        [
+            Slerp(src, Rotation.from_rotvec(motion.local[:, r]))(times).as_rotvec()
+            for r in range(motion.local.shape[1])
+        ],
         axis=1,
     )
     with torch.no_grad():
         joints = fk_numpy(motion.skeleton, position, root.as_matrix(), local)
     return replace(
-        motion, fps=fps, root_position=position,
-        root_quaternion=root.as_quat(scalar_first=True), local=local, joints=joints,
+        motion,
+        fps=fps,
+        root_position=position,
+        root_quaternion=root.as_quat(scalar_first=True),
+        local=local,
+        joints=joints,
     )

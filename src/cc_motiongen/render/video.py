@@ -23,7 +23,12 @@ from cc_motiongen.render.decode import DecodedMotion
 
 SIZE = (640, 480)
 TRAIL_S = 2.0
-BONE_RGB, TRAIL_RGB, GRID_RGB, BACK_RGB = (33, 33, 33), (229, 57, 53), (200, 200, 200), (250, 250, 250)
+BONE_RGB, TRAIL_RGB, GRID_RGB, BACK_RGB = (
+    (33, 33, 33),
+    (229, 57, 53),
+    (200, 200, 200),
+    (250, 250, 250),
+)
 
 
 def ffmpeg_binary() -> str:
@@ -37,7 +42,9 @@ def ffmpeg_binary() -> str:
     if found is None:
         raise ConfigError(
             "no ffmpeg: install the runtime set (pip install imageio-ffmpeg) or a system ffmpeg",
-            key="ffmpeg", expected="imageio-ffmpeg wheel or ffmpeg on PATH", found="neither",
+            key="ffmpeg",
+            expected="imageio-ffmpeg wheel or ffmpeg on PATH",
+            found="neither",
         )
     return found
 
@@ -59,7 +66,10 @@ class Camera:
         cam = (points - self.eye) @ self.basis.T
         depth = np.maximum(cam[..., 2], 1e-3)
         return np.stack(
-            [SIZE[0] / 2 + self.focal * cam[..., 0] / depth, SIZE[1] / 2 - self.focal * cam[..., 1] / depth],
+            [
+                SIZE[0] / 2 + self.focal * cam[..., 0] / depth,
+                SIZE[1] / 2 - self.focal * cam[..., 1] / depth,
+            ],
             axis=-1,
         )
 
@@ -126,12 +136,35 @@ def write_mp4(
     if audio is not None and not Path(audio).is_file():
         raise DataError("the music file is missing", file=audio, expected="an audio file")
     tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp.mp4")
-    cmd = [ffmpeg_binary(), "-y", "-loglevel", "error", "-f", "rawvideo", "-pix_fmt", "rgb24",
-           "-s", f"{SIZE[0]}x{SIZE[1]}", "-r", repr(motion.fps), "-i", "-"]
+    cmd = [
+        ffmpeg_binary(),
+        "-y",
+        "-loglevel",
+        "error",
+        "-f",
+        "rawvideo",
+        "-pix_fmt",
+        "rgb24",
+        "-s",
+        f"{SIZE[0]}x{SIZE[1]}",
+        "-r",
+        repr(motion.fps),
+        "-i",
+        "-",
+    ]
     if audio is not None:
         cmd += ["-i", str(audio), "-c:a", "aac", "-b:a", "128k"]
-    cmd += ["-c:v", "libx264", "-preset", "veryfast", "-pix_fmt", "yuv420p",
-            "-t", repr(motion.duration), str(tmp)]
+    cmd += [
+        "-c:v",
+        "libx264",
+        "-preset",
+        "veryfast",
+        "-pix_fmt",
+        "yuv420p",
+        "-t",
+        repr(motion.duration),
+        str(tmp),
+    ]
     frame = draw_frames(motion)
     proc = subprocess.Popen(cmd, stdin=subprocess.PIPE, stderr=subprocess.PIPE)
     assert proc.stdin is not None
