@@ -36,6 +36,7 @@ from cc_motiongen.cli_options import (
 from cc_motiongen.config import Settings, load_settings, settings_to_dict
 from cc_motiongen.errors import CCMGError
 from cc_motiongen.evaluation.command import evaluate_command
+from cc_motiongen.render.commands import export_command, render_command
 
 app = typer.Typer(
     name="cc-motiongen",
@@ -354,6 +355,9 @@ def encode_bvh_command(
         )
 
 
+app.command("export")(export_command)  # issue 18: bodies in render/commands.py
+app.command("render")(render_command)
+
 # ---------------------------------------------------------------- demo (issue 10)
 
 
@@ -373,3 +377,4 @@ def demo_command(
     typer.echo(demo.message)
     typer.echo(f"music:  {demo.music}")
     typer.echo(f"report: {demo.report_html.resolve()}")
+    typer.echo(f"bvh:    {demo.bvh.resolve()}\nmp4:    {demo.mp4.resolve()}")
