@@ -50,7 +50,14 @@ TEMPO = 120.0
 SMOOTH_FRAMES = 6.0
 SHARED_DATA = Path(__file__).resolve().parents[1] / ".." / "shared" / "data"
 MARGIN = 1.5  # calibration: thresholds are the ground-truth maximum times this, two digits up
-STATISTICAL = ("max_abs", "jerk_max", "jerk_percentile", "quaternion_continuity", "phase_rate")
+STATISTICAL = (
+    "max_abs",
+    "jerk_max",
+    "jerk_percentile",
+    "quaternion_continuity",
+    "phase_rate",
+    "curvature_range",
+)
 
 
 def smooth_motion(n: int, frames: int, fps: float, seed: int) -> np.ndarray:

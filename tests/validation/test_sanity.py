@@ -321,3 +321,40 @@ def test_any_input_gives_well_formed_reports(motion, tempo):
         assert (report.checks[0].passed is True) == bool(np.isfinite(m).all())
         for c in report.checks:
             assert c.passed is None or (c.value is not None and not np.isnan(c.value))
+
+
+@pytest.mark.parametrize(
+    ("channel", "value", "name", "excess"),
+    [
+        (MotionDim.TENSION, -0.3, "tension_range", 0.3),
+        (MotionDim.TENSION, 1.25, "tension_range", 0.25),
+        (MotionDim.MOMENTUM, -0.5, "momentum_range", 0.5),
+        (MotionDim.STABILITY, 1.5, "stability_range", 0.5),
+        (MotionDim.STABILITY, -0.2, "stability_range", 0.2),
+    ],
+)
+def test_channel_outside_its_physical_range_fails_its_range_check_only(
+    checker, motion, channel, value, name, excess
+):
+    """A negative kinetic energy or an extension ratio above 1 is motion no body can make."""
+    motion[40:70, channel] = value
+    report = check(checker, motion)
+    assert report.failed == (name,)
+    measured = next(c for c in report.checks if c.name == name).value
+    assert measured == pytest.approx(excess, rel=1e-6)
+
+
+def test_curvature_beyond_ground_truth_fails_curvature_range(checker, motion):
+    bound = checker.config.curvature_max
+    motion[80, MotionDim.CURVATURE] = (0.0, 0.8 * bound, 0.8 * bound)  # |c| = 1.13 bound
+    report = check(checker, motion)
+    assert report.failed == ("curvature_range",)
+    measured = next(c for c in report.checks if c.name == "curvature_range").value
+    assert measured == pytest.approx(np.hypot(0.8, 0.8) * bound, rel=1e-5)
+
+
+def test_range_checks_accept_the_edges_of_their_ranges(checker, motion):
+    motion[:, MotionDim.TENSION] = np.linspace(0.0, 1.0, motion.shape[0])
+    motion[:, MotionDim.MOMENTUM] = 0.0
+    motion[:, MotionDim.STABILITY] = 1.0
+    assert check(checker, motion).passed

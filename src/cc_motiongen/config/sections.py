@@ -212,6 +212,10 @@ class SanityConfig(Section):
     check_acceleration: bool = True
     acceleration_rel_tol: float = Field(0.1, gt=0, description="ground truth 2e-6")
     coherence_floor: float = Field(0.05, gt=0, description="absolute floor of relative errors")
+    tension_tol: float = Field(0.01, gt=0, description="outside [0, 1]; ground truth 0")
+    momentum_tol: float = Field(0.01, gt=0, description="m^2/s^2 below 0; ground truth 0")
+    stability_tol: float = Field(0.01, gt=0, description="outside [0, 1]; ground truth 0")
+    curvature_max: float = Field(19.0, gt=0, description="largest |curvature|, 1/m; ground truth 12.4")
 
 
 class MusicalityConfig(Section):

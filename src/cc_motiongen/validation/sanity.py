@@ -29,6 +29,10 @@ Sub-checks, in report order (``CHECK_NAMES``):
   latent contract's central difference: the worst frame's error relative to the clip's typical
   speed (a per-frame denominator would blow up wherever the motion rests).
 * ``acceleration_coherence``: the same for acceleration against ``D[v]`` (optional).
+* ``tension_range``: how far tension leaves [0, 1] (an extension ratio; 0 when inside).
+* ``momentum_range``: how far momentum (a kinetic energy, m^2/s^2) falls below 0.
+* ``stability_range``: how far stability leaves [0, 1] (ground truth lies in (0, 1]).
+* ``curvature_range``: the largest curvature magnitude ``max_t ‖curvature_t‖`` (1/m).
 """
 
 from __future__ import annotations
@@ -60,6 +64,10 @@ CHECK_NAMES: tuple[str, ...] = (
     "phase_rate",
     "velocity_coherence",
     "acceleration_coherence",
+    "tension_range",
+    "momentum_range",
+    "stability_range",
+    "curvature_range",
 )
 MIN_FRAMES = 4  # a third difference needs four frames
 SECONDS_PER_MINUTE = 60.0
@@ -164,6 +172,23 @@ def _acceleration(m: np.ndarray, fps: float, tempo: float | None, c: SanityConfi
     return (coherence_error(acc, vel, fps, c.coherence_floor),)
 
 
+def outside(values: np.ndarray, low: float, high: float | None) -> np.ndarray:
+    """``(N,)`` how far ``(N, F)`` values leave ``[low, high]`` (``high`` None: unbounded)."""
+    below = low - values.min(axis=1)
+    above = values.max(axis=1) - high if high is not None else np.zeros_like(below)
+    return np.maximum(np.maximum(below, above), 0.0)
+
+
+def _ranges(m: np.ndarray, fps: float, tempo: float | None, c: SanityConfig) -> Values:
+    curvature = m[..., MotionDim.CURVATURE]
+    return (
+        outside(m[..., MotionDim.TENSION], 0.0, 1.0),
+        outside(m[..., MotionDim.MOMENTUM], 0.0, None),
+        outside(m[..., MotionDim.STABILITY], 0.0, 1.0),
+        np.sqrt(np.sum(curvature * curvature, axis=-1).max(axis=1)),
+    )
+
+
 Measure = Callable[[np.ndarray, float, float | None, SanityConfig], Values]
 # Checks that share an intermediate (jerk, normalised quaternions, phase steps) are measured
 # together; the names follow CHECK_NAMES order.
@@ -174,6 +199,7 @@ MEASURES: tuple[tuple[tuple[str, ...], Measure], ...] = (
     (("phase_range", "phase_monotonic", "phase_rate"), _phase),
     (("velocity_coherence",), _velocity),
     (("acceleration_coherence",), _acceleration),
+    (("tension_range", "momentum_range", "stability_range", "curvature_range"), _ranges),
 )
 
 
@@ -201,6 +227,10 @@ class SanityChecker:
             "phase_rate": c.phase_rate_tol,
             "velocity_coherence": c.velocity_rel_tol,
             "acceleration_coherence": c.acceleration_rel_tol,
+            "tension_range": c.tension_tol,
+            "momentum_range": c.momentum_tol,
+            "stability_range": c.stability_tol,
+            "curvature_range": c.curvature_max,
         }
 
     def check(self, traj: MotionTrajectory, tempo: float | None = None) -> SanityReport:
