@@ -109,9 +109,10 @@ def identity_normalizer() -> Normalizer:
 def make_sampler(
     bank: list[np.ndarray], refine: bool = False, **sampling: object
 ) -> SpeculativeSampler:
-    cfg = SamplingConfig(
-        **{"num_candidates": 8, "steps": 3, "guidance_scale": 1.0, "return_all": True, **sampling}
-    )
+    # The bank's rows are fixed x0 predictions whose ranking the tests pin: drawn without the
+    # contract projection, which would make the incoherent and glitched rows pass.
+    defaults = {"num_candidates": 8, "steps": 3, "guidance_scale": 1.0, "return_all": True}
+    cfg = SamplingConfig(**{**defaults, "project_x0": False, **sampling})
     diffusion = GaussianDiffusion(DiffusionConfig(timesteps=10, prediction="x0"))
     return SpeculativeSampler(
         BankDenoiser(bank),

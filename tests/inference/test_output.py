@@ -66,7 +66,9 @@ def test_generation_folder_round_trip(generation: Path) -> None:
     first = result["candidates"][0]
     assert {"seed", "checks", "score", "beat_alignment"} <= set(first)
     assert {"music_to_motion", "motion_to_music", "sigma_s", "fps"} == set(first["beat_alignment"])
-    assert len(first["checks"]) == len(CHECK_NAMES) and set(first["score"]["components"]) >= {"energy_match"}
+    assert len(first["checks"]) == len(CHECK_NAMES) and set(first["score"]["components"]) >= {
+        "energy_match"
+    }
     assert data.best.shape == (FRAMES, 25) and data.best.dtype == np.float32
     arrays = data.arrays
     assert arrays["motion"].shape == (8, FRAMES, 25)  # store_all

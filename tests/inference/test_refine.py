@@ -9,14 +9,12 @@ from inference_fixtures import FPS, SANITY, TEMPO, condition, good_motion
 
 from cc_motiongen.config import RefineConfig, SanityConfig, load_settings
 from cc_motiongen.inference.refine import (
-    CoherentProjection,
     ProximalRefiner,
-    channel_scale,
     decide,
-    derivative_operator,
     max_change,
     refine_candidate,
 )
+from cc_motiongen.model.contract import CoherentProjection, channel_scale, derivative_operator
 from cc_motiongen.types import Candidate, MotionDim, time_derivative
 from cc_motiongen.validation.beats import beat_alignment
 from cc_motiongen.validation.musicality import MusicalityScorer

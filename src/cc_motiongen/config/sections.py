@@ -215,7 +215,9 @@ class SanityConfig(Section):
     tension_tol: float = Field(0.01, gt=0, description="outside [0, 1]; ground truth 0")
     momentum_tol: float = Field(0.01, gt=0, description="m^2/s^2 below 0; ground truth 0")
     stability_tol: float = Field(0.01, gt=0, description="outside [0, 1]; ground truth 0")
-    curvature_max: float = Field(19.0, gt=0, description="largest |curvature|, 1/m; ground truth 12.4")
+    curvature_max: float = Field(
+        19.0, gt=0, description="largest |curvature|, 1/m; ground truth 12.4"
+    )
 
 
 class MusicalityConfig(Section):
@@ -304,6 +306,11 @@ class SamplingConfig(Section):
     min_passing: int | None = Field(None, gt=0)
     max_candidates: int | None = Field(None, gt=0)
     overlap_frames: int = Field(8, ge=0, description="frames carried across phrase seams")
+    project_x0: bool = Field(
+        True,
+        description="project every x0 estimate onto the latent contract (model/contract.py); "
+        "false restores the clamp-only sampler bit for bit",
+    )
     frame_grid: Literal["model", "native"] = Field(
         "model",
         description="draw on the model's training grid (data.target_frames per phrase) and "

@@ -11,7 +11,8 @@ sample's own) and ``P`` the projection onto the latent contract (types.py): quat
 normalised and sign-aligned to their predecessor, phase unwrapped, held where it would move
 backward and wrapped into [0, 1), velocity and acceleration the time derivatives of position and
 velocity. For the sample itself, position, velocity and acceleration are replaced by the nearest
-coherent triple (:class:`CoherentProjection`, weighted least squares in the scale ``s``), so
+coherent triple (:class:`~cc_motiongen.model.contract.CoherentProjection`, weighted least
+squares in the scale ``s``; the solver the in-loop projection shares), so
 neither the stated position nor the stated derivatives are trusted blindly; after the
 iterations ``x`` is projected again, its derivatives following the moved position.
 
@@ -32,12 +33,17 @@ from typing import Protocol
 
 import numpy as np
 import torch
-from scipy import sparse
-from scipy.sparse.linalg import splu
 
 from cc_motiongen.config import RefineConfig, SanityConfig
 from cc_motiongen.errors import ShapeError
 from cc_motiongen.inference.smoothing import least_smoothing
+from cc_motiongen.model.contract import (
+    CoherentProjection,
+    channel_scale,
+    monotone_phase,
+    phase_steps,
+    unit_quaternions,
+)
 from cc_motiongen.results import RefinementRecord
 from cc_motiongen.types import (
     AudioCondition,
@@ -48,13 +54,11 @@ from cc_motiongen.types import (
     time_derivative,
 )
 
-SCALE_FLOOR = 1e-3  # smallest channel scale, so a constant channel is not blown up
 JERK_TARGET = 0.5  # aim the jerk hinge at this fraction of the sanity percentile threshold
 ANGLE_TARGET = 0.5  # aim the rotation-step hinge at this fraction of the sanity maximum
 GRADIENT_TERMS = ("jerk", "quat_step")  # the violations projection cannot remove
 LBFGS_HISTORY = 20
 LBFGS_TOLERANCE = 1e-9
-PHASE_STEP_CAP = 0.999  # of the longest forward phase step that cannot read as backward
 
 
 class _Checker(Protocol):
@@ -79,59 +83,6 @@ def _relative(err: torch.Tensor, ref: torch.Tensor, floor: float) -> torch.Tenso
     """Mean squared error of ``err`` relative to the RMS magnitude of ``ref`` (floored)."""
     scale = torch.sqrt(torch.mean(ref**2)).clamp_min(floor)
     return torch.mean(err**2) / scale**2
-
-
-def derivative_operator(frames: int, fps: float) -> sparse.csr_matrix:
-    """The latent contract's derivative as a sparse ``(F, F)`` matrix: ``D @ x`` equals
-    :func:`cc_motiongen.types.time_derivative` of ``x (F, C)``.
-
-    Built by that function itself: the derivative is linear, so ``D = D @ I`` is the derivative
-    of the identity (dense while built: ``F`` is one phrase, a few hundred frames).
-    """
-    return sparse.csr_matrix(time_derivative(np.eye(frames), fps, axis=0))
-
-
-class CoherentProjection:
-    """The nearest coherent (position, velocity, acceleration) in a scaled metric.
-
-    Per axis, ``p = argmin |p - p0|^2 / s_p^2 + |D p - v0|^2 / s_v^2 + |D^2 p - a0|^2 / s_a^2``
-    then ``v = D p``, ``a = D^2 p``: a weighted least-squares (Euclidean) projection onto the
-    motions that obey the contract, so a coherent motion is its own projection and every stated
-    channel counts by its own scale. With the data's std as scales (the model's normalised
-    units) this is the maximum-likelihood coherent motion under equal normalised errors. The
-    normal equations are sparse and banded; they are factorised once per refinement.
-    """
-
-    def __init__(self, frames: int, fps: float, scale: np.ndarray) -> None:
-        d = derivative_operator(frames, fps)
-        d2 = (d @ d).tocsr()
-        s_p, s_v, s_a = (
-            scale[g] for g in (MotionDim.POSITION, MotionDim.VELOCITY, MotionDim.ACCELERATION)
-        )
-        self.d, self.d2 = d, d2
-        self.w_v, self.w_a = (s_p / s_v) ** 2, (s_p / s_a) ** 2  # (3,) per axis
-        eye = sparse.identity(frames, format="csc")
-        gram_v, gram_a = (d.T @ d).tocsc(), (d2.T @ d2).tocsc()
-        self.solvers = [
-            splu((eye + wv * gram_v + wa * gram_a).tocsc()).solve
-            for wv, wa in zip(self.w_v, self.w_a, strict=True)
-        ]
-
-    def __call__(
-        self, p0: np.ndarray, v0: np.ndarray, a0: np.ndarray
-    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """Coherent ``(p, v, a)``, each ``(F, 3)``, nearest to the stated ones."""
-        rhs = p0 + self.w_v * (self.d.T @ v0) + self.w_a * (self.d2.T @ a0)
-        p = np.stack([solve(rhs[:, i]) for i, solve in enumerate(self.solvers)], axis=1)
-        return p, self.d @ p, self.d2 @ p
-
-
-def channel_scale(motion: np.ndarray, scale: np.ndarray | None) -> np.ndarray:
-    """Per-channel scale ``(25,)``: the given one (the data's std) or the sample's own std."""
-    raw = np.asarray(motion, np.float64).std(axis=0) if scale is None else np.asarray(scale)
-    if raw.shape != (MotionDim.CHANNELS,):
-        raise ShapeError("channel scale must be (25,)", found=raw.shape)
-    return np.maximum(raw.astype(np.float64), SCALE_FLOOR)
 
 
 class ProximalRefiner:
@@ -176,8 +127,7 @@ class ProximalRefiner:
     def _phase_steps(self, phase: torch.Tensor) -> torch.Tensor:
         """Frame-to-frame phase change, a drop of at least ``phase_wrap_min`` read as a wrap
         (the checker's rule)."""
-        steps = torch.diff(phase)
-        return torch.where(steps <= -self.sanity.phase_wrap_min, steps + 1.0, steps)
+        return phase_steps(phase, self.sanity.phase_wrap_min)
 
     def project(
         self, x: torch.Tensor, fps: float, coherence: CoherentProjection | None = None
@@ -190,12 +140,8 @@ class ProximalRefiner:
         coherent and the gradient moves position, so its derivatives follow it).
         """
         x = x.detach().clone()
-        quat = x[:, MotionDim.QUATERNION]
-        quat = quat / torch.linalg.vector_norm(quat, dim=1, keepdim=True).clamp_min(1e-8)
-        # Sign alignment: q and -q are one rotation; flip so consecutive dot products are >= 0.
-        flips = torch.sum(quat[1:] * quat[:-1], dim=1) < 0
-        signs = torch.cat([quat.new_ones(1), torch.cumprod(1.0 - 2.0 * flips.to(quat.dtype), 0)])
-        x[:, MotionDim.QUATERNION] = quat * signs[:, None]
+        # Unit and sign-aligned: q and -q are one rotation (the shared contract, time last).
+        x[:, MotionDim.QUATERNION] = unit_quaternions(x[:, MotionDim.QUATERNION].T).T
         if coherence is None:  # derivatives rebuilt from position
             x[:, MotionDim.VELOCITY] = time_derivative(x[:, MotionDim.POSITION], fps)
             x[:, MotionDim.ACCELERATION] = time_derivative(x[:, MotionDim.VELOCITY], fps)
@@ -204,21 +150,8 @@ class ProximalRefiner:
             values = coherence(*(x[:, g].numpy() for g in groups))
             for group, value in zip(groups, values, strict=True):
                 x[:, group] = torch.as_tensor(value, dtype=x.dtype)
-        x[:, MotionDim.PHASE] = self._monotone_phase(x[:, MotionDim.PHASE])
+        x[:, MotionDim.PHASE] = monotone_phase(x[:, MotionDim.PHASE], self.sanity.phase_wrap_min)
         return x
-
-    def _monotone_phase(self, phase: torch.Tensor) -> torch.Tensor:
-        """Unwrap, hold every backward step (running maximum), wrap into [0, 1) again.
-
-        Forward steps are capped just below ``1 - phase_wrap_min``: a longer one would wrap
-        into a drop that the checker reads as backward.
-        """
-        steps = torch.cat([phase.new_zeros(1), self._phase_steps(phase)])
-        held = torch.cummax(torch.cumsum(steps, 0), dim=0).values
-        cap = (1.0 - self.sanity.phase_wrap_min) * PHASE_STEP_CAP
-        unwrapped = phase[0] + torch.cumsum(torch.diff(held, prepend=held[:1]).clamp_max(cap), 0)
-        wrapped = torch.remainder(unwrapped, 1.0)
-        return torch.where(wrapped >= 1.0, wrapped - 1.0, wrapped)  # remainder(-tiny) == 1.0
 
     def refine(
         self,

@@ -42,6 +42,7 @@ from cc_motiongen.errors import ConfigError, ShapeError
 from cc_motiongen.inference.ranking import rank_candidates, verdict
 from cc_motiongen.inference.refine import ProximalRefiner, RefinementOutcome, refine_candidate
 from cc_motiongen.model.clamp import Clip, x0_clamp
+from cc_motiongen.model.contract import ContractProjection, chain
 from cc_motiongen.model.diffusion import GaussianDiffusion
 from cc_motiongen.results import GenerationMetrics, GenerationResult
 from cc_motiongen.types import (
@@ -117,6 +118,7 @@ class SpeculativeSampler:
         self.refiner = ProximalRefiner(self.refine, sanity)
         self.bas_sigma = musicality.bas_sigma_s
         self.clip = clip
+        self.projection = ContractProjection(sanity, normalizer.motion_mean, normalizer.motion_std)
         # Resolved once, so a precision this device cannot compute natively fails before sampling.
         device_type = next(denoiser.parameters()).device.type
         self.precision = resolve_precision(sampling.precision, device_type, "sampling.precision")
@@ -210,9 +212,13 @@ class SpeculativeSampler:
             n = min(todo.round_size, todo.budget - len(seeds))
             round_seeds = [cfg.seed + len(seeds) + k for k in range(n)]
             tick = time.perf_counter()
-            batch = self.draw(audio, context, round_seeds, grid, cfg, inpaint)
+            batch = self.draw(
+                audio, context, round_seeds, grid, cfg, inpaint, condition.tempo, frames
+            )
             if grid != frames:
                 batch = np.stack([resample_motion_frames(m, frames) for m in batch])
+                if cfg.project_x0:  # the resampling spline is near the contract, not on it
+                    batch = self.projection.time_major(batch, self.fps, condition.tempo)
             timer["diffusion"] += time.perf_counter() - tick
             tick = time.perf_counter()
             reports += self.checker.check_batch(batch, self.fps, condition.tempo)
@@ -257,10 +263,12 @@ class SpeculativeSampler:
         frames: int,
         cfg: SamplingConfig,
         inpaint: tuple[torch.Tensor, torch.Tensor] | None = None,
+        tempo: float | None = None,
+        span_frames: int | None = None,
     ) -> np.ndarray:
         """DDIM candidates for ``seeds`` (one generator each): physical ``(n, frames, 25)``.
 
-        ``audio (1, D, F)``, ``context (1, E)`` and ``inpaint`` are shared by all candidates.
+        ``audio (1, D, F)``, ``context (1, E)``, ``inpaint`` are shared (tempo: :meth:`x0_hook`).
         """
         generators = [torch.Generator().manual_seed(seed) for seed in seeds]
         x0 = self.diffusion.ddim_sample(
@@ -271,13 +279,22 @@ class SpeculativeSampler:
             steps=cfg.steps,
             eta=cfg.eta,
             guidance_scale=cfg.guidance_scale,
-            clip=self.clip,
+            clip=self.x0_hook(cfg, frames, span_frames or frames, tempo),
             context=context,
             inpaint=inpaint,
             precision=self.precision,
         )
         physical = self.normalizer.denormalize_motion(x0.float().cpu())  # (n, 25, F)
         return np.ascontiguousarray(physical.numpy().transpose(0, 2, 1), dtype=np.float32)
+
+    def x0_hook(
+        self, cfg: SamplingConfig, grid: int, frames: int, tempo: float | None
+    ) -> Clip | None:
+        """The x0 clamp, then (``sampling.project_x0``) the contract projection at the draw
+        grid's frame rate: ``grid`` frames spanning ``frames`` output frames at ``self.fps``."""
+        if not cfg.project_x0:
+            return self.clip
+        return chain(self.clip, self.projection.normalised(grid, self.fps * grid / frames, tempo))
 
     # ---------------------------------------------------------------- selection
 

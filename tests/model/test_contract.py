@@ -1,0 +1,139 @@
+"""The in-loop contract projection (model/contract.py): coherent, idempotent, batched.
+
+Random x0 estimates (what a denoiser emits early in sampling: noise in every channel) are
+projected and then checked by the real sanity checker: the checks the projection satisfies by
+construction must pass with values at float rounding, far below their thresholds.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+
+import cc_motiongen
+from cc_motiongen.config import SanityConfig
+from cc_motiongen.data.normalize import Normalizer
+from cc_motiongen.errors import ShapeError
+from cc_motiongen.model.contract import ContractProjection, chain, steps_at_rate
+from cc_motiongen.types import MotionDim
+from cc_motiongen.validation.sanity import SanityChecker
+
+FPS = 30.0
+TEMPO = 112.0
+FRAMES = 128
+BY_CONSTRUCTION = (  # the checks a projected motion meets exactly (up to float rounding)
+    "finite",
+    "quaternion_norm",
+    "phase_range",
+    "phase_monotonic",
+    "velocity_coherence",
+    "acceleration_coherence",
+    "tension_range",
+    "momentum_range",
+    "stability_range",
+    "curvature_range",
+)
+ROUNDING = 1e-4  # float32 rounding of the exact checks (the thresholds are 0.01 and up)
+
+
+@pytest.fixture(scope="module")
+def normalizer() -> Normalizer:
+    path = Path(cc_motiongen.__file__).parent / "assets" / "model" / "normalizer.json"
+    return Normalizer.load(path)
+
+
+@pytest.fixture(scope="module")
+def projection(normalizer: Normalizer) -> ContractProjection:
+    return ContractProjection(SanityConfig(), normalizer.motion_mean, normalizer.motion_std)
+
+
+def random_estimates(normalizer: Normalizer, n: int, seed: int, frames: int = FRAMES):
+    """``(n, 25, frames)`` physical motion of normalised white noise (an early x0 estimate)."""
+    g = torch.Generator().manual_seed(seed)
+    noise = torch.randn(n, MotionDim.CHANNELS, frames, generator=g)
+    return normalizer.denormalize_motion(noise)
+
+
+def measured(x: torch.Tensor, tempo: float | None = TEMPO) -> dict[str, np.ndarray]:
+    motion = x.double().numpy().transpose(0, 2, 1).astype(np.float32)
+    return SanityChecker(SanityConfig()).measure(motion, FPS, tempo)
+
+
+def test_projected_random_estimates_meet_the_contract_checks(projection, normalizer) -> None:
+    x = random_estimates(normalizer, 6, seed=0)
+    before = measured(x)
+    assert (before["velocity_coherence"] > 1).all() and (before["phase_monotonic"] > 0.1).all()
+    values = measured(projection.physical(x, FPS, TEMPO))
+    for name in BY_CONSTRUCTION:
+        bound = SanityConfig().curvature_max if name == "curvature_range" else ROUNDING
+        assert (values[name] <= bound).all(), (name, values[name])
+    # the phase rate is pulled to half the tolerance; where a step sits at the step cap (a
+    # half-beat jump of the noise) the added ramp is cut there, so some fall short of it
+    half = 0.5 * SanityConfig().phase_rate_tol
+    assert np.median(values["phase_rate"]) <= half + 1e-4
+    assert (values["phase_rate"] <= SanityConfig().phase_rate_tol).all()
+
+
+def test_projection_without_tempo_leaves_the_rate_alone(projection, normalizer) -> None:
+    x = random_estimates(normalizer, 3, seed=1)
+    values = measured(projection.physical(x, FPS, None), tempo=None)
+    assert (values["phase_monotonic"] <= ROUNDING).all()
+    with_tempo = projection.physical(x, FPS, TEMPO)
+    assert torch.equal(
+        projection.physical(x, FPS, None)[:, : MotionDim.PHASE], with_tempo[:, : MotionDim.PHASE]
+    )
+
+
+def test_projection_is_idempotent(projection, normalizer) -> None:
+    x = random_estimates(normalizer, 4, seed=2).double()
+    once = projection.physical(x, FPS, TEMPO)
+    twice = projection.physical(once, FPS, TEMPO)
+    scale = once.abs().amax(dim=(0, 2), keepdim=True).clamp_min(1.0)
+    assert torch.allclose(twice / scale, once / scale, atol=1e-9, rtol=0)
+
+
+def test_projection_is_batched_over_candidates(projection, normalizer) -> None:
+    """Equal up to float rounding (a matrix product of 5 rows and of 1 may round apart)."""
+    for dtype, tol in ((torch.float64, 1e-12), (torch.float32, 1e-3)):
+        x = random_estimates(normalizer, 5, seed=3).to(dtype)
+        batch = projection.physical(x, FPS, TEMPO)
+        single = torch.cat([projection.physical(x[k : k + 1], FPS, TEMPO) for k in range(5)])
+        scale = batch.abs().amax(dim=(0, 2), keepdim=True).clamp_min(1.0)
+        assert torch.allclose(batch / scale, single / scale, atol=tol, rtol=0), dtype
+
+
+def test_normalised_hook_is_the_physical_projection_in_normalised_units(
+    projection, normalizer
+) -> None:
+    g = torch.Generator().manual_seed(4)
+    x0 = torch.randn(3, MotionDim.CHANNELS, FRAMES, generator=g)
+    hook = projection.normalised(FRAMES, FPS, TEMPO)
+    expected = normalizer.normalize_motion(
+        projection.physical(normalizer.denormalize_motion(x0), FPS, TEMPO)
+    )
+    assert torch.allclose(hook(x0), expected, atol=1e-5)
+    with pytest.raises(ShapeError):
+        hook(x0[..., :-1])
+
+
+def test_rate_correction_keeps_phase_monotone_and_lands_on_the_band() -> None:
+    t = torch.arange(64, dtype=torch.float64)
+    fast = torch.cat([torch.zeros(1), torch.full((63,), 0.2, dtype=torch.float64)])
+    slow = torch.cat([torch.zeros(1), torch.full((63,), 0.01, dtype=torch.float64)])
+    steps = torch.stack([fast, slow])
+    out = steps_at_rate(steps, 0.05, 0.06, cap=0.49)
+    u = torch.cumsum(out, -1)
+    tc = t - t.mean()
+    slope = ((u - u.mean(-1, keepdim=True)) * tc).sum(-1) / (tc * tc).sum()
+    assert torch.allclose(slope, torch.tensor([0.06, 0.05], dtype=torch.float64))
+    assert (out >= 0).all() and out[:, 0].eq(0).all()
+
+
+def test_chain_applies_hooks_in_order() -> None:
+    assert chain(None, None) is None
+    double, plus = (lambda x: 2 * x), (lambda x: x + 1)
+    assert chain(None, double) is double
+    assert float(chain(double, plus)(torch.ones(1))) == 3.0
