@@ -148,8 +148,36 @@ def test_diffusion_clip_value_reaches_the_sampler() -> None:
 
     def largest(settings) -> float:
         sampler = SpeculativeSampler.from_model(loaded, settings)
-        cfg = sampler.sampling.model_copy(update={"steps": 6})
+        # The clamp alone: with the contract projection after it, derived channels (velocity,
+        # acceleration, angular velocity, curvature) follow their clamped primaries.
+        cfg = sampler.sampling.model_copy(update={"steps": 6, "project_x0": False})
         return float(np.abs(sampler.draw(audio, None, [0, 1], 64, cfg)[..., free]).max())
 
     assert largest(None) > 1.5  # unclamped by 1.0, the sanity bound (19) is far away
     assert largest(load_settings(diffusion={"clip_value": 1.0})) <= 1.0
+
+
+def test_projection_off_is_the_clamp_only_sampler_bit_for_bit() -> None:
+    """``sampling.project_x0 = false`` draws exactly what the sampler drew before the in-loop
+    projection existed: ``ddim_sample`` with the x0 clamp as its only hook."""
+    loaded = load_model(BUNDLED_MODEL)
+    sampler = SpeculativeSampler.from_model(loaded)
+    width = loaded.settings.unet.audio_channels
+    audio = torch.randn(1, width, 64, generator=torch.Generator().manual_seed(1))
+    cfg = sampler.sampling.model_copy(update={"steps": 5, "project_x0": False})
+    drawn = sampler.draw(audio, None, [0, 1], 64, cfg, tempo=120.0)
+    before = loaded.diffusion.ddim_sample(
+        sampler.denoiser,
+        (2, MotionDim.CHANNELS, 64),
+        audio=audio,
+        generators=[torch.Generator().manual_seed(s) for s in (0, 1)],
+        steps=5,
+        eta=cfg.eta,
+        guidance_scale=cfg.guidance_scale,
+        clip=sampler.clip,
+        precision=sampler.precision,
+    )
+    physical = loaded.normalizer.denormalize_motion(before.float()).numpy().transpose(0, 2, 1)
+    assert np.array_equal(drawn, physical)
+    projected = sampler.draw(audio, None, [0, 1], 64, cfg.model_copy(update={"project_x0": True}))
+    assert not np.array_equal(projected, drawn)  # the setting does reach the loop

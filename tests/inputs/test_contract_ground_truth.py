@@ -62,6 +62,8 @@ def test_projection_leaves_encoded_cmu_takes_unchanged(mocap_files, projection) 
         for fps in (30.0, 60.0):
             for paired in (None, song):
                 for e in encode_take(take, fps=fps, audio=audio, song=paired, offset=2.0):
-                    changes.append((path.name, fps, change(projection, e.motion, fps, e.span.tempo)))
+                    changes.append(
+                        (path.name, fps, change(projection, e.motion, fps, e.span.tempo))
+                    )
     assert len(changes) >= 4 * len(mocap_files)
     assert max(c[2] for c in changes) <= ROUNDING, max(changes, key=lambda c: c[2])
