@@ -8,12 +8,14 @@ report draws from that file. Every field is typed: nothing travels as a string-k
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Literal, NamedTuple, get_args
 
 from cc_motiongen.types import Candidate
 
-Status = Literal["ok", "no_candidate_passed", "rescued_by_refinement", "song_failed_sanity"]
+Status = Literal[
+    "ok", "no_candidate_passed", "rescued_by_refinement", "song_failed_sanity", "no_steady_beat"
+]
 STATUSES: tuple[Status, ...] = get_args(Status)
 
 
@@ -101,8 +103,56 @@ class GenerationResult:
     verdict: Verdict
     refinement: RefinementRecord | None = None
     phrases: tuple[SongPhrase, ...] = ()
+    beat: BeatConfidence | None = None  # of the audio file analysed; None for stored phrases
 
     @property
     def refined(self) -> bool:
         """Whether the returned motion (any part of it, for a song) was refined."""
         return self.metrics.refined_fraction > 0
+
+
+# What leans on the beat: the phase-rate check, the beat-alignment and phrase-landing components
+# and both Beat Alignment Score directions (validation/).
+BEAT_DEPENDENT: tuple[str, ...] = (
+    "phase_rate",
+    "beat_alignment",
+    "phrase_landing",
+    "music_to_motion",
+    "motion_to_music",
+)
+
+
+@dataclass(frozen=True)
+class BeatConfidence:
+    """How periodic the onsets of the input were (data/tempo.py, step 7) against the level
+    ``audio.min_beat_confidence`` below which no steady beat was found."""
+
+    confidence: float
+    level: float
+
+    @property
+    def steady(self) -> bool:
+        return self.confidence >= self.level
+
+    @property
+    def unreliable(self) -> tuple[str, ...]:
+        """The checks and scores that mean little without a steady beat (empty with one)."""
+        return () if self.steady else BEAT_DEPENDENT
+
+
+def with_beat_confidence(
+    result: GenerationResult, confidence: float, level: float
+) -> GenerationResult:
+    """``result`` with its beat confidence; below ``level`` the verdict says that no steady beat
+    was found (status ``no_steady_beat`` unless the motion failed: that status stays), and the
+    motion is still returned."""
+    beat = BeatConfidence(float(confidence), float(level))
+    verdict = result.verdict
+    if not beat.steady:
+        message = (
+            f"no steady beat found (beat confidence {beat.confidence:.3f} < {beat.level:.3f}): "
+            f"phase- and beat-dependent scores are unreliable; {verdict.message}"
+        )
+        failed = verdict.status in ("no_candidate_passed", "song_failed_sanity")
+        verdict = Verdict(verdict.status if failed else "no_steady_beat", message)
+    return replace(result, beat=beat, verdict=verdict)

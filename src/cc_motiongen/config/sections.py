@@ -71,6 +71,9 @@ class AudioConfig(Section):
     )
     downbeat_low_mels: int = Field(16, gt=0, description="low mel bands of the downbeat onset")
     min_phrase_s: float = Field(0.5, ge=0, description="shorter lead-ins/tails are merged")
+    min_beat_confidence: float = Field(
+        0.06, ge=0, le=1, description="below: no steady beat (music 0.085+, noise <= 0.042)"
+    )
     progress_min_s: float = Field(60.0, ge=0, description="show a progress bar above this length")
 
     @property

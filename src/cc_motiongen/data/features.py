@@ -71,6 +71,7 @@ class SongAnalysis:
     beats_per_bar: int = 4
     source: str | None = None
     phrases: tuple[PhraseSpan, ...] = field(default=())  # split at audio.bars_per_phrase
+    beat_confidence: float = 1.0  # data/tempo.py step 7; < audio.min_beat_confidence: no beat
 
     @property
     def bar_times(self) -> np.ndarray:
@@ -243,6 +244,7 @@ def analyze_signal(
         duration=duration,
         beats_per_bar=audio.beats_per_bar,
         source=None if source is None else str(source),
+        beat_confidence=beats.confidence,
     )
     spans = split_phrases(analysis, audio.bars_per_phrase, min_phrase_s=audio.min_phrase_s)
     return replace(analysis, phrases=tuple(spans))

@@ -18,7 +18,11 @@ can lock onto a periodicity that is not the beat (3:2 or 4:3 of it on syncopated
 5. the tempo refined by a least-squares line through the beat times against their beat numbers
    (skipped beats count as two), so its error is far below the envelope's frame step;
 6. the downbeat: of the ``beats_per_bar`` beat classes, the one with the strongest onsets (full
-   band plus the low mel bands, where kick and bass live), not simply the first beat.
+   band plus the low mel bands, where kick and bass live), not simply the first beat;
+7. the beat confidence: the metrical comb of step 2 at the tracked tempo, i.e. the mean
+   normalised onset autocorrelation at 1, 2, 4 and 8 beat periods, in [0, 1]. Loops and music
+   read 0.085-0.78, noise and speech-like signals 0.02-0.04; below ``audio.min_beat_confidence``
+   (0.06) no steady beat was found (docs/data.md).
 """
 
 from __future__ import annotations
@@ -49,6 +53,7 @@ class BeatTrack:
     downbeat_index: int
     comb_tempo: float  # the comb's best tempo before the octave choice
     octaves: tuple[float, ...]  # the octave family that was considered
+    confidence: float = 1.0  # how periodic the onsets are at the tempo, [0, 1] (step 7)
 
     def bar_times(self, beats_per_bar: int) -> np.ndarray:
         return self.beat_times[self.downbeat_index :: beats_per_bar]
@@ -161,6 +166,13 @@ def estimate_tempo(envelopes: OnsetEnvelopes, audio: AudioConfig) -> tuple[float
     return comb, tempo, family
 
 
+def beat_confidence(envelopes: OnsetEnvelopes, tempo: float) -> float:
+    """The metrical comb at ``tempo`` (mean normalised onset autocorrelation at 1, 2, 4, 8 beat
+    periods), clipped to [0, 1]: how periodic the onsets are (module docstring, step 7)."""
+    score = comb_scores(autocorrelation(envelopes.full), envelopes.fps, np.array([tempo]))[0]
+    return float(np.clip(score, 0.0, 1.0)) if np.isfinite(score) else 0.0
+
+
 def beat_numbers(beat_times: np.ndarray, period: float) -> np.ndarray:
     """Integer beat numbers of tracked beats; a gap of two periods is a skipped beat."""
     steps = np.maximum(1, np.round(np.diff(beat_times) / period))
@@ -246,4 +258,5 @@ def track_beats(y: np.ndarray, audio: AudioConfig) -> BeatTrack:
     tempo = fit_tempo(beats, tempo)
     downbeat = choose_downbeat(envelopes, beats, audio.beats_per_bar)  # in envelope time
     beats = beats - audio.beat_latency_s  # the envelope peaks this late after the onset
-    return BeatTrack(float(tempo), beats, downbeat, comb, family)
+    confidence = beat_confidence(envelopes, tempo)
+    return BeatTrack(float(tempo), beats, downbeat, comb, family, confidence)

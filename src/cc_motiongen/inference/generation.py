@@ -133,9 +133,12 @@ def _generate_song(
     """A whole audio file, analysed once and generated phrase by phrase."""
     from cc_motiongen.data.features import analyze_audio
     from cc_motiongen.inference.song import generate_song
+    from cc_motiongen.results import with_beat_confidence
 
-    song = generate_song(sampler, analyze_audio(audio, settings.audio), sampling, progress=True)
-    return song.result, song.condition
+    analysis = analyze_audio(audio, settings.audio)
+    song = generate_song(sampler, analysis, sampling, progress=True)
+    level = settings.audio.min_beat_confidence
+    return with_beat_confidence(song.result, analysis.beat_confidence, level), song.condition
 
 
 def summary_lines(result: GenerationResult, out: str | Path) -> list[str]:

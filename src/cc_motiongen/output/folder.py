@@ -143,6 +143,19 @@ def phrase_record(phrase: SongPhrase) -> dict[str, Any]:
     }
 
 
+def beat_record(result: GenerationResult) -> dict[str, Any] | None:
+    """The input's beat confidence, its level, and what is unreliable without a steady beat."""
+    beat = result.beat
+    if beat is None:
+        return None
+    return {
+        "confidence": beat.confidence,
+        "level": beat.level,
+        "steady": beat.steady,
+        "unreliable": list(beat.unreliable),
+    }
+
+
 def phrase_records(result: GenerationResult) -> list[dict[str, Any]]:
     """The ``phrases`` list of result.json (empty for one phrase)."""
     return [phrase_record(p) for p in result.phrases]
@@ -169,6 +182,7 @@ def result_record(
         "metrics": metrics_record(result.metrics),
         "refinement": None if result.refinement is None else asdict(result.refinement),
         "details": {"song_score": song_score} if song else {},
+        "beat": beat_record(result),
         "condition": {
             "audio_fps": condition.fps,
             "duration_s": condition.duration,

@@ -16,6 +16,7 @@ STATUS_TEXT = {
     "ok": "Selected",
     "no_candidate_passed": "No candidate passed",
     "rescued_by_refinement": "Rescued by refinement",
+    "no_steady_beat": "No steady beat",
 }
 PHRASE_HEADER = (
     "phrase",
@@ -50,9 +51,14 @@ def raw_passed(metrics: dict[str, Any]) -> int:
 
 
 def headline(result: dict[str, Any]) -> str:
-    """One line: the verdict, what was selected, how many passed as drawn, and the score."""
-    if result.get("phrases"):
-        return _song_headline(result)
+    """One line: the verdict, what was selected, how many passed as drawn, the score, and the
+    input's beat confidence when it was measured (:func:`beat_summary`)."""
+    beat = beat_summary(result)
+    text = _song_headline(result) if result.get("phrases") else _phrase_headline(result)
+    return text if beat is None else f"{text}. {beat}"
+
+
+def _phrase_headline(result: dict[str, Any]) -> str:
     sel, m = result["selected"], result["metrics"]
     status = STATUS_TEXT.get(result.get("status", ""), result.get("status", ""))
     verdict = "passes" if sel["passed"] else "FAILED the sanity checks"
@@ -126,3 +132,15 @@ def _phrase_row(phrase: dict[str, Any]) -> list[str]:
         f"{float(m['refinement_time_s'] or 0.0):.2f}",
         f"{float(m['total_time_s'] or 0.0):.2f}",
     ]
+
+
+def beat_summary(result: dict[str, Any]) -> str | None:
+    """The input's beat confidence in words (None when result.json has none)."""
+    beat = result.get("beat")
+    if not beat:
+        return None
+    figure = f"beat confidence {beat['confidence']:.3f} (level {beat['level']:.3f})"
+    if beat["steady"]:
+        return f"Beat: steady; {figure}"
+    unreliable = ", ".join(beat["unreliable"])
+    return f"Beat: NO steady beat found; {figure}; unreliable: {unreliable}"
