@@ -281,7 +281,7 @@ def featurize_command(
 @app.command("synth-data")
 def synth_data_command(
     out: Annotated[Path, typer.Option("--out", help="Corpus folder to write.")],
-    tracks: Annotated[int, typer.Option("--tracks", min=1, help="Number of tracks.")] = 64,
+    tracks: Annotated[int, typer.Option("--tracks", min=0, help="Synthesised tracks.")] = 64,
     seed: Annotated[int, typer.Option("--seed", min=0, help="Corpus seed.")] = 0,
     duration: Annotated[
         float, typer.Option("--duration", min=4.0, help="Approximate seconds per track.")
@@ -289,12 +289,21 @@ def synth_data_command(
     wav: Annotated[
         bool, typer.Option("--wav", help="Also write each track's music as WAV.")
     ] = False,
+    audio: Annotated[
+        str | None, typer.Option("--audio", help="Real music (file, folder, gs://): add tracks.")
+    ] = None,
+    mocap: Annotated[
+        Path | None, typer.Option("--mocap", help="With --audio: BVH takes re-timed to it.")
+    ] = None,
     config: ConfigOption = None,
 ) -> None:
     """Write the built-in corpus: synthesised music with motion latents coupled to it."""
+    from cc_motiongen.data.synth_real import synth_real_command
     from cc_motiongen.data.synthetic import synth_corpus
 
     settings = settings_for(config)
+    if audio is not None or mocap is not None:
+        typer.echo(synth_real_command(audio, out, settings, seed=seed, mocap=mocap))
     folders = synth_corpus(
         out,
         settings.audio,

@@ -1,0 +1,84 @@
+"""``synth-data --audio``: the built-in dancer on real music, and CMU takes re-timed to it.
+
+A real clip goes in; its phrases come out in the on-disk format beside synthesised tracks, with
+ground truth that passes every sanity check and the tempo and beats the front end tracked.
+"""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+from inputs_data import read_track, shared_data, tiled_loop, write_wav
+
+from cc_motiongen.config import AudioConfig, MotionConfig, SanityConfig
+from cc_motiongen.data.features import analyze_audio
+from cc_motiongen.data.synth_real import synth_real_corpus
+from cc_motiongen.errors import DataError
+from cc_motiongen.types import MotionTrajectory
+from cc_motiongen.validation.sanity import SanityChecker
+
+AUDIO = AudioConfig()
+CLIP_S = 12.0
+
+
+@pytest.fixture(scope="module")
+def clip(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    folder = tmp_path_factory.mktemp("clip")
+    y, _ = tiled_loop(shared_data("loops") / "loop_garzul.flac", AUDIO.sample_rate, CLIP_S)
+    return write_wav(folder / "garzul.wav", y, AUDIO.sample_rate)
+
+
+def failures(track: Path) -> list[str]:
+    checker = SanityChecker(SanityConfig())
+    bad = []
+    for p in read_track(track):
+        traj = MotionTrajectory(p.motion, p.meta["motion_fps"])
+        report = checker.check(traj, p.entry["tempo"])
+        bad += [] if report.passed else [f"{track.name}/{p.entry['phrase_id']}: {report.summary()}"]
+    return bad
+
+
+def test_synth_data_audio_on_a_real_clip(clip: Path, tmp_path: Path) -> None:
+    done = subprocess.run(
+        [sys.executable, "-m", "cc_motiongen", "synth-data", "--out", str(tmp_path)]
+        + ["--audio", str(clip), "--tracks", "1", "--duration", "8"],
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
+    assert done.returncode == 0, done.stderr
+    assert "wrote 1 tracks on real music" in done.stdout
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["real-garzul", "synth-0000"]
+    phrases = read_track(tmp_path / "real-garzul")
+    song = analyze_audio(clip, AUDIO, progress=False)
+    assert phrases[0].meta["tempo"] == pytest.approx(song.tempo)
+    assert len(phrases) == len(song.phrases) >= 2
+    for phrase, span in zip(phrases, song.phrases, strict=True):
+        assert phrase.entry["tempo"] == pytest.approx(span.tempo)
+        np.testing.assert_allclose(phrase.beats, span.beat_times, atol=1e-6)
+        assert phrase.motion.shape == (round((span.end_time - span.start_time) * 30.0), 25)
+    assert failures(tmp_path / "real-garzul") == []
+    assert failures(tmp_path / "synth-0000") == []
+
+
+def test_mocap_takes_retimed_to_real_music_pass_every_check(clip: Path, tmp_path: Path) -> None:
+    corpus = synth_real_corpus(
+        clip, tmp_path, AUDIO, MotionConfig(), mocap=shared_data("mocap"), progress=False
+    )
+    names = [f.name for f in corpus.folders]
+    assert names[0] == "real-garzul" and any(n.startswith("mocap-131_01") for n in names)
+    song = analyze_audio(clip, AUDIO, progress=False)
+    for folder in corpus.folders:
+        assert failures(folder) == []
+        assert read_track(folder)[0].meta["tempo"] == pytest.approx(song.tempo)
+
+
+def test_sources_without_audio_are_refused(tmp_path: Path) -> None:
+    with pytest.raises(DataError, match="no audio files"):
+        synth_real_corpus(tmp_path, tmp_path / "out", AUDIO, MotionConfig(), progress=False)
+    with pytest.raises(DataError, match="not found"):
+        synth_real_corpus(tmp_path / "nope", tmp_path, AUDIO, MotionConfig(), progress=False)
