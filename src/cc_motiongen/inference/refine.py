@@ -26,8 +26,6 @@ musicality does not fall by more than ``refine_score_margin`` (:func:`refine_can
 from __future__ import annotations
 
 import time
-from collections.abc import Iterator
-from contextlib import contextmanager
 from dataclasses import dataclass
 from typing import Protocol
 
@@ -41,6 +39,7 @@ from cc_motiongen.model.contract import (
     CoherentProjection,
     channel_scale,
     monotone_phase,
+    one_thread,
     phase_steps,
     unit_quaternions,
 )
@@ -207,7 +206,7 @@ class ProximalRefiner:
             loss.backward()
             return loss
 
-        with _one_thread():
+        with one_thread():
             optimizer.step(objective)
         return (anchor + s * delta).detach()
 
@@ -216,18 +215,6 @@ class ProximalRefiner:
         with torch.no_grad():
             x = torch.as_tensor(np.asarray(motion, dtype=np.float64))
             return {k: float(v) for k, v in self.violations(x, fps).items()}
-
-
-@contextmanager
-def _one_thread() -> Iterator[None]:
-    """Run the tiny refinement tensors on one intra-op thread (restored afterwards): on a busy
-    CPU, thread hand-offs cost more than these kernels (measured 10x; docs/inference.md)."""
-    threads = torch.get_num_threads()
-    torch.set_num_threads(1)
-    try:
-        yield
-    finally:
-        torch.set_num_threads(threads)
 
 
 @dataclass(frozen=True)

@@ -23,6 +23,9 @@ derivative of a jerky position) remains the model's to pass (docs/inference.md).
 
 from __future__ import annotations
 
+from collections.abc import Iterator
+from contextlib import contextmanager, nullcontext
+
 import numpy as np
 import torch
 from scipy import sparse
@@ -40,6 +43,19 @@ PHASE_RATE_TARGET = 0.5  # pull the phase rate within this fraction of sanity.ph
 CURVATURE_MARGIN = 1e-3  # relative: held curvature sits this far inside the sanity bound
 CURVATURE_SPEED_FLOOR = 1.0  # m/s, as data/latents.py (which the model layer cannot import)
 MAP_CACHE = 8  # (frames, fps, device, dtype) linear maps kept
+
+
+@contextmanager
+def one_thread() -> Iterator[None]:
+    """Run tiny CPU tensors on one intra-op thread (restored afterwards): on a busy CPU, thread
+    hand-offs cost more than these kernels (refinement: 10x; the projection of 16 x 25 x 256:
+    11 ms per call on one thread against 40-110 ms on two, docs/inference.md)."""
+    threads = torch.get_num_threads()
+    torch.set_num_threads(1)
+    try:
+        yield
+    finally:
+        torch.set_num_threads(threads)
 
 
 def derivative_operator(frames: int, fps: float) -> sparse.csr_matrix:
@@ -276,7 +292,8 @@ class ContractProjection:
                     for v in (self.mean, self.std)
                 )
             mean, std = cache[key]
-            return (self.physical(x0 * std + mean, fps, tempo) - mean) / std
+            with one_thread() if x0.device.type == "cpu" else nullcontext():
+                return (self.physical(x0 * std + mean, fps, tempo) - mean) / std
 
         return project
 
