@@ -23,6 +23,8 @@ from cc_motiongen.validation.sanity import SanityChecker
 
 AUDIO = AudioConfig()
 CLIP_S = 12.0
+CLI = (sys.executable, "-m", "cc_motiongen")
+TRACKS = ("--tracks", "1", "--duration", "8")  # one synthesised track beside the real one
 
 
 @pytest.fixture(scope="module")
@@ -44,8 +46,7 @@ def failures(track: Path) -> list[str]:
 
 def test_synth_data_audio_on_a_real_clip(clip: Path, tmp_path: Path) -> None:
     done = subprocess.run(
-        [sys.executable, "-m", "cc_motiongen", "synth-data", "--out", str(tmp_path)]
-        + ["--audio", str(clip), "--tracks", "1", "--duration", "8"],
+        [*CLI, "synth-data", "--out", str(tmp_path), "--audio", str(clip), *TRACKS],
         capture_output=True,
         text=True,
         timeout=300,
