@@ -71,6 +71,9 @@ class AudioConfig(Section):
     )
     downbeat_low_mels: int = Field(16, gt=0, description="low mel bands of the downbeat onset")
     min_phrase_s: float = Field(0.5, ge=0, description="shorter lead-ins/tails are merged")
+    min_beat_confidence: float = Field(
+        0.06, ge=0, le=1, description="below: no steady beat (music 0.085+, noise <= 0.042)"
+    )
     progress_min_s: float = Field(60.0, ge=0, description="show a progress bar above this length")
 
     @property
@@ -214,6 +217,12 @@ class SanityConfig(Section):
     check_acceleration: bool = True
     acceleration_rel_tol: float = Field(0.1, gt=0, description="ground truth 2e-6")
     coherence_floor: float = Field(0.05, gt=0, description="absolute floor of relative errors")
+    tension_tol: float = Field(0.01, gt=0, description="outside [0, 1]; ground truth 0")
+    momentum_tol: float = Field(0.01, gt=0, description="m^2/s^2 below 0; ground truth 0")
+    stability_tol: float = Field(0.01, gt=0, description="outside [0, 1]; ground truth 0")
+    curvature_max: float = Field(
+        19.0, gt=0, description="largest |curvature|, 1/m; ground truth 12.4"
+    )
 
 
 class MusicalityConfig(Section):
@@ -302,6 +311,11 @@ class SamplingConfig(Section):
     min_passing: int | None = Field(None, gt=0)
     max_candidates: int | None = Field(None, gt=0)
     overlap_frames: int = Field(8, ge=0, description="frames carried across phrase seams")
+    project_x0: bool = Field(
+        True,
+        description="project every x0 estimate onto the latent contract (model/contract.py); "
+        "false restores the clamp-only sampler bit for bit",
+    )
     frame_grid: Literal["model", "native"] = Field(
         "model",
         description="draw on the model's training grid (data.target_frames per phrase) and "
