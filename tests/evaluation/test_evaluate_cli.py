@@ -1,7 +1,7 @@
 """``cc-motiongen evaluate`` as a user runs it: a real subprocess, real music, real files.
 
 ``--quick`` end to end on held-out built-in tracks and a folder of real music that also holds a
-file that is not audio and one that cannot be decoded: the command exits 0, the bad file is
+file that is not audio, one that cannot be decoded and one of white noise (no beat): the command exits 0, the bad file is
 listed with its reason, and ``evaluation.json`` keeps its contract (strict JSON). A folder with
 no decodable music and a corpus without motion are one clear line each (exit 2).
 """
@@ -13,7 +13,9 @@ import shutil
 import sys
 from pathlib import Path
 
+import numpy as np
 import pytest
+import soundfile as sf
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "inference"))
 from cli_runner import cli
@@ -50,6 +52,8 @@ def music(tmp_path: Path) -> Path:
     shutil.copy(LOOPS / "loop_garzul.flac", folder / "garzul.flac")
     (folder / "broken.ogg").write_bytes(b"OggS" + b"\x00" * 200)  # an Ogg header, no stream
     (folder / "notes.txt").write_text("not music")
+    noise = np.random.default_rng(0).normal(0.0, 0.1, 22050 * 8).astype(np.float32)
+    sf.write(folder / "noise.wav", noise, 22050)  # decodes, but has no beat to dance to
     return folder
 
 
@@ -62,8 +66,8 @@ def test_quick_evaluation_end_to_end(tmp_path: Path, music: Path) -> None:
     assert doc["schema_version"] == 1 and doc["device"] and doc["model"]
     assert set(doc["sets"]) == {"data", "audio_dir"}
     audio = doc["sets"]["audio_dir"]
-    assert [s["file"] for s in audio["skipped"]] == ["broken.ogg"]
-    assert audio["skipped"][0]["reason"]
+    assert [s["file"] for s in audio["skipped"]] == ["broken.ogg", "noise.wav"]
+    assert audio["skipped"][0]["reason"] and "no steady beat" in audio["skipped"][1]["reason"]
     assert audio["n_phrases"] >= 1 and not audio["has_ground_truth"]
     data = doc["sets"]["data"]
     assert data["has_ground_truth"] and data["n_phrases"] == 3
@@ -89,7 +93,11 @@ def test_a_folder_without_decodable_music_is_one_line(tmp_path: Path) -> None:
     run = cli("evaluate", "--quick", "--out", tmp_path / "o", "--audio-dir", folder)
     assert run.returncode == 2
     lines = run.stderr.strip().splitlines()
-    assert len(lines) == 1 and "no decodable music" in lines[0] and str(folder) in lines[0]
+    assert (
+        len(lines) == 1
+        and "no decodable music with a steady beat" in lines[0]
+        and str(folder) in lines[0]
+    )
     assert "broken.ogg" in lines[0] and "Traceback" not in run.stderr
 
 

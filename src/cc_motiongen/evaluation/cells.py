@@ -105,7 +105,7 @@ class Selectors:
             for name, factor in THRESHOLD_SCALES.items()
         }
         for sampler in (self.shipped, self.plain, self.unranked, *self.scaled.values()):
-            sampler.refine_memo = {}  # a candidate is refined once per condition
+            sampler.refinement.memo = {}  # a candidate is refined once per condition
 
     def _variant(self, loaded: LoadedModel, **sections: dict[str, object]) -> SpeculativeSampler:
         """A sampler whose settings differ from the shipped ones in the given section fields."""

@@ -7,10 +7,10 @@ are exactly the candidates ``generate`` would draw for ``N``. A grid over candid
 each split at ``sampling.max_batch``), and times the rounds: the draw time of the cell with ``N``
 candidates is the time of the rounds up to ``N``, as a generation of ``N`` would spend it.
 
-Phrases share the model's draw grid (``data.target_frames``), so a round is drawn for several
-phrases in one batch (each row with its phrase's audio), ``phrase_batch`` rows at most; each
-phrase is charged its share of the batch's time. Rows are independent (one generator each), so
-batching changes no sample.
+Phrases with the same frames and tempo (the in-loop contract projection depends on both; the
+full phrases of a track share them) are drawn in one batch per round, each row with its phrase's
+audio, ``phrase_batch`` rows at most; each phrase is charged its share of the batch's time. Rows
+are independent (one generator each), so batching changes no sample.
 """
 
 from __future__ import annotations
@@ -23,7 +23,7 @@ import torch
 
 from cc_motiongen.config import SamplingConfig
 from cc_motiongen.evaluation.sets import EvalPhrase
-from cc_motiongen.inference.sampler import SpeculativeSampler, resample_motion_frames
+from cc_motiongen.inference.sampler import SpeculativeSampler
 from cc_motiongen.types import SanityReport
 
 
@@ -66,13 +66,13 @@ def draw_phrases(
     """The candidates of every phrase for the largest of ``counts``, at ``sampling``'s steps,
     guidance and seed; rounds end at every count (see the module docstring). Phrases are
     batched with the others of the same draw grid."""
-    by_grid: dict[int, list[int]] = {}
+    groups: dict[tuple[int, float | None], list[int]] = {}
     for i, phrase in enumerate(phrases):
-        by_grid.setdefault(sampler.draw_frames(phrase.frames), []).append(i)
+        groups.setdefault((phrase.frames, phrase.condition.tempo), []).append(i)
     draws: dict[int, PhraseDraws] = {}
-    for grid, members in by_grid.items():
+    for members in groups.values():
         group = [phrases[i] for i in members]
-        done = _draw_group(sampler, group, grid, counts, sampling, phrase_batch)
+        done = _draw_group(sampler, group, counts, sampling, phrase_batch)
         draws.update(zip(members, done, strict=True))
     return [draws[i] for i in range(len(phrases))]
 
@@ -80,13 +80,14 @@ def draw_phrases(
 def _draw_group(
     sampler: SpeculativeSampler,
     phrases: list[EvalPhrase],
-    grid: int,
     counts: list[int],
     sampling: SamplingConfig,
     phrase_batch: int,
 ) -> list[PhraseDraws]:
-    """:func:`draw_phrases` for phrases drawn on one grid of ``grid`` frames."""
+    """:func:`draw_phrases` for phrases of equal frames and tempo."""
     ends = round_ends(counts, sampling.max_batch)
+    frames, condition = phrases[0].frames, phrases[0].condition
+    grid = sampler.draw_frames(frames)
     audio = [sampler.condition_tensors(p.condition, grid)[0] for p in phrases]
     motions: list[list[np.ndarray]] = [[] for _ in phrases]
     reports: list[list[SanityReport]] = [[] for _ in phrases]
@@ -99,13 +100,12 @@ def _draw_group(
             chunk = list(range(first, min(first + per_batch, len(phrases))))
             tick = time.perf_counter()
             rows = _stack([audio[i] for i in chunk], len(seeds))
-            batch = sampler.draw(rows, None, seeds * len(chunk), grid, sampling)
+            batch = sampler.draw_round(rows, None, condition, frames, seeds * len(chunk), sampling)
             shared = (time.perf_counter() - tick) / len(chunk)
             for j, i in enumerate(chunk):
                 tick = time.perf_counter()
-                drawn = _to_frames(batch[j * len(seeds) : (j + 1) * len(seeds)], phrases[i].frames)
-                tempo = phrases[i].condition.tempo
-                reports[i] += sampler.checker.check_batch(drawn, sampler.fps, tempo)
+                drawn = batch[j * len(seeds) : (j + 1) * len(seeds)]
+                reports[i] += sampler.checker.check_batch(drawn, sampler.fps, condition.tempo)
                 motions[i].append(drawn)
                 clock[i, r] = shared + time.perf_counter() - tick
         start = end
@@ -127,10 +127,3 @@ def _stack(audio: list[torch.Tensor | None], repeat: int) -> torch.Tensor | None
     if audio[0] is None:
         return None
     return torch.cat([a.expand(repeat, -1, -1) for a in audio if a is not None])
-
-
-def _to_frames(batch: np.ndarray, frames: int) -> np.ndarray:
-    """Candidates on the draw grid -> the phrase's own frames (as ``generate`` resamples)."""
-    if batch.shape[1] == frames:
-        return batch
-    return np.stack([resample_motion_frames(m, frames) for m in batch])

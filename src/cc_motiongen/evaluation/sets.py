@@ -5,7 +5,8 @@ truth or None, the group it belongs to: a track or a file) plus the files it ski
 
 * :func:`audio_dir_set`: every audio file of a folder, analysed and phrase-cut exactly as
   ``generate --audio`` cuts a song (``inference.song.song_spans``); a file that cannot be decoded
-  or analysed is skipped with its reason, and a folder where nothing could be used is an error.
+  or analysed, or has no steady beat (noise, speech: ``audio.min_beat_confidence``), is skipped
+  with its reason, and a folder where nothing could be used is an error.
 * :func:`data_set`: the phrases with motion of a corpus in the on-disk format (held-out tracks),
   optionally restricted to some tracks (a cross-validation fold); a root with no motion is an
   error.
@@ -107,6 +108,14 @@ def audio_dir_set(
         except (CCMGError, RuntimeError, ValueError, OSError) as exc:  # one bad file
             skipped.append(Skipped(path.name, _reason(exc)))
             continue
+        level = settings.audio.min_beat_confidence
+        if analysis.beat_confidence < level:  # noise, speech: no beat to dance to
+            reason = (
+                f"no steady beat (beat confidence {analysis.beat_confidence:.3f} < "
+                f"audio.min_beat_confidence {level:g})"
+            )
+            skipped.append(Skipped(path.name, reason))
+            continue
         groups[path.name] = [
             EvalPhrase(
                 f"{path.name}#{k}",
@@ -120,7 +129,7 @@ def audio_dir_set(
     if not groups:
         found = f"{len(files)} audio files, none usable" if files else "no audio files"
         raise DataError(
-            "no decodable music in the folder"
+            "no decodable music with a steady beat in the folder"
             + (f" ({'; '.join(f'{s.file}: {s.reason}' for s in skipped)})" if skipped else ""),
             file=folder,
             expected=f"music files ({', '.join(AUDIO_SUFFIXES)})",

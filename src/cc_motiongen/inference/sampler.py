@@ -20,10 +20,8 @@ phrase's tail as ``inpaint``.
 
 from __future__ import annotations
 
-import hashlib
 import time
 from collections.abc import Callable
-from dataclasses import dataclass, replace
 
 import numpy as np
 import torch
@@ -40,9 +38,11 @@ from cc_motiongen.config import (
 from cc_motiongen.data.augment import resample_motion
 from cc_motiongen.data.normalize import Normalizer
 from cc_motiongen.device import resolve_precision
-from cc_motiongen.errors import ConfigError, ShapeError
+from cc_motiongen.errors import ShapeError
+from cc_motiongen.inference.plan import plan
 from cc_motiongen.inference.ranking import rank_candidates, verdict
-from cc_motiongen.inference.refine import ProximalRefiner, RefinementOutcome, refine_candidate
+from cc_motiongen.inference.refine import ProximalRefiner, RefinementOutcome
+from cc_motiongen.inference.refinement import RankedRefinement
 from cc_motiongen.model.clamp import Clip, x0_clamp
 from cc_motiongen.model.contract import ContractProjection, chain
 from cc_motiongen.model.diffusion import GaussianDiffusion
@@ -60,31 +60,6 @@ from cc_motiongen.validation.musicality import MusicalityScorer
 from cc_motiongen.validation.sanity import SanityChecker
 
 MIN_FRAMES = 16  # the shortest phrase: the checks and the scorer need a few frames
-
-
-@dataclass(frozen=True)
-class Plan:
-    """How many candidates to draw per round and in all, and when to stop early."""
-
-    round_size: int
-    budget: int
-    min_passing: int | None  # None: draw the whole budget
-
-
-def plan(sampling: SamplingConfig) -> Plan:
-    """The drawing plan of a sampling config (adaptive when min_passing or max_candidates)."""
-    if sampling.min_passing is None and sampling.max_candidates is None:
-        return Plan(min(sampling.max_batch, sampling.num_candidates), sampling.num_candidates, None)
-    k = sampling.min_passing or 1
-    m = sampling.max_candidates or max(sampling.num_candidates, k)
-    if k > m:
-        raise ConfigError(
-            "adaptive sampling needs min_passing <= max_candidates",
-            key="sampling.min_passing",
-            expected=f"<= {m}",
-            found=k,
-        )
-    return Plan(min(sampling.max_batch, sampling.num_candidates, m), m, k)
 
 
 class SpeculativeSampler:
@@ -118,6 +93,15 @@ class SpeculativeSampler:
         self.scorer = MusicalityScorer(musicality)
         self.refine = refine or RefineConfig()
         self.refiner = ProximalRefiner(self.refine, sanity)
+        self.refinement = RankedRefinement(
+            self.refiner,
+            self.checker,
+            self.scorer,
+            fps=self.fps,
+            config=self.refine,
+            scale=normalizer.motion_std,
+            bas_sigma=musicality.bas_sigma_s,
+        )
         self.bas_sigma = musicality.bas_sigma_s
         self.clip = clip
         self.projection = ContractProjection(sanity, normalizer.motion_mean, normalizer.motion_std)
@@ -126,9 +110,6 @@ class SpeculativeSampler:
         self.precision = resolve_precision(sampling.precision, device_type, "sampling.precision")
         self.audio_channels = unet.audio_channels  # the width the model was trained on
         self.context_dim = unet.context_dim
-        # cc-motiongen evaluate selects from the same draws many ways: it sets a dict here so
-        # a candidate is refined once per condition (None: every call refines).
-        self.refine_memo: dict[tuple[bytes, int, int], RefinementOutcome] | None = None
 
     @classmethod
     def from_model(
@@ -209,7 +190,7 @@ class SpeculativeSampler:
         ranked = order(candidates)
         best, outcome = ranked[0], None
         if self.refine.enabled:
-            best, outcome = self._refine_ranked(ranked, condition, timer)
+            best, outcome = self.refinement.refine_ranked(ranked, condition, timer)
         metrics = self._metrics(candidates, best, outcome, timer, time.perf_counter() - start)
         shown = tuple(ranked) if cfg.return_all else (ranked[0],)
         return GenerationResult(
@@ -240,13 +221,7 @@ class SpeculativeSampler:
             n = min(todo.round_size, todo.budget - len(seeds))
             round_seeds = [cfg.seed + len(seeds) + k for k in range(n)]
             tick = time.perf_counter()
-            batch = self.draw(
-                audio, context, round_seeds, grid, cfg, inpaint, condition.tempo, frames
-            )
-            if grid != frames:
-                batch = np.stack([resample_motion_frames(m, frames) for m in batch])
-                if cfg.project_x0:  # the resampling spline is near the contract, not on it
-                    batch = self.projection.time_major(batch, self.fps, condition.tempo)
+            batch = self.draw_round(audio, context, condition, frames, round_seeds, cfg, inpaint)
             timer["diffusion"] += time.perf_counter() - tick
             tick = time.perf_counter()
             reports += self.checker.check_batch(batch, self.fps, condition.tempo)
@@ -257,6 +232,27 @@ class SpeculativeSampler:
             if todo.min_passing is not None and passing >= todo.min_passing:
                 break
         return np.concatenate(motions), seeds, reports
+
+    def draw_round(
+        self,
+        audio: torch.Tensor | None,
+        context: torch.Tensor | None,
+        condition: AudioCondition,
+        frames: int,
+        seeds: list[int],
+        cfg: SamplingConfig,
+        inpaint: tuple[torch.Tensor, torch.Tensor] | None = None,
+    ) -> np.ndarray:
+        """One round of candidates for ``seeds``: physical ``(n, frames, 25)``, drawn on the
+        draw grid (``audio``/``context`` from :meth:`condition_tensors` at that grid) and
+        resampled to ``frames``, then projected onto the contract again at the output rate."""
+        grid = self.draw_frames(frames)
+        batch = self.draw(audio, context, seeds, grid, cfg, inpaint, condition.tempo, frames)
+        if grid != frames:
+            batch = np.stack([resample_motion_frames(m, frames) for m in batch])
+            if cfg.project_x0:  # the resampling spline is near the contract, not on it
+                batch = self.projection.time_major(batch, self.fps, condition.tempo)
+        return batch
 
     def condition_tensors(
         self, condition: AudioCondition, frames: int
@@ -347,62 +343,6 @@ class SpeculativeSampler:
             Candidate(i, seeds[i], motions[i], reports[i], scores.get(i), bas[i])
             for i in range(len(seeds))
         ]
-
-    def _refine_ranked(
-        self,
-        ranked: list[Candidate],
-        condition: AudioCondition,
-        timer: dict[str, float],
-    ) -> tuple[Candidate, RefinementOutcome]:
-        """Refine the top candidate. When none passed, refine the first
-        ``refine.attempts`` of the ranking and return the most musical one that
-        refinement makes pass (else the top candidate's outcome): without raw passes the
-        ranking cannot use musicality, refinement plus scoring can."""
-        if ranked[0].sanity.passed:
-            outcome = self._refine(ranked[0], condition)
-            timer["refinement"] += outcome.time_s
-            return outcome.candidate, outcome
-        outcomes = []
-        for candidate in ranked[: self.refine.attempts]:
-            outcomes.append(self._refine(candidate, condition))
-            timer["refinement"] += outcomes[-1].time_s
-        rescued = [o for o in outcomes if o.record.accepted and o.candidate.sanity.passed]
-        if not rescued:
-            return outcomes[0].candidate, outcomes[0]
-        best = max(rescued, key=lambda o: o.candidate.score.total if o.candidate.score else 0.0)
-        return best.candidate, best
-
-    def _refine(self, best: Candidate, condition: AudioCondition) -> RefinementOutcome:
-        """Refine ``best``; with ``refine_memo`` set, a candidate refined before for the same
-        condition object returns its recorded outcome (time included) without recomputing."""
-        key = None
-        if self.refine_memo is not None:
-            digest = hashlib.blake2b(best.motion.tobytes(), digest_size=16).digest()
-            key = (digest, best.index, id(condition))
-            if key in self.refine_memo:
-                return self.refine_memo[key]
-        outcome = self._refine_now(best, condition)
-        if key is not None and self.refine_memo is not None:
-            self.refine_memo[key] = outcome
-        return outcome
-
-    def _refine_now(self, best: Candidate, condition: AudioCondition) -> RefinementOutcome:
-        outcome = refine_candidate(
-            best,
-            self.refiner,
-            self.checker,
-            self.scorer,
-            condition,
-            self.fps,
-            self.refine.score_margin,
-            scale=self.normalizer.motion_std,
-        )
-        if not outcome.record.accepted:
-            return outcome
-        bas = beat_alignment_batch(
-            outcome.candidate.motion[None], self.fps, condition, self.bas_sigma
-        )
-        return replace(outcome, candidate=replace(outcome.candidate, beat_alignment=bas[0]))
 
     def _metrics(
         self,

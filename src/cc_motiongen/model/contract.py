@@ -7,7 +7,8 @@ candidates, on the estimate's device, channel-first ``(B, 25, T)``:
 * quaternions normalised and sign-continuous (consecutive dot products >= 0);
 * position, velocity, acceleration replaced by the nearest coherent triple in the std-weighted
   least squares of :class:`CoherentProjection` (the same solver refinement uses; here its
-  factorisation is applied as one dense linear map per axis, so a step costs one ``bmm``);
+  factorisation is applied as one dense linear map per axis, one ``bmm`` per candidate so that a
+  candidate's rounding does not depend on its batch);
   velocity and acceleration are then exactly ``time_derivative`` of position and velocity;
 * angular velocity ``2 vec(D[q] conj(q))`` of the projected quaternion, curvature
   ``a_perp / (|v|^2 + 1)`` of the projected derivatives (``data/latents.py``), its magnitude
@@ -243,7 +244,10 @@ class ContractProjection:
         out[:, MotionDim.ANGULAR_VELOCITY] = quaternion_rate(quat, fps)
         stated = torch.cat([x[:, g] for g in _TRIPLE], dim=-1)  # (B, 3, 3F)
         maps = self.position_map(x.shape[2], fps, x)  # (3, 3F, F)
-        position = torch.bmm(stated.transpose(0, 1), maps).transpose(0, 1)  # (B, 3, F)
+        # One product per candidate, not one for the batch: a GEMM's rounding depends on its
+        # row count, and candidate k must not change with the candidates drawn beside it.
+        rows = [torch.bmm(stated[b : b + 1].transpose(0, 1), maps) for b in range(x.shape[0])]
+        position = torch.cat(rows, dim=1).transpose(0, 1)  # (B, 3, F)
         velocity = time_derivative(position, fps, axis=-1)
         acceleration = time_derivative(velocity, fps, axis=-1)
         for group, value in zip(_TRIPLE, (position, velocity, acceleration), strict=True):

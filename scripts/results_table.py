@@ -1,0 +1,105 @@
+"""Markdown tables of an ``evaluation.json`` (``cc-motiongen evaluate``) for the README.
+
+Usage: ``python scripts/results_table.py EVAL/evaluation.json [--grid]``. Prints, per set, the
+base cell, its ablations and ``--compare`` models and the set's ground truth as columns and the
+headline metrics as rows, each ``value [low, high]``; ``--grid`` adds the grid cells (pass rate,
+musicality, BAS, FID_k and seconds per minute of music).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+from pathlib import Path
+from typing import Any
+
+ROWS = (
+    "raw_pass_rate",
+    "selected_pass_rate",
+    "refined_fraction",
+    "musicality",
+    "musicality_single",
+    "musicality_unconditional",
+    "musicality_mismatched",
+    "bas_music_to_motion",
+    "bas_motion_to_music",
+    "fid_k",
+    "fid_g",
+    "div_k",
+    "div_g",
+)
+GRID_ROWS = ("raw_pass_rate", "musicality", "bas_music_to_motion", "fid_k")
+
+
+def fmt(metric: dict[str, Any] | None, digits: int = 3) -> str:
+    if not metric or metric.get("value") is None:
+        return "–"
+    value, low, high = metric["value"], metric.get("low"), metric.get("high")
+    text = f"{value:.{digits}g}" if abs(value) >= 100 else f"{value:.{digits}f}"
+    if low is None or high is None or low == high:
+        return text
+    return f"{text} [{low:.{digits}g}, {high:.{digits}g}]"
+
+
+def base_columns(doc: dict[str, Any], record: dict[str, Any]) -> list[tuple[str, dict]]:
+    base = doc["base_cell"]
+    same = [
+        c
+        for c in record["cells"]
+        if all(c[k] == v for k, v in base.items()) or str(c["ablation"]).startswith("model:")
+    ]
+    return [(c["ablation"] or "shipped", c["metrics"]) for c in same]
+
+
+def set_table(doc: dict[str, Any], name: str, record: dict[str, Any]) -> list[str]:
+    columns = base_columns(doc, record)
+    if record.get("ground_truth"):
+        columns.append(("ground truth", record["ground_truth"]))
+    lines = [
+        f"**{name}** ({record['n_phrases']} phrases, {record['music_s']:.0f} s of music; "
+        f"FID against {record['fid_against']})",
+        "",
+        "| metric | " + " | ".join(c for c, _ in columns) + " |",
+        "|---|" + "---|" * len(columns),
+    ]
+    for row in ROWS:
+        lines.append(f"| `{row}` | " + " | ".join(fmt(m.get(row)) for _, m in columns) + " |")
+    return lines
+
+
+def grid_table(record: dict[str, Any]) -> list[str]:
+    lines = [
+        "| candidates | steps | guidance | " + " | ".join(GRID_ROWS) + " | s per min of music |",
+        "|---|---|---|" + "---|" * (len(GRID_ROWS) + 1),
+    ]
+    for c in record["cells"]:
+        if c["ablation"] is None:
+            values = " | ".join(fmt(c["metrics"].get(r)) for r in GRID_ROWS)
+            lines.append(
+                f"| {c['candidates']} | {c['steps']} | {c['guidance']:g} | {values} | "
+                f"{c['seconds_per_minute']:.0f} |"
+            )
+    return lines
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("evaluation", type=Path)
+    parser.add_argument("--grid", action="store_true")
+    args = parser.parse_args()
+    doc = json.loads(args.evaluation.read_text())
+    base = doc["base_cell"]
+    print(
+        f"Base cell: {base['candidates']} candidates x {base['steps']} steps x guidance "
+        f"{base['guidance']:g}; device: {doc['device']}; command: `{doc['command']}`\n"
+    )
+    for name, record in doc["sets"].items():
+        print("\n".join(set_table(doc, name, record)))
+        print()
+        if args.grid:
+            print("\n".join(grid_table(record)))
+            print()
+
+
+if __name__ == "__main__":
+    main()
