@@ -30,7 +30,8 @@ def test_png_and_self_contained_html(generation: Path) -> None:
     inlined = re.search(r'src="data:image/png;base64,([A-Za-z0-9+/=]+)"', page)
     assert inlined is not None
     assert base64.b64decode(inlined.group(1)) == png
-    assert not re.search(r"https?://|<script|<link", page)  # no network, no script
+    assert not re.search(r"<link|<script[^>]*\ssrc=", page)  # the player's script is inline
+    assert re.findall(r"https?://[^\s\"'<>]+", page) == ["http://mocap.cs.cmu.edu/"]  # credit
     assert page.count("<tr>") >= 8 + 1 + len(METRIC_NAMES)  # every candidate and metric
     for name in ("velocity_coherence", "energy_match", "BAS music→motion", "diffusion_time_s"):
         assert name in page

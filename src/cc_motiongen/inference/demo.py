@@ -3,7 +3,8 @@
 Needs no data: the built-in synthesiser (``data.synthetic.synth_music``) writes a short piece,
 the same front end as for any song analyses it, and ``generate_song`` draws it phrase by phrase
 with the bundled model. The candidate and step counts are chosen so the first run after install
-finishes in well under a minute on a 2-core CPU.
+finishes in well under a minute on a 2-core CPU. The returned motion is decoded once, for
+``dance.bvh``, ``dance.mp4`` and the report's player alike (the report is rendered last).
 """
 
 from __future__ import annotations
@@ -66,6 +67,7 @@ def run_demo(
         audio=music,
         num_candidates=candidates,
         steps=steps,
+        report=False,
     )
     bvh, mp4 = see_the_dance(out, music)
     return DemoResult(
@@ -81,10 +83,14 @@ def run_demo(
 
 
 def see_the_dance(out: Path, music: Path) -> tuple[Path, Path]:
-    """Decode the returned motion once; write ``dance.bvh`` and ``dance.mp4`` (issue 18)."""
+    """Decode the returned motion once; write ``dance.bvh``, ``dance.mp4`` and the report
+    whose player shows that same decoding (issue 18)."""
     from cc_motiongen.render.bvh_out import write_bvh
     from cc_motiongen.render.commands import decode_generation
     from cc_motiongen.render.video import write_mp4
+    from cc_motiongen.report.render import render_report
 
     motion, _ = decode_generation(out)
-    return write_bvh(out / "dance.bvh", motion), write_mp4(out / "dance.mp4", motion, music)
+    bvh, mp4 = write_bvh(out / "dance.bvh", motion), write_mp4(out / "dance.mp4", motion, music)
+    render_report(out, decoded=motion)
+    return bvh, mp4

@@ -82,6 +82,7 @@ def generate_to_folder(
     audio: str | Path | None = None,
     store_all: bool = False,
     refine: bool | None = None,
+    report: bool = True,
     **overrides: Any,
 ) -> GenerationResult:
     """``cc-motiongen generate``: load the model, generate one stored phrase (``features``) or
@@ -111,7 +112,8 @@ def generate_to_folder(
         **{name: getattr(settings, name).model_dump() for name in RECORDED_SECTIONS},
     }
     write_generation(out, result, condition, store_all=store_all, info=info)
-    render_report(out)
+    if report:  # the demo renders it after decoding, so the player reuses that decoding
+        render_report(out)
     return result
 
 

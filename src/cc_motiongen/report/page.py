@@ -1,10 +1,13 @@
 """The report page of a generation, ``report.html`` (paper 11.6, 14.3; DESIGN section 8).
 
-Self-contained: the PNG (report/figure.py) inlined as base64, no network, no script. The verdict
-and a summary of what refinement did and cost come first; then the picture, the metrics, the
+Self-contained: it loads nothing from the network (the one link is the motion-capture credit).
+The verdict and a summary of what refinement did and cost come first; then the dance player
+(report/player.py: the decoded skeleton on a canvas with the music and the beat timeline, its
+script and data inline), the PNG (report/figure.py, inlined as base64), the metrics, the
 refinement record, for a song a table of its phrases (drawn, passed as drawn, refined, times),
 every candidate (check values with thresholds on hover), the condition and the sampling
-settings.
+settings. Every table sits in a ``.table-wrap`` box that scrolls sideways inside the page, so a
+wide table never widens the page.
 """
 
 from __future__ import annotations
@@ -14,6 +17,7 @@ import html
 from typing import Any
 
 from cc_motiongen.output.folder import METRIC_NAMES, ReportData
+from cc_motiongen.report.player import PLAYER_CSS
 from cc_motiongen.report.summary import (
     PHRASE_HEADER,
     fmt,
@@ -29,13 +33,25 @@ td,th{border:1px solid #bdbdbd;padding:2px 6px;text-align:right}
 th{background:#f5f5f5} .pass{background:#c8e6c9} .fail{background:#ffcdd2}
 .skip{background:#eeeeee;color:#757575} .status{font-size:1.1em;padding:.4em;border-radius:4px}
 img{max-width:100%}
+.table-wrap{max-width:100%;overflow-x:auto}
+.phrases td:nth-child(8){text-align:left;white-space:normal;min-width:14em}
+.credit{color:#757575;font-size:.85em}
 """
+CREDIT = (
+    '<p class="credit">The skeleton and its pose prior: CMU Graphics Lab Motion Capture '
+    'Database, <a href="http://mocap.cs.cmu.edu/">mocap.cs.cmu.edu</a> (NSF EIA-0196217).</p>'
+)
 
 
 def _html_table(header: list[str], rows: list[list[str]]) -> str:
     head = "".join(f"<th>{h}</th>" for h in header)
     body = "".join("<tr>" + "".join(rows_i) + "</tr>" for rows_i in rows)
     return f"<table><tr>{head}</tr>{body}</table>"
+
+
+def _wrap(table: str, css: str = "") -> str:
+    """A table in a box that scrolls sideways inside the page (never widening it)."""
+    return f'<div class="table-wrap{" " + css if css else ""}">{table}</div>'
 
 
 def _cell(text: Any, css: str = "", title: str = "") -> str:
@@ -90,7 +106,8 @@ def _phrases_html(result: dict[str, Any]) -> str:
     if not rows:
         return ""
     cells = [[_cell(text) for text in row] for row in rows]
-    return "<h2>Phrases</h2>" + _html_table([html.escape(h) for h in PHRASE_HEADER], cells)
+    table = _html_table([html.escape(h) for h in PHRASE_HEADER], cells)
+    return "<h2>Phrases</h2>" + _wrap(table, "phrases")
 
 
 def _refinement_html(result: dict[str, Any]) -> str:
@@ -100,27 +117,31 @@ def _refinement_html(result: dict[str, Any]) -> str:
     return _key_values(record)
 
 
-def render_html(data: ReportData, png: bytes) -> str:
-    """A self-contained page: verdict, refinement summary, the inlined picture, metrics,
-    refinement, a song's phrases, candidates, condition and sampling."""
+def render_html(data: ReportData, png: bytes, player: str = "") -> str:
+    """A self-contained page: verdict, refinement summary, the player's section (``player``,
+    from :func:`cc_motiongen.report.player.player_html`; none when empty), the inlined picture,
+    metrics, refinement, a song's phrases, candidates, condition and sampling."""
     result = data.result
     ok = result["selected"]["passed"]
     metrics = {name: result["metrics"].get(name) for name in METRIC_NAMES}
     image = base64.b64encode(png).decode("ascii")
     parts = [
         '<!doctype html><html lang="en"><head><meta charset="utf-8">',
-        f"<title>cc-motiongen report</title><style>{STYLE}</style></head><body>",
+        f"<title>cc-motiongen report</title><style>{STYLE}{PLAYER_CSS if player else ''}</style>"
+        "</head><body>",
         "<h1>cc-motiongen generation</h1>",
         f'<p class="status {"pass" if ok else "fail"}">'
         f"{html.escape(result.get('message') or result.get('status', ''))}</p>",
         f'<p class="summary">{html.escape(refinement_summary(result))}</p>',
+        player,
         f'<img alt="generation report" src="data:image/png;base64,{image}">',
-        "<h2>Metrics</h2>" + _key_values(metrics),
-        "<h2>Refinement</h2>" + _refinement_html(result),
+        "<h2>Metrics</h2>" + _wrap(_key_values(metrics)),
+        "<h2>Refinement</h2>" + _wrap(_refinement_html(result)),
         _phrases_html(result),
-        "<h2>Candidates (rank order)</h2>" + _candidate_html(result),
-        "<h2>Condition</h2>" + _key_values(result.get("condition")),
-        "<h2>Sampling</h2>" + _key_values(result.get("sampling")),
+        "<h2>Candidates (rank order)</h2>" + _wrap(_candidate_html(result)),
+        "<h2>Condition</h2>" + _wrap(_key_values(result.get("condition"))),
+        "<h2>Sampling</h2>" + _wrap(_key_values(result.get("sampling"))),
+        CREDIT if player else "",
         "</body></html>",
     ]
     return "\n".join(parts) + "\n"
