@@ -51,6 +51,8 @@ def _html_table(header: list[str], rows: list[list[str]]) -> str:
 
 def _wrap(table: str, css: str = "") -> str:
     """A table in a box that scrolls sideways inside the page (never widening it)."""
+    if not table.startswith("<table"):  # "none": nothing to box
+        return table
     return f'<div class="table-wrap{" " + css if css else ""}">{table}</div>'
 
 

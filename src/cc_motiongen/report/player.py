@@ -114,7 +114,7 @@ def motion_payload(shown: Shown) -> dict[str, Any]:
         "label": shown.label,
         "frames": shown.motion.frames,
         "joints": base64.b64encode(quantised.tobytes()).decode("ascii"),
-        "offset": offset.round(6).tolist(),
+        "offset": offset.tolist(),
         "scale": scale,
         "camera": {
             "eye": camera.eye.round(6).tolist(),

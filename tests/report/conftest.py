@@ -1,0 +1,8 @@
+"""The report tests build generation folders with the stub model of tests/inference."""
+
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "inference"))
