@@ -81,9 +81,30 @@ if ! "$VENV_PY" -c "import importlib.util as u, sys; sys.exit(not u.find_spec('t
     install torch==2.13.0
 fi
 install -r requirements/runtime.txt
+# The browser test of the report's player (tests/render/test_browser.py) needs a headless
+# Chromium: Debian's package, installed only where none is on PATH, apt-get exists and we are
+# root; elsewhere that test skips and says why.
+install_chromium() {
+    if command -v chromium >/dev/null || command -v chromium-browser >/dev/null \
+        || command -v google-chrome >/dev/null; then
+        return
+    fi
+    if ! command -v apt-get >/dev/null || [ "$(id -u)" -ne 0 ]; then
+        echo "setup: no chromium (the browser test will skip); install it to run that test"
+        return
+    fi
+    echo "setup: installing chromium for the browser test"
+    if ! { DEBIAN_FRONTEND=noninteractive apt-get install -y -qq --no-install-recommends chromium \
+        || { apt-get update -qq && DEBIAN_FRONTEND=noninteractive \
+            apt-get install -y -qq --no-install-recommends chromium; }; } >/dev/null 2>&1; then
+        echo "setup: chromium could not be installed (the browser test will skip)"
+    fi
+}
+
 if [ "$SET" = dev ]; then
     install -r requirements/dev.txt
     compile_bytecode
+    install_chromium
 fi
 # The package itself, editable; the build backend (setuptools) is pinned in runtime.txt.
 install --no-deps --no-build-isolation -e .

@@ -29,9 +29,9 @@ import pytest
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "report"))
 
-from player_folders import phrase_folder, song_folder  # noqa: E402
+from player_folders import phrase_folder, song_folder
 
-from cc_motiongen.report.render import render_report  # noqa: E402
+from cc_motiongen.report.render import render_report
 
 pytestmark = pytest.mark.slow
 aiohttp = pytest.importorskip("aiohttp")
@@ -158,7 +158,9 @@ PIXELS = """(() => {
 })()"""
 SECTION_BOX = """(() => {
   const r = document.getElementById("cc-player").getBoundingClientRect();
-  return {x: r.left + scrollX - 8, y: r.top + scrollY - 8, width: r.width + 16, height: r.height + 16};
+  const pad = 8;
+  return {x: r.left + scrollX - pad, y: r.top + scrollY - pad,
+          width: r.width + 2 * pad, height: r.height + 2 * pad};
 })()"""
 AUDIO_READY = """new Promise((done) => {
   const a = document.getElementById("cc-audio");

@@ -12,13 +12,13 @@ import soundfile as sf
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "inference"))
 
-from inference_fixtures import PERIOD, condition  # noqa: E402
-from stub_model import BANK, FRAMES, make_sampler, shifted_accents  # noqa: E402
+from inference_fixtures import PERIOD, condition
+from stub_model import BANK, FRAMES, make_sampler, shifted_accents
 
-from cc_motiongen.data.features import PhraseSpan, SongAnalysis  # noqa: E402
-from cc_motiongen.inference.song import generate_song  # noqa: E402
-from cc_motiongen.output.folder import write_generation  # noqa: E402
-from cc_motiongen.types import AudioFeatures  # noqa: E402
+from cc_motiongen.data.features import PhraseSpan, SongAnalysis
+from cc_motiongen.inference.song import generate_song
+from cc_motiongen.output.folder import write_generation
+from cc_motiongen.types import AudioFeatures
 
 FPS = 30.0
 MUSIC_RATE = 44100  # not the player's rate: the page's audio is resampled

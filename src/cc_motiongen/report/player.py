@@ -80,7 +80,9 @@ def shown_motions(
     notes: list[str] = []
     shown: list[Shown] = []
     try:
-        motion = best if best is not None else _decode(data.best, data.fps, str(out / BEST_NAME), steps)
+        motion = (
+            best if best is not None else _decode(data.best, data.fps, str(out / BEST_NAME), steps)
+        )
         shown.append(Shown("returned motion (best.npy)", motion))
     except CCMGError as exc:
         notes.append(f"the returned motion cannot be drawn: {exc.message}")
