@@ -128,7 +128,8 @@ def render_html(data: ReportData, png: bytes, player: str = "") -> str:
     metrics = {name: result["metrics"].get(name) for name in METRIC_NAMES}
     image = base64.b64encode(png).decode("ascii")
     parts = [
-        '<!doctype html><html lang="en"><head><meta charset="utf-8">',
+        '<!doctype html><html lang="en"><head><meta charset="utf-8">'
+        '<meta name="viewport" content="width=device-width,initial-scale=1">',
         f"<title>cc-motiongen report</title><style>{STYLE}{PLAYER_CSS if player else ''}</style>"
         "</head><body>",
         "<h1>cc-motiongen generation</h1>",
