@@ -154,6 +154,11 @@ class UNetConfig(Section):
     context_heads: int = Field(4, gt=0)
     num_styles: int = Field(16, ge=0, description="style ids of the context (0: none)")
     num_sections: int = Field(8, ge=0, description="section ids of the context (0: none)")
+    history_context: bool = Field(
+        False,
+        description="the denoiser owns a ContextTransformer over the song's phrase history "
+        "(docs/context.md); needs context_dim > 0",
+    )
 
     def level_width(self, level: int) -> int:
         return self.base_channels * self.channel_mults[level]
@@ -174,6 +179,8 @@ class UNetConfig(Section):
                     f"unet.attention_heads={self.attention_heads} does not divide the width "
                     f"{width} at attention level {level}"
                 )
+        if self.history_context and not self.context_dim:
+            raise ValueError("unet.history_context needs unet.context_dim > 0")
         if self.context_dim and self.context_dim % self.context_heads:
             raise ValueError(
                 f"unet.context_heads={self.context_heads} does not divide "
@@ -260,6 +267,17 @@ class TrainingConfig(Section):
     loss_acceleration: float = Field(0.0, ge=0)
     loss_quat_norm: float = Field(0.0, ge=0)
     loss_phase_range: float = Field(0.0, ge=0)
+    # history context (unet.history_context; docs/context.md)
+    context_dropout: float = Field(0.1, ge=0, le=1, description="whole context -> none token")
+    context_corrupt: float = Field(
+        0.5, ge=0, le=1, description="share of history phrases given a jittered summary"
+    )
+    context_corrupt_std: float = Field(
+        0.3, ge=0, description="jitter of a corrupted history summary, normalised units"
+    )
+    context_label_dropout: float = Field(
+        0.5, ge=0, le=1, description="style and section ids each dropped (audio has none)"
+    )
 
 
 class RunConfig(Section):

@@ -21,6 +21,12 @@ next loadable one; once the failed fraction of the dataset exceeds ``data.max_er
 the dataset raises a DataError instead of training on a biased set. Counts are per process
 (each DataLoader worker and each DDP rank counts its own failures against the dataset size).
 
+With ``history > 0`` (a context model: ``unet.history_context``) an item also carries its
+phrase history (``data/history.py``): ``"history" (H, 2C)`` summaries of the previous phrases of
+the same track in this dataset (never another track's, never a later phrase; most recent first;
+normalised, un-augmented), ``"history_count"``, ``"position" (2,)``, ``"bar_phase"``,
+``"has_bars"``, ``"style_id"`` and ``"section_id"``.
+
 Additive motion noise (``data.motion_noise_std``) is drawn after normalisation, so its std is in
 units of each channel's std; without a normaliser it is in raw units.
 """
@@ -44,6 +50,15 @@ from cc_motiongen.data.augment import (
     resample_motion,
 )
 from cc_motiongen.data.cache import DiskCache, cache_key, default_cache_dir
+from cc_motiongen.data.history import (
+    SECTIONS,
+    STYLES,
+    PhraseHistory,
+    bar_phase,
+    build_history,
+    label_id,
+    phrase_summary,
+)
 from cc_motiongen.data.loader import PhraseLoader, PhraseRef
 from cc_motiongen.data.normalize import Normalizer
 from cc_motiongen.errors import DataError, ShapeError
@@ -81,11 +96,14 @@ class PhraseDataset(Dataset):
         normalizer: Normalizer | None = None,
         train: bool = False,
         indices: Sequence[int] | None = None,
+        history: int = 0,
     ) -> None:
         self.loader, self.data, self.normalizer, self.train = loader, data, normalizer, train
         if indices is None:
             indices = [i for i in range(len(loader)) if loader.has_motion(i)]
         self.indices = [int(i) for i in indices]
+        self.history = history
+        self._before = track_order(loader, self.indices) if history else {}
         self.layout = AudioLayout.from_config(loader.audio)
         self._memory: dict[int, PreparedPhrase] = {}
         self._disk = None
@@ -189,7 +207,7 @@ class PhraseDataset(Dataset):
         if rng is not None and self.data.motion_noise_std > 0:
             motion = motion + rng.normal(0.0, self.data.motion_noise_std, motion.shape)
         ref = self.ref(position)
-        return {
+        item = {
             "motion": torch.from_numpy(np.ascontiguousarray(motion.T, dtype=np.float32)),
             "audio": torch.from_numpy(np.ascontiguousarray(audio.T, dtype=np.float32)),
             "tempo": 0.0 if phrase.tempo is None else float(phrase.tempo),
@@ -202,12 +220,74 @@ class PhraseDataset(Dataset):
             "fps": phrase.fps,
             "duration": phrase.duration,
         }
+        if self.history:
+            item |= history_item(self.phrase_history(position))
+        return item
+
+    def phrase_history(self, position: int) -> PhraseHistory:
+        """The history of the phrase at ``position``: the previous phrases of its track that are
+        in this dataset (ground truth, normalised), its position, bar phase and labels."""
+        index = self.indices[position]
+        ref, meta = self.loader.ref(index), self.loader.phrase_metadata(index)
+        track = self.loader.metadata(ref.track_id)
+        before = self._before[position]
+        summaries = [phrase_summary(self._normalized_motion(p)) for p in before[-self.history :]]
+        song = max(p.end_time for p in track.phrases)
+        prepared = self.prepared(position)
+        return build_history(
+            summaries,
+            self.history,
+            2 * prepared.motion.shape[1],
+            index=len(before),
+            start_fraction=meta.start_time / song,
+            phase=bar_phase(prepared.bar_times, prepared.tempo),
+            style_id=label_id(STYLES, track.style),
+            section_id=label_id(SECTIONS, meta.section),
+        )
+
+    def _normalized_motion(self, position: int) -> np.ndarray:
+        motion = self.prepared(position).motion
+        return motion if self.normalizer is None else self.normalizer.normalize_motion(motion)
 
     def with_normalizer(self, normalizer: Normalizer | None) -> PhraseDataset:
         """A copy that normalises with ``normalizer`` (caches and failure counts are shared)."""
-        twin = PhraseDataset(self.loader, self.data, normalizer, self.train, self.indices)
+        twin = PhraseDataset(
+            self.loader, self.data, normalizer, self.train, self.indices, self.history
+        )
         twin._memory, twin._disk, twin._failed = self._memory, self._disk, self._failed
         return twin
+
+
+def track_order(loader: PhraseLoader, indices: Sequence[int]) -> dict[int, list[int]]:
+    """For each position of ``indices``: the positions of the earlier phrases (by start time)
+    of the same track among ``indices``, oldest first."""
+    tracks: dict[str, list[tuple[float, int]]] = {}
+    for position, index in enumerate(indices):
+        start = loader.phrase_metadata(index).start_time
+        tracks.setdefault(loader.ref(index).track_id, []).append((start, position))
+    before: dict[int, list[int]] = {}
+    for phrases in tracks.values():
+        ordered = [p for _, p in sorted(phrases)]
+        for k, position in enumerate(ordered):
+            before[position] = ordered[:k]
+    return before
+
+
+def history_item(history: PhraseHistory) -> dict[str, Any]:
+    """The item fields of a phrase history (tensors and plain values, see the docstring)."""
+    return {
+        "history": torch.from_numpy(history.summaries.copy()),
+        "history_count": history.count,
+        "position": torch.from_numpy(history.position.copy()),
+        "bar_phase": history.bar_phase,
+        "has_bars": history.has_bars,
+        "style_id": history.style_id,
+        "section_id": history.section_id,
+    }
+
+
+HISTORY_KEYS = ("history_count", "bar_phase", "has_bars", "style_id", "section_id")
+HISTORY_DTYPES = (torch.long, torch.float32, torch.bool, torch.long, torch.long)
 
 
 def _parse_key(key: Any, size: int) -> tuple[int, int | None]:
@@ -239,7 +319,7 @@ def collate_phrases(items: Sequence[dict[str, Any]]) -> dict[str, Any]:
                 expected="one shape",
                 found=sorted(shapes),
             )
-    return {
+    batch = {
         "motion": torch.stack([item["motion"] for item in items]),
         "audio": torch.stack([item["audio"] for item in items]),
         "tempo": torch.tensor([item["tempo"] for item in items], dtype=torch.float32),
@@ -252,3 +332,9 @@ def collate_phrases(items: Sequence[dict[str, Any]]) -> dict[str, Any]:
         "beat_times": [item["beat_times"] for item in items],
         "bar_times": [item["bar_times"] for item in items],
     }
+    if "history" in items[0]:  # a context model's items: the phrase history
+        batch["history"] = torch.stack([item["history"] for item in items])  # (B, H, 2C)
+        batch["position"] = torch.stack([item["position"] for item in items])  # (B, 2)
+        for key, dtype in zip(HISTORY_KEYS, HISTORY_DTYPES, strict=True):
+            batch[key] = torch.tensor([item[key] for item in items], dtype=dtype)  # (B,)
+    return batch

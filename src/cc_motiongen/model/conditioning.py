@@ -10,11 +10,15 @@
 * :class:`ContextTransformer` (6.4): phrase-embedding history, pooled audio, optional style and
   section ids and an optional bar phase -> one ``(B, context_dim)`` embedding, which the U-Net uses
   for FiLM in every residual block (``context`` argument of its forward).
+  :meth:`ContextTransformer.embed` takes a batch of phrase histories (:class:`ContextInputs`,
+  built from ``data/history.py``), absent inputs masked per sample, no history the learned
+  "none" token (docs/context.md).
 """
 
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass
 
 import numpy as np
 import torch
@@ -25,7 +29,7 @@ from cc_motiongen.config import UNetConfig
 from cc_motiongen.errors import ConfigError, ShapeError
 from cc_motiongen.model.layers import Conv
 
-TOKEN_KINDS = ("query", "audio", "history", "style", "section", "bar_phase")
+TOKEN_KINDS = ("query", "audio", "history", "style", "section", "bar_phase", "position")
 FEEDFORWARD_MULT = 4
 
 
@@ -109,6 +113,55 @@ class AudioConditioner(nn.Module):
         return self.net(audio)
 
 
+@dataclass(frozen=True)
+class ContextInputs:
+    """A batch of phrase histories (``data/history.py``), what :meth:`ContextTransformer.embed`
+    and a context denoiser's forward take.
+
+    ``history (B, H, 2C)`` summaries, most recent first, rows past ``count (B,)`` long ignored
+    (``count == 0``: the none token); ``position (B, 2)``; ``bar_phase (B,)`` with ``has_bars
+    (B,)`` bool; ``style_ids``/``section_ids (B,)`` long, -1 absent.
+    """
+
+    history: Tensor
+    count: Tensor
+    position: Tensor
+    bar_phase: Tensor
+    has_bars: Tensor
+    style_ids: Tensor
+    section_ids: Tensor
+
+    @classmethod
+    def none(cls, batch: int, history: int, width: int, device: torch.device) -> ContextInputs:
+        """No context at all: the none token and nothing else (context dropout's input)."""
+        long = torch.full((batch,), -1, dtype=torch.long, device=device)
+        return cls(
+            history=torch.zeros(batch, history, width, device=device),
+            count=torch.zeros(batch, dtype=torch.long, device=device),
+            position=torch.zeros(batch, 2, device=device),
+            bar_phase=torch.zeros(batch, device=device),
+            has_bars=torch.zeros(batch, dtype=torch.bool, device=device),
+            style_ids=long,
+            section_ids=long.clone(),
+        )
+
+    def to(self, device: torch.device) -> ContextInputs:
+        return ContextInputs(*(getattr(self, k).to(device) for k in self.__dataclass_fields__))
+
+    def dropped(self, drop: Tensor) -> ContextInputs:
+        """Samples where ``drop (B,)`` bool is set replaced by :meth:`none` (context dropout)."""
+        keep = ~drop.to(self.count.device)
+        return ContextInputs(
+            history=self.history * keep[:, None, None],
+            count=self.count * keep,
+            position=self.position * keep[:, None],
+            bar_phase=self.bar_phase * keep,
+            has_bars=self.has_bars & keep,
+            style_ids=torch.where(keep, self.style_ids, -1),
+            section_ids=torch.where(keep, self.section_ids, -1),
+        )
+
+
 class ContextTransformer(nn.Module):
     """History, pooled audio, style/section ids and bar phase -> ``(B, context_dim)`` (paper 6.4).
 
@@ -146,6 +199,50 @@ class ContextTransformer(nn.Module):
             layer, config.context_layers, enable_nested_tensor=False
         )
         self.out = nn.Sequential(nn.LayerNorm(dim), nn.Linear(dim, dim))
+        self.none_history = nn.Parameter(torch.randn(dim) / math.sqrt(dim))  # no phrase before
+        self.position = nn.Linear(2, dim)
+
+    def embed(self, inputs: ContextInputs) -> Tensor:
+        """A batch of phrase histories -> ``(B, context_dim)``; absent inputs are masked per
+        sample, ``count == 0`` is the none token (one pass for the whole batch)."""
+        h = inputs.history
+        limit = self.config.context_history
+        if h.ndim != 3 or h.shape[-1] != 2 * self.config.motion_channels or h.shape[1] > limit:
+            raise ShapeError(
+                "history summaries must be (B, H <= context_history, 2 * motion_channels)",
+                expected=f"(B, <= {limit}, {2 * self.config.motion_channels})",
+                found=tuple(h.shape),
+            )
+        batch, slots = h.shape[0], h.shape[1]
+        count = inputs.count.to(h.device).long()
+        history = self._history(self.motion_proj(h.float()))  # (B, H, E)
+        first = (count == 0)[:, None, None] & (torch.arange(slots, device=h.device) == 0)[:, None]
+        history = torch.where(first, self.none_history + self.history_pos.weight[0], history)
+        tokens = [
+            self._tag(history, "history"),
+            self._tag(self.position(inputs.position.float())[:, None], "position"),
+            self._tag(self._phase_token(inputs.bar_phase), "bar_phase"),
+            self._tag(self._label(self.style, inputs.style_ids), "style"),
+            self._tag(self._label(self.section, inputs.section_ids), "section"),
+        ]
+        valid = torch.arange(slots, device=h.device)[None] < count.clamp(min=1)[:, None]
+        present = torch.stack([torch.ones_like(inputs.has_bars), inputs.has_bars,
+                               _known(self.style, inputs.style_ids),
+                               _known(self.section, inputs.section_ids)], dim=1)  # fmt: skip
+        query = self.query.expand(batch, -1, -1) + self.kind.weight[0]
+        seq = torch.cat([query, *tokens], dim=1)  # (B, 1 + H + 4, E)
+        keep = torch.cat([torch.ones_like(count, dtype=torch.bool)[:, None], valid, present], 1)
+        return self.out(self.encoder(seq, src_key_padding_mask=~keep)[:, 0])
+
+    def _phase_token(self, phase: Tensor) -> Tensor:
+        angle = 2 * math.pi * phase.float().reshape(-1, 1)
+        return self.bar_phase(torch.cat([torch.sin(angle), torch.cos(angle)], dim=1))[:, None]
+
+    def _label(self, table: nn.Embedding | None, ids: Tensor) -> Tensor:
+        """``(B, 1, E)`` label tokens; absent ids (-1, or no table) give a masked zero token."""
+        if table is None:
+            return self.query.new_zeros(ids.shape[0], 1, self.config.context_dim)
+        return table(ids.long().clamp(0, table.num_embeddings - 1))[:, None]
 
     def phrase_embedding(self, motion: Tensor) -> Tensor:
         """``(B, motion_channels, T)`` of a finished phrase -> ``(B, context_dim)`` history."""
@@ -206,6 +303,12 @@ class ContextTransformer(nn.Module):
 
     def _tag(self, tokens: Tensor, kind: str) -> Tensor:
         return tokens + self.kind.weight[TOKEN_KINDS.index(kind)]
+
+
+def _known(table: nn.Embedding | None, ids: Tensor) -> Tensor:
+    """``(B,)`` bool: the ids that name a row of ``table`` (-1 and a missing table: absent)."""
+    size = 0 if table is None else table.num_embeddings
+    return (ids >= 0) & (ids < size)
 
 
 def _mean_std(x: Tensor) -> Tensor:

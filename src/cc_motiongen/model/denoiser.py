@@ -7,14 +7,23 @@
 audio it is given); otherwise the bare :class:`~cc_motiongen.model.unet.TemporalUNet`. All have the
 forward
 ``(x_t (B, 25, T), t (B,), audio (B, A, T) | None, context (B, E) | None) -> (B, 25, T)``.
+
+With ``unet.history_context`` the network is a :class:`ContextDenoiser`: the one of the above
+and the :class:`~cc_motiongen.model.conditioning.ContextTransformer` it owns (so EMA,
+checkpoints, DDP and ``load_model`` include it). Its ``context`` is then a
+:class:`~cc_motiongen.model.conditioning.ContextInputs` (training: the transformer runs inside
+the forward), an embedding ``(B, E)`` computed once per phrase by
+:meth:`ContextDenoiser.context_embedding` (sampling: no transformer pass per step), or None
+(the none token, what context dropout trains).
 """
 
 from __future__ import annotations
 
+import torch
 from torch import Tensor, nn
 
 from cc_motiongen.config import UNetConfig
-from cc_motiongen.model.conditioning import AudioConditioner
+from cc_motiongen.model.conditioning import AudioConditioner, ContextInputs, ContextTransformer
 from cc_motiongen.model.unet import TemporalUNet
 
 
@@ -59,12 +68,51 @@ class AudioFreeDenoiser(nn.Module):
         return self.unet(x, t, None, context)
 
 
+class ContextDenoiser(nn.Module):
+    """A denoiser and the ContextTransformer over phrase histories it owns (``history_context``).
+
+    ``context``: :class:`ContextInputs` (embedded here, with gradients), an embedding
+    ``(B or 1, E)`` (passed on as it is), or None (the none token's embedding).
+    """
+
+    def __init__(self, config: UNetConfig, base: nn.Module) -> None:
+        super().__init__()
+        self.config = config
+        self.base = base
+        self.context = ContextTransformer(config)
+
+    def context_embedding(self, inputs: ContextInputs) -> Tensor:
+        """``(B, E)``: one transformer pass for a batch of phrase histories."""
+        return self.context.embed(inputs)
+
+    def none_inputs(self, batch: int, device: torch.device) -> ContextInputs:
+        width = 2 * self.config.motion_channels
+        return ContextInputs.none(batch, self.config.context_history, width, device)
+
+    def forward(
+        self,
+        x: Tensor,
+        t: Tensor,
+        audio: Tensor | None = None,
+        context: Tensor | ContextInputs | None = None,
+    ) -> Tensor:
+        if context is None:
+            context = self.none_inputs(1, x.device)
+        if isinstance(context, ContextInputs):
+            context = self.context_embedding(context)
+        if context.shape[0] == 1 and x.shape[0] != 1:
+            context = context.expand(x.shape[0], -1)
+        return self.base(x, t, audio, context)
+
+
 def build_denoiser(config: UNetConfig) -> nn.Module:
     """The denoiser of a config: the U-Net, behind the AudioConditioner when
     ``conditioner == "conv"``, without audio input when ``"none"`` (all with the forward
-    ``(x, t, audio, context)``)."""
+    ``(x, t, audio, context)``); with ``history_context`` inside a :class:`ContextDenoiser`."""
     if config.conditioner == "conv":
-        return ConditionedDenoiser(config)
-    if config.conditioner == "none":
-        return AudioFreeDenoiser(config)
-    return TemporalUNet(config)
+        base: nn.Module = ConditionedDenoiser(config)
+    elif config.conditioner == "none":
+        base = AudioFreeDenoiser(config)
+    else:
+        base = TemporalUNet(config)
+    return ContextDenoiser(config, base) if config.history_context else base

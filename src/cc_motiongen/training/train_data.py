@@ -7,6 +7,11 @@ computes the normaliser on the training split (or takes a checkpoint's), and wra
 (step ``t``, ``noise``, conditioning-dropout ``drop``), all pure functions of that key. The
 motion and audio widths are read from the data (paper 10.5): :meth:`TrainData.unet_config` gives
 the model its input widths without touching the user's settings.
+
+A context model (``unet.history_context``) gets each phrase with its track's history
+(``data/history.py``); its context draws (context dropout, the jitter of history summaries that
+stands in for generated history, style/section dropout; docs/context.md) come from a NumPy
+generator of the same sample seed, after the diffusion draws, so those are unchanged.
 """
 
 from __future__ import annotations
@@ -17,17 +22,21 @@ from typing import Any
 
 import numpy as np
 import torch
+from torch import Tensor
 from torch.utils.data import DataLoader, Dataset
 
-from cc_motiongen.config import Settings, UNetConfig
+from cc_motiongen.config import Settings, TrainingConfig, UNetConfig
 from cc_motiongen.data.dataset import PhraseDataset, collate_phrases
+from cc_motiongen.data.history import PhraseHistory, jitter_summaries
 from cc_motiongen.data.loader import PhraseLoader
 from cc_motiongen.data.normalize import Normalizer
 from cc_motiongen.data.splits import split_tracks
 from cc_motiongen.errors import DataError
+from cc_motiongen.model.conditioning import ContextInputs
 from cc_motiongen.training.data_order import SEED_MASK, SampleKey
 
-DRAW_KEYS = ("t", "noise", "drop")
+DRAW_KEYS = ("t", "noise", "drop", "context_drop")
+CONTEXT_STREAM = 1  # the context draws' generator: SeedSequence([draw seed, this])
 
 
 def split_seed(seed: int) -> tuple[int, int]:
@@ -45,12 +54,19 @@ class SeededDiffusionSamples(Dataset):
     """
 
     def __init__(
-        self, base: Dataset, *, timesteps: int, cond_dropout: float, augment: bool
+        self,
+        base: Dataset,
+        *,
+        timesteps: int,
+        cond_dropout: float,
+        augment: bool,
+        context: TrainingConfig | None = None,
     ) -> None:
         self.base = base
         self.timesteps = timesteps
         self.cond_dropout = cond_dropout
         self.augment = augment
+        self.context = context  # the context draws' rates; None: the history as it is
 
     def __len__(self) -> int:
         return len(self.base)  # type: ignore[arg-type]
@@ -63,7 +79,24 @@ class SeededDiffusionSamples(Dataset):
         item["t"] = torch.randint(0, self.timesteps, (), generator=gen)
         item["noise"] = torch.randn(item["motion"].shape, generator=gen)
         item["drop"] = bool(torch.rand((), generator=gen).item() < self.cond_dropout)
+        if "history" in item:
+            item["context_drop"] = False
+            if self.context is not None:
+                context_draws(item, np.random.default_rng([draw_seed, CONTEXT_STREAM]), self.context)
         return item
+
+
+def context_draws(item: dict[str, Any], rng: np.random.Generator, cfg: TrainingConfig) -> None:
+    """In place: context dropout, jittered history summaries, style and section dropout (a fixed
+    number of draws whatever the item holds)."""
+    history = PhraseHistory(item["history"].numpy(), int(item["history_count"]),
+                            item["position"].numpy(), 0.0, False)  # fmt: skip
+    rows = jitter_summaries(history, rng, cfg.context_corrupt, cfg.context_corrupt_std)
+    item["history"] = torch.from_numpy(rows)
+    labels = rng.random(2) < cfg.context_label_dropout
+    item["style_id"] = -1 if labels[0] else item["style_id"]
+    item["section_id"] = -1 if labels[1] else item["section_id"]
+    item["context_drop"] = bool(rng.random() < cfg.context_dropout)
 
 
 def collate_draws(items: Sequence[dict[str, Any]]) -> dict[str, Any]:
@@ -73,7 +106,45 @@ def collate_draws(items: Sequence[dict[str, Any]]) -> dict[str, Any]:
     batch["t"] = torch.stack([item["t"] for item in items]).long()
     batch["noise"] = torch.stack([item["noise"] for item in items])
     batch["drop"] = torch.tensor([item["drop"] for item in items], dtype=torch.bool)
+    if "context_drop" in items[0]:
+        batch["context_drop"] = torch.tensor([i["context_drop"] for i in items], dtype=torch.bool)
     return batch
+
+
+def batch_context(batch: dict[str, Any], device: torch.device) -> ContextInputs | None:
+    """The batch's phrase histories as :class:`ContextInputs` on ``device``, context dropout
+    applied (None for a model without history context)."""
+    if "history" not in batch:
+        return None
+    inputs = ContextInputs(
+        history=batch["history"],
+        count=batch["history_count"],
+        position=batch["position"],
+        bar_phase=batch["bar_phase"],
+        has_bars=batch["has_bars"],
+        style_ids=batch["style_id"],
+        section_ids=batch["section_id"],
+    ).to(device)
+    drop = batch.get("context_drop")
+    return inputs if drop is None else inputs.dropped(drop.to(device))
+
+
+class WithContext:
+    """``net`` called with the batch's :class:`ContextInputs` as its context (so the
+    ContextTransformer runs inside the (DDP) forward): the ``(x_t, t, audio, context)`` call
+    the diffusion loss makes."""
+
+    def __init__(self, net: torch.nn.Module, inputs: ContextInputs) -> None:
+        self.net, self.inputs = net, inputs
+
+    def __call__(self, x: Tensor, t: Tensor, audio: Tensor | None, context: Any = None) -> Tensor:
+        return self.net(x, t, audio, self.inputs)
+
+
+def with_context(net: torch.nn.Module, batch: dict[str, Any], device: torch.device) -> Any:
+    """``net`` itself, or for a context model :class:`WithContext` of the batch's histories."""
+    inputs = batch_context(batch, device)
+    return net if inputs is None else WithContext(net, inputs)
 
 
 def batch_loader(
@@ -140,6 +211,7 @@ def _renormalized(
         timesteps=samples.timesteps,
         cond_dropout=samples.cond_dropout,
         augment=samples.augment,
+        context=samples.context,
     )
 
 
@@ -162,16 +234,22 @@ def prepare_train_data(
             found=len(trainable),
         )
     train_idx = [trainable[p] for p in train_pos]
-    base = PhraseDataset(loader, data, None, train=True, indices=train_idx)
+    history = settings.unet.context_history if settings.unet.history_context else 0
+    base = PhraseDataset(loader, data, None, train=True, indices=train_idx, history=history)
     normalizer = normalizer or Normalizer.compute(base)  # the training split only
     timesteps, dropout = settings.diffusion.timesteps, settings.training.cond_dropout
     train = SeededDiffusionSamples(
-        base.with_normalizer(normalizer), timesteps=timesteps, cond_dropout=dropout, augment=True
+        base.with_normalizer(normalizer),
+        timesteps=timesteps,
+        cond_dropout=dropout,
+        augment=True,
+        context=settings.training if history else None,
     )
     val = None
     if val_pos:
+        val_idx = [trainable[p] for p in val_pos]
         held_out = PhraseDataset(
-            loader, data, normalizer, train=False, indices=[trainable[p] for p in val_pos]
+            loader, data, normalizer, train=False, indices=val_idx, history=history
         )
         val = SeededDiffusionSamples(held_out, timesteps=timesteps, cond_dropout=0.0, augment=False)
     first = train.base[0]  # the first sample's widths are those of every batch

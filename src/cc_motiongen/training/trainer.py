@@ -58,7 +58,7 @@ from cc_motiongen.training.monitor import Monitor
 from cc_motiongen.training.preemption import StopRequest, sigterm_stops
 from cc_motiongen.training.schedule import EMA, amp_dtype, lr_factor, planned_steps
 from cc_motiongen.training.tally import Meter, MicroBatch, StepTotals, Window
-from cc_motiongen.training.train_data import TrainData, batch_loader
+from cc_motiongen.training.train_data import TrainData, batch_loader, with_context
 
 # Test-only: every rank writes its final weights to
 # ``<dir>/rank<r>.safetensors`` so that a test can compare the ranks of a torchrun job.
@@ -251,8 +251,9 @@ class Trainer:
         drop = batch["drop"]  # (B,) bool, drawn per sample
         audio = audio.masked_fill(drop.to(dev)[:, None, None], 0.0)  # conditioning dropout
         terms: dict[str, torch.Tensor] = {}
+        net = with_context(self.net, batch, dev)  # a context model: the batch's histories
         with autocast(self.amp_dtype or torch.float32, dev.type):
-            out = self.diffusion.training_losses(self.net, x_start, t, noise, audio)
+            out = self.diffusion.training_losses(net, x_start, t, noise, audio)
             loss = out.loss
             if self.structure.enabled:
                 fps = batch["fps"].to(dev)  # (B,) frames per second after resampling
