@@ -21,17 +21,22 @@ from cc_motiongen.cli_options import (
     AudioOption,
     CountOption,
     DemoOutOption,
+    EditOption,
     EtaOption,
     FeaturesOption,
+    FromOption,
     GuidanceOption,
     JsonOption,
+    KeepChannelsOption,
     MaxCandidatesOption,
     MinPassingOption,
     ModelOption,
     MotionFpsOption,
+    PathOption,
     RefineOption,
     SeedOption,
     StepsOption,
+    ToOption,
 )
 from cc_motiongen.config import Settings, load_settings, settings_to_dict
 from cc_motiongen.errors import CCMGError
@@ -138,11 +143,16 @@ def generate_command(
     min_passing: MinPassingOption = None,
     max_candidates: MaxCandidatesOption = None,
     config: ConfigOption = None,
+    edit: EditOption = None,
+    start: FromOption = None,
+    end: ToOption = None,
+    keep_channels: KeepChannelsOption = None,
+    path: PathOption = None,
 ) -> None:
     """Generate motion for a phrase (--features) or a whole song (--audio, phrase by phrase with
-    continuity); write best.npy, candidates.npz, result.json and the report. Without --model the
-    bundled model is used."""
-    from cc_motiongen.inference.generation import generate_to_folder, summary_lines
+    continuity), or regenerate a stretch of an earlier song (--edit); write best.npy,
+    candidates.npz, result.json and the report. Without --model the bundled model is used."""
+    from cc_motiongen.inference.generation import edit_request, generate_to_folder, summary_lines
 
     result = generate_to_folder(
         out,
@@ -159,6 +169,7 @@ def generate_command(
         seed=seed,
         min_passing=min_passing,
         max_candidates=max_candidates,
+        edit=edit_request(edit, start, end, keep_channels, path),
     )
     verdict, *lines = summary_lines(result, out)
     passed = result.metrics.selected_passed

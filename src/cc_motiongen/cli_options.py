@@ -63,3 +63,30 @@ MaxCandidatesOption = Annotated[
 
 DEMO_OUT = Path("demo-out")
 DemoOutOption = Annotated[Path, typer.Option("--out", help="Folder for the music and the report.")]
+
+# ---------------------------------------------------------------- generate --edit (issue 19)
+EditOption = Annotated[
+    Path | None,
+    typer.Option(
+        "--edit",
+        help="An earlier generation folder of the same --audio: regenerate only --from..--to "
+        "of it (read, never changed; the edit goes to --out).",
+    ),
+]
+FromOption = Annotated[
+    float | None, typer.Option("--from", help="Start of the stretch to edit, seconds.")
+]
+ToOption = Annotated[
+    float | None, typer.Option("--to", help="End of the stretch to edit, seconds (exclusive).")
+]
+KeepChannelsOption = Annotated[
+    str | None,
+    typer.Option(
+        "--keep-channels",
+        help="Comma-separated MotionDim groups held inside the stretch (e.g. position,quaternion).",
+    ),
+]
+PathOption = Annotated[
+    Path | None,
+    typer.Option("--path", help="A root path (F, 3) .npy the stretch follows (with --edit)."),
+]

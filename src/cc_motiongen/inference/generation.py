@@ -4,7 +4,9 @@
 the bundled model plugs in), builds the sampler, generates one stored phrase
 (``data.condition.stored_phrase``) with :meth:`SpeculativeSampler.generate` or a whole audio
 file phrase by phrase with ``generate_song``, writes the folder (``output.folder``) and renders
-its report (``report.render``). :func:`summary_lines` is what the command prints.
+its report (``report.render``). :func:`summary_lines` is what the command prints. With
+``edit`` (``--edit PREVIOUS --from S --to E``) a stretch of an earlier song is regenerated
+(``inference.edit``); result.json records it under ``"edit"``.
 """
 
 from __future__ import annotations
@@ -22,6 +24,7 @@ from cc_motiongen.results import GenerationResult
 from cc_motiongen.types import AudioCondition
 
 if TYPE_CHECKING:  # torch-heavy: imported when generating, so a usage error answers at once
+    from cc_motiongen.inference.edit import EditRequest
     from cc_motiongen.inference.sampler import SpeculativeSampler
 
 BUNDLED_MODEL = Path(__file__).resolve().parents[1] / "assets" / "model"
@@ -82,13 +85,17 @@ def generate_to_folder(
     audio: str | Path | None = None,
     store_all: bool = False,
     refine: bool | None = None,
+    edit: EditRequest | None = None,
     **overrides: Any,
 ) -> GenerationResult:
     """``cc-motiongen generate``: load the model, generate one stored phrase (``features``) or
-    a whole audio file (``audio``), write the generation folder and its report. ``overrides``
-    are SamplingConfig fields (None = config); ``refine`` overrides ``refine.enabled``."""
+    a whole audio file (``audio``), or a stretch of an earlier song (``edit``), write the
+    generation folder and its report. ``overrides`` are SamplingConfig fields (None = config);
+    ``refine`` overrides ``refine.enabled``."""
     if (features is None) == (audio is None):
         raise ConfigError("give exactly one of --features PHRASE.audio.npz or --audio FILE")
+    if edit is not None:
+        _check_edit(edit, out, audio)
     folder = resolve_model(model)  # before the heavy imports: a usage error answers at once
     from cc_motiongen.checkpoint.exported import load_model
     from cc_motiongen.device import resolve_device
@@ -99,8 +106,12 @@ def generate_to_folder(
     # return_all: the record lists every candidate; store_all decides which motions are kept
     sampling = sampling_with(settings.sampling, **overrides, return_all=True)
     sampler = SpeculativeSampler.from_model(loaded, settings)
+    extra: dict[str, Any] = {}
     if features is not None:
         result, condition = _generate_phrase(sampler, features, settings, sampling)
+    elif edit is not None:
+        assert audio is not None  # checked by _check_edit
+        result, condition, extra["edit"] = _generate_edit(sampler, audio, settings, sampling, edit)
     else:
         assert audio is not None  # exactly one of the two, checked above
         result, condition = _generate_song(sampler, audio, settings, sampling)
@@ -109,6 +120,7 @@ def generate_to_folder(
         "model": {"path": str(loaded.source or model), "step": loaded.step},
         "sampling": sampling.model_dump(),
         **{name: getattr(settings, name).model_dump() for name in RECORDED_SECTIONS},
+        **extra,
     }
     write_generation(out, result, condition, store_all=store_all, info=info)
     render_report(out)
@@ -136,6 +148,51 @@ def _generate_song(
 
     song = generate_song(sampler, analyze_audio(audio, settings.audio), sampling, progress=True)
     return song.result, song.condition
+
+
+def edit_request(
+    source: Path | None,
+    start: float | None,
+    end: float | None,
+    keep_channels: str | None,
+    path: Path | None,
+) -> EditRequest | None:
+    """The ``--edit`` options as an EditRequest (None without ``--edit``), checked together."""
+    if source is None:
+        if (start, end, keep_channels, path) != (None, None, None, None):
+            raise ConfigError("--from, --to, --keep-channels and --path need --edit", key="--edit")
+        return None
+    if start is None or end is None:
+        raise ConfigError("--edit needs --from and --to (seconds)", key="--from/--to")
+    from cc_motiongen.inference.edit import EditRequest
+
+    names = tuple(n.strip() for n in (keep_channels or "").split(",") if n.strip())
+    return EditRequest(Path(source), float(start), float(end), names, path)
+
+
+def _check_edit(edit: EditRequest, out: str | Path, audio: str | Path | None) -> None:
+    if audio is None:
+        raise ConfigError("--edit regenerates a stretch of a song: give its --audio", key="--edit")
+    if Path(out).resolve() == edit.source.resolve():
+        raise ConfigError("--out must differ from --edit (the earlier result is never changed)",
+                          key="--out", found=str(out))  # fmt: skip
+
+
+def _generate_edit(
+    sampler: SpeculativeSampler,
+    audio: str | Path,
+    settings: Settings,
+    sampling: SamplingConfig,
+    edit: EditRequest,
+) -> tuple[GenerationResult, AudioCondition, dict[str, Any]]:
+    """The song analysed again, the earlier result read, the stretch regenerated."""
+    from cc_motiongen.data.features import analyze_audio
+    from cc_motiongen.inference.edit import edit_song
+    from cc_motiongen.output.folder import load_generation
+
+    previous = load_generation(edit.source).best
+    done = edit_song(sampler, analyze_audio(audio, settings.audio), sampling, previous, edit)
+    return done.result, done.condition, done.record
 
 
 def summary_lines(result: GenerationResult, out: str | Path) -> list[str]:

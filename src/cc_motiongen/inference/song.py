@@ -11,6 +11,12 @@ than the sampler's minimum are merged into a neighbour. The stitched motion is c
 and jerk/rotation objective as for one phrase) is applied to the stitched motion and kept only if
 it then passes.
 
+A model with history context (``unet.history_context``, docs/context.md) also gets, for each
+phrase, the summaries of the phrases generated so far (the selected, possibly refined motions,
+never ground truth), its position and bar phase: :func:`song_context` embeds them with one
+ContextTransformer pass per phrase and the sampler shares that embedding over every candidate
+and step. A model without it gets exactly the conditions it got before.
+
 The result is one :class:`GenerationResult` whose ``phrases`` say per phrase what was drawn,
 what passed before refinement, what was refined and how long it took; its metrics aggregate them
 (:func:`song_metrics`) and its verdict says the same in words.
@@ -32,8 +38,11 @@ from cc_motiongen.config import SamplingConfig
 from cc_motiongen.data.augment import resample_motion
 from cc_motiongen.data.condition import song_condition
 from cc_motiongen.data.features import PhraseSpan, SongAnalysis
+from cc_motiongen.data.history import PhraseHistory, bar_phase, build_history, phrase_summary
 from cc_motiongen.inference.refine import RefinementOutcome, refine_candidate
 from cc_motiongen.inference.sampler import MIN_FRAMES, SpeculativeSampler
+from cc_motiongen.model.conditioning import ContextInputs
+from cc_motiongen.model.denoiser import ContextDenoiser
 from cc_motiongen.results import (
     GenerationMetrics,
     GenerationResult,
@@ -52,6 +61,7 @@ class SongResult:
 
     result: GenerationResult
     condition: AudioCondition
+    history: tuple[np.ndarray, ...] = ()  # per phrase: the (count, 2C) summaries it was given
 
 
 def merge_short(spans: list[PhraseSpan], min_s: float) -> list[Span]:
@@ -117,10 +127,15 @@ def generate_song(
     bounds[0] = 0
     pieces: list[np.ndarray] = []
     phrases: list[SongPhrase] = []
+    given: list[np.ndarray] = []  # the history each phrase was given (context models)
     for i, (start, end, kind) in enumerate(_progress(spans, progress)):
         first, last = bounds[i], max(bounds[i + 1], bounds[i] + 1)
-        result, piece = _phrase(sampler, analysis, sampling, pieces, i, first, last)
+        context = song_context(sampler, pieces, i, start, analysis)
+        embedding = None if context is None else context[1]
+        result, piece = _phrase(sampler, analysis, sampling, pieces, i, first, last, embedding)
         pieces.append(piece)
+        if context is not None:
+            given.append(context[0].summaries[: context[0].count])
         phrases.append(SongPhrase(i, kind, first, last, start, end, result, result.refined))
     motion = np.concatenate(pieces)[:total].astype(np.float32)
     condition = song_condition(analysis, (0.0, analysis.duration))
@@ -136,7 +151,51 @@ def generate_song(
         refinement=None if outcome is None else outcome.record,
         phrases=tuple(phrases),
     )
-    return SongResult(song, condition)
+    return SongResult(song, condition, tuple(given))
+
+
+def song_context(
+    sampler: SpeculativeSampler,
+    pieces: list[np.ndarray],
+    index: int,
+    start_s: float,
+    analysis: SongAnalysis,
+) -> tuple[PhraseHistory, np.ndarray] | None:
+    """Phrase ``index`` (starting at ``start_s``) after the generated ``pieces`` (physical
+    ``(F_i, 25)``, oldest first): its history and the context embedding ``(E,)`` (one
+    transformer pass); None for a model without history context."""
+    denoiser = sampler.denoiser
+    if not isinstance(denoiser, ContextDenoiser):
+        return None
+    limit = denoiser.config.context_history
+    summaries = [phrase_summary(sampler.normalizer.normalize_motion(p)) for p in pieces[-limit:]]
+    bars = np.asarray(analysis.bar_times, dtype=np.float64) - start_s
+    history = build_history(
+        summaries,
+        limit,
+        2 * denoiser.config.motion_channels,
+        index=index,
+        start_fraction=start_s / max(analysis.duration, 1e-9),
+        phase=bar_phase(bars, analysis.tempo, analysis.beats_per_bar),
+    )
+    return history, context_embedding(denoiser, history)
+
+
+@torch.no_grad()
+def context_embedding(denoiser: ContextDenoiser, history: PhraseHistory) -> np.ndarray:
+    """The ``(E,)`` float32 embedding of one phrase history (batch of one, on the model's
+    device): what the sampler passes to every step of every candidate."""
+    device = next(denoiser.parameters()).device
+    inputs = ContextInputs(
+        history=torch.as_tensor(history.summaries)[None],
+        count=torch.tensor([history.count]),
+        position=torch.as_tensor(history.position)[None],
+        bar_phase=torch.tensor([history.bar_phase], dtype=torch.float32),
+        has_bars=torch.tensor([history.has_bars]),
+        style_ids=torch.tensor([history.style_id]),
+        section_ids=torch.tensor([history.section_id]),
+    ).to(device)
+    return denoiser.context_embedding(inputs)[0].float().cpu().numpy()
 
 
 def _phrase(
@@ -147,14 +206,17 @@ def _phrase(
     i: int,
     first: int,
     last: int,
+    context: np.ndarray | None = None,
 ) -> tuple[GenerationResult, np.ndarray]:
-    """Phrase ``i`` (song frames ``first:last``) drawn after ``pieces``; its result and the
-    frames it adds to the song."""
+    """Phrase ``i`` (song frames ``first:last``) drawn after ``pieces`` (with the context
+    embedding ``(E,)`` of a context model); its result and the frames it adds to the song."""
     fps = sampler.fps
     overlap = min(sampling.overlap_frames, first) if pieces else 0
     frames = max(last - first + overlap, MIN_FRAMES)
     seg_start = (first - overlap) / fps
     condition = song_condition(analysis, (seg_start, seg_start + frames / fps))
+    if context is not None:
+        condition = replace(condition, context=context)
     previous = np.concatenate(pieces)[-overlap:] if overlap else None
     inpaint = None if previous is None else _inpaint(sampler, previous, overlap, frames)
     phrase_sampling = replace_seed(sampling, sampling.seed + 1000 * i)
