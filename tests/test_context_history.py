@@ -4,13 +4,13 @@ loop conditioning each phrase on the phrases it generated."""
 
 from __future__ import annotations
 
+import itertools
 from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
 import pytest
 import torch
-from context_fixtures import TINY_CONTEXT, write_context_corpus, write_song, write_yaml
 
 from cc_motiongen.checkpoint.exported import load_model
 from cc_motiongen.config import load_settings
@@ -28,6 +28,7 @@ from cc_motiongen.model.diffusion import GaussianDiffusion
 from cc_motiongen.model.unet import TemporalUNet
 from cc_motiongen.training.train_data import SeededDiffusionSamples, prepare_train_data
 from cc_motiongen.training.trainer import Trainer
+from context_fixtures import TINY_CONTEXT, write_context_corpus, write_song, write_yaml
 
 
 @pytest.fixture(scope="module")
@@ -56,7 +57,9 @@ def dataset(corpus: Path, history: int = 3) -> PhraseDataset:
 def test_history_holds_exactly_the_previous_phrases_of_the_same_track(corpus: Path) -> None:
     data = dataset(corpus, history=2)
     refs = [data.ref(p) for p in range(len(data))]
-    normalised = [data.normalizer.normalize_motion(data.prepared(p).motion) for p in range(len(data))]
+    normalised = [
+        data.normalizer.normalize_motion(data.prepared(p).motion) for p in range(len(data))
+    ]
     for position, ref in enumerate(refs):
         item = data[position]
         j = int(ref.phrase_id[1:])  # phrases p0..p3 in time order
@@ -169,7 +172,7 @@ def test_song_loop_passes_the_generated_history(trained, tmp_path: Path) -> None
     assert song.history[0].shape[0] == 0  # the first phrase: the none token
     for i in range(1, len(spans)):
         generated = [phrase_summary(sampler.normalizer.normalize_motion(motion[a:b]))
-                     for a, b in zip(bounds[:i], bounds[1:i + 1], strict=True)]  # fmt: skip
+                     for a, b in itertools.pairwise(bounds[: i + 1])]  # fmt: skip
         expected = np.stack(generated[-3:][::-1])
         np.testing.assert_array_equal(song.history[i], expected)
     # the history reaches the samples: the same phrase with another history draws otherwise

@@ -171,3 +171,26 @@ def test_sigkill_at_any_step_then_resume_is_bit_identical(corpus: Path, tmp_path
     assert "progress" in no_position
     assert any(n.startswith("model.") for n in no_rng) and "rng.torch" in no_rng, no_rng
     assert _differences(references[1], references[2]) != []  # accumulation changes the run
+
+
+CONTEXT_UNET = {"context_dim": 8, "context_heads": 2, "context_layers": 1, "context_history": 2,
+                "history_context": True}  # fmt: skip
+
+
+@pytest.mark.slow
+def test_sigkill_then_resume_of_a_context_model_is_bit_identical(corpus: Path, tmp_path) -> None:
+    """The same exact resume for a model with history context (issue 19): the context draws
+    (dropout, jitter, label dropout) are functions of the sample key, and the ContextTransformer
+    is part of the model, EMA and optimizer state that the checkpoint restores."""
+    config = write_config(tmp_path / "context.yaml", unet=CONTEXT_UNET)
+    reference, killed = tmp_path / "reference", tmp_path / "killed"
+    procs = [
+        _train(corpus, reference, config),
+        _train(corpus, killed, config, fault="step:5:pause"),
+    ]
+    _kill_when_paused(procs[1], killed.with_name(killed.name + ".paused"))
+    _finish(procs[0])
+    _finish(_train(corpus, killed, config, "--resume"))
+    assert _differences(reference, killed) == []
+    ckpt = load_checkpoint(reference / "checkpoints" / f"step-{FINAL_STEP:08d}")
+    assert any(k.startswith("context.") for k in ckpt.model)

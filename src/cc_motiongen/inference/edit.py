@@ -10,7 +10,9 @@ history of the phrases before the stretch (``song_context``). ``--path FILE`` ho
 and acceleration are its derivatives, so the three stay coherent.
 
 Candidates are drawn, checked and ranked by :meth:`SpeculativeSampler.generate` on the window;
-each is spliced into the song (only the stretch replaced, held channels restored) and the first
+each is spliced into the song (only the stretch replaced, cross-faded from the earlier motion
+over its first and last ``RAMP_FRAMES`` frames, as inpainting by replacement leaves a small step
+at the mask's edge; held channels restored) and the first
 in rank order whose whole spliced song passes the sanity checks is kept (else the top one).
 The song is never refined as a whole (that would move frames outside the stretch).
 :func:`seam_jumps` measures the continuity at both seams.
@@ -34,6 +36,8 @@ from cc_motiongen.inference.song import song_context, song_spans
 from cc_motiongen.results import GenerationResult, Verdict
 from cc_motiongen.types import AudioCondition, Candidate, MotionDim, time_derivative
 from cc_motiongen.validation.beats import beat_alignment_batch
+
+RAMP_FRAMES = 12  # cross-fade inside the stretch at each seam (fewer in a short stretch)
 
 
 @dataclass(frozen=True)
@@ -193,8 +197,9 @@ def _splice_best(
     order = [drawn.best, *(c for c in drawn.candidates if c.index != drawn.best.index)]
     songs = np.stack([target] * len(order))
     for k, candidate in enumerate(order):
-        songs[k, f0:f1] = candidate.motion[f0 - w0 : f1 - w0]
-    songs[:, f0:f1, held] = target[f0:f1, held]
+        drawn_motion = coherent(candidate.motion, 0, len(candidate.motion), sampler.fps, [])
+        songs[k, f0:f1] = crossfade(target[f0:f1], drawn_motion[f0 - w0 : f1 - w0])
+        songs[k][f0:f1, held] = target[f0:f1, held]
     condition = song_condition(analysis, (0.0, analysis.duration))
     reports = sampler.checker.check_batch(songs, sampler.fps, condition.tempo)
     k = next((i for i, r in enumerate(reports) if r.passed), 0)
@@ -205,11 +210,47 @@ def _splice_best(
     return song, order[k]
 
 
+def coherent(motion: np.ndarray, f0: int, f1: int, fps: float, held: list[int]) -> np.ndarray:
+    """``motion`` with velocity and acceleration inside ``f0:f1`` (unless held) the latent
+    contract's derivatives of its position and velocity; frames outside untouched."""
+    out = motion.copy()
+    for source, target in (("position", "velocity"), ("velocity", "acceleration")):
+        channels = range(MotionDim.CHANNELS)[MotionDim.GROUPS[target]]
+        if any(c in held for c in channels):
+            continue
+        derivative = time_derivative(out[:, MotionDim.GROUPS[source]].astype(np.float64), fps)
+        out[f0:f1, MotionDim.GROUPS[target]] = derivative[f0:f1]
+    return out
+
+
+def crossfade(old: np.ndarray, new: np.ndarray) -> np.ndarray:
+    """``new (L, 25)`` faded in from ``old`` over its first and last ``RAMP_FRAMES`` frames
+    (smoothstep weights that stay below 1 at the stretch's ends; phase on the circle,
+    quaternions renormalised)."""
+    frames = old.shape[0]
+    ramp = min(RAMP_FRAMES, frames // 4)
+    if ramp == 0:
+        return new
+    u = np.minimum(np.arange(1, frames + 1), np.arange(frames, 0, -1)) / (ramp + 1)
+    w = np.clip(u, 0.0, 1.0)
+    w = (w * w * (3 - 2 * w))[:, None]  # 0 at the seams' outside neighbours, 1 inside
+    new = new.copy()
+    q = MotionDim.QUATERNION
+    flip = np.sum(new[:, q] * old[:, q], axis=1) < 0  # q and -q: blend the nearer one
+    new[flip, q] *= -1
+    out = old + w * (new - old)
+    step = (new[:, MotionDim.PHASE] - old[:, MotionDim.PHASE] + 0.5) % 1.0 - 0.5
+    out[:, MotionDim.PHASE] = (old[:, MotionDim.PHASE] + w[:, 0] * step) % 1.0
+    quat = out[:, MotionDim.QUATERNION]
+    out[:, MotionDim.QUATERNION] = quat / np.linalg.norm(quat, axis=1, keepdims=True)
+    return out.astype(np.float32)
+
+
 def seam_jumps(motion: np.ndarray, seams: list[int]) -> list[dict[str, float]]:
     """Per seam frame ``s`` (``0 < s < F``): the jump of velocity and acceleration between frames
     ``s - 1`` and ``s`` (norm), and each as a ratio to the song's median frame-to-frame change
     of the same group (1 = an ordinary frame; large = a visible seam)."""
-    out = []
+    out: list[dict[str, float]] = []
     for group in ("velocity", "acceleration"):
         x = motion[:, MotionDim.GROUPS[group]].astype(np.float64)
         steps = np.linalg.norm(np.diff(x, axis=0), axis=1)  # (F - 1,)
@@ -235,4 +276,4 @@ def _verdict(
         + ("passes" if passed else "fails")
         + " the sanity checks"
     )
-    return Verdict("ok" if passed else "edit_failed_sanity", message)
+    return Verdict("ok" if passed else "song_failed_sanity", message)

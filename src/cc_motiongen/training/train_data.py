@@ -82,7 +82,9 @@ class SeededDiffusionSamples(Dataset):
         if "history" in item:
             item["context_drop"] = False
             if self.context is not None:
-                context_draws(item, np.random.default_rng([draw_seed, CONTEXT_STREAM]), self.context)
+                context_draws(
+                    item, np.random.default_rng([draw_seed, CONTEXT_STREAM]), self.context
+                )
         return item
 
 
