@@ -1,9 +1,10 @@
 """``cc-motiongen evaluate`` as a user runs it: a real subprocess, real music, real files.
 
 ``--quick`` end to end on held-out built-in tracks and a folder of real music that also holds a
-file that is not audio, one that cannot be decoded and one of white noise (no beat): the command exits 0, the bad file is
-listed with its reason, and ``evaluation.json`` keeps its contract (strict JSON). A folder with
-no decodable music and a corpus without motion are one clear line each (exit 2).
+file that is not audio, one that cannot be decoded and one of white noise (no beat): the command
+exits 0, the bad files are listed with their reasons, and ``evaluation.json`` keeps its contract
+(strict JSON). A folder with no decodable music and a corpus without motion are one clear line
+each (exit 2).
 """
 
 from __future__ import annotations
