@@ -26,7 +26,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from statistics import NormalDist
 from typing import Literal, get_args
 
@@ -296,4 +296,5 @@ def bootstrap_frechet(
     rng = np.random.default_rng(seed)
     idx_a = rng.integers(0, n, size=(resamples, n))
     idx_b = idx_a if paired else rng.integers(0, m, size=(resamples, m))
-    return _interval(value, frechet_distance_batch(a, b, idx_a, idx_b), n, level, interval)
+    est = _interval(value, frechet_distance_batch(a, b, idx_a, idx_b), n, level, interval)
+    return replace(est, low=max(est.low, 0.0))  # a distance: the normal interval stops at 0

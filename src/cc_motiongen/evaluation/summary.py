@@ -17,7 +17,7 @@ from __future__ import annotations
 
 import warnings
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
@@ -137,9 +137,8 @@ def set_estimates(
                 gen[space], target, seed=seed, paired=paired is not None
             )
         else:  # the seeds of a phrase are resampled together
-            out[f"fid_{space}"] = bootstrap_statistic(
-                fid, len(generated), seed=seed, interval="normal"
-            )
+            est = bootstrap_statistic(fid, len(generated), seed=seed, interval="normal")
+            out[f"fid_{space}"] = replace(est, low=max(est.low, 0.0))  # a distance is >= 0
         out[f"div_{space}"] = bootstrap_statistic(div, len(generated), seed=seed)
     return out
 
