@@ -14,12 +14,13 @@ from cc_motiongen.checkpoint.exported import LoadedModel
 from cc_motiongen.config import Settings
 from cc_motiongen.errors import ConfigError, DataError
 from cc_motiongen.evaluation.cells import Cell, Selectors, scaled_sanity
-from cc_motiongen.evaluation.draws import draw_phrases, round_ends
+from cc_motiongen.evaluation.draws import PhraseDraws, draw_phrases, round_ends
 from cc_motiongen.evaluation.evaluate import Grid, all_cells, base_cell
 from cc_motiongen.evaluation.runner import mismatched
 from cc_motiongen.evaluation.sets import EvalPhrase, data_set, pick_round_robin
 from cc_motiongen.inference.generation import sampling_with
 from cc_motiongen.inference.sampler import SpeculativeSampler
+from cc_motiongen.types import MotionDim
 
 
 @pytest.fixture(scope="module")
@@ -60,19 +61,26 @@ def test_round_ends_split_at_every_count_and_at_the_batch_size() -> None:
 def test_no_sanity_returns_the_highest_scoring_candidate_whatever_its_checks(
     phrase, settings, bundled
 ) -> None:
+    """The most musical candidate, copied with quaternions 10 % too long (fails
+    quaternion_norm, scores the same), is put first: no-sanity returns the failing copy."""
     sampling = sampling_with(settings.sampling, num_candidates=6, steps=3, seed=2)
     selectors = Selectors(bundled, settings)
-    draws = draw_phrases(selectors.shipped, [phrase], [6], sampling, phrase_batch=64)[0]
-    assert not all(r.passed for r in draws.reports)  # some fail: the ablation must ignore it
-    scores = selectors.shipped.scorer.score_batch(
-        draws.motions, selectors.shipped.fps, phrase.condition
-    )
-    best = int(np.argmax([s.total for s in scores]))
-    out = selectors.outcome(Cell(6, 3, 2.5, "no-sanity"), draws, phrase, seed=0)
-    assert np.array_equal(out.motion, draws.motions[best])
-    assert out.passed == draws.reports[best].passed and not out.refined
-    shipped = selectors.outcome(Cell(6, 3, 2.5), draws, phrase, seed=0)
-    assert shipped.passed or not np.array_equal(shipped.motion, out.motion)
+    drawn = draw_phrases(selectors.shipped, [phrase], [6], sampling, phrase_batch=64)[0]
+    sampler = selectors.shipped
+    scores = sampler.scorer.score_batch(drawn.motions, sampler.fps, phrase.condition)
+    top = drawn.motions[int(np.argmax([s.total for s in scores]))]
+    broken = top.copy()
+    broken[:, MotionDim.QUATERNION] *= 1.1
+    motions = np.concatenate([broken[None], drawn.motions])
+    reports = sampler.checker.check_batch(motions, sampler.fps, phrase.condition.tempo)
+    assert not reports[0].passed and "quaternion_norm" in reports[0].failed
+    draws = PhraseDraws(motions, list(range(7)), reports, (7,), (0.0,))
+    out = selectors.outcome(Cell(7, 3, 2.5, "no-sanity"), draws, phrase, seed=0)
+    rescored = sampler.scorer.score_batch(motions, sampler.fps, phrase.condition)
+    assert rescored[0].total == max(s.total for s in rescored)
+    assert np.array_equal(out.motion, broken) and not out.passed and not out.refined
+    shipped = selectors.outcome(Cell(7, 3, 2.5, "no-refinement"), draws, phrase, seed=0)
+    assert shipped.passed and not np.array_equal(shipped.motion, broken)
 
 
 def test_no_refinement_returns_a_drawn_candidate(phrase, settings, bundled) -> None:
