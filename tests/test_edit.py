@@ -75,8 +75,9 @@ def test_edit_keeps_every_other_frame_and_passes_the_seam_checks(earlier, tmp_pa
     checks = {c["name"]: c["passed"] for c in record["candidates"][0]["checks"]}
     earlier_checks = json.loads((source / "result.json").read_text())["candidates"][0]
     assert set(checks) == {c["name"] for c in earlier_checks["checks"]}
-    for name in ("finite", "max_abs", "quaternion_norm"):
-        assert checks[name] is not False, name
+    for check in earlier_checks["checks"]:  # what the earlier song passed, the edit passes
+        if check["passed"]:
+            assert checks[check["name"]] is not False, check["name"]
 
 
 def test_held_channels_and_a_drawn_path(earlier, tmp_path) -> None:

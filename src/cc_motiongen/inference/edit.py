@@ -37,7 +37,8 @@ from cc_motiongen.results import GenerationResult, Verdict
 from cc_motiongen.types import AudioCondition, Candidate, MotionDim, time_derivative
 from cc_motiongen.validation.beats import beat_alignment_batch
 
-RAMP_FRAMES = 12  # cross-fade inside the stretch at each seam (fewer in a short stretch)
+RAMP_FRAMES = 24  # cross-fade inside the stretch at each seam (fewer in a short stretch)
+HELD_EDGE = 2  # frames at each end of the stretch kept as they were (derivatives reach 2 in)
 
 
 @dataclass(frozen=True)
@@ -200,6 +201,8 @@ def _splice_best(
         drawn_motion = coherent(candidate.motion, 0, len(candidate.motion), sampler.fps, [])
         songs[k, f0:f1] = crossfade(target[f0:f1], drawn_motion[f0 - w0 : f1 - w0])
         songs[k][f0:f1, held] = target[f0:f1, held]
+        # the fade's own slope enters D[position]: derive velocity/acceleration after it
+        songs[k] = coherent(songs[k], f0, f1, sampler.fps, held)
     condition = song_condition(analysis, (0.0, analysis.duration))
     reports = sampler.checker.check_batch(songs, sampler.fps, condition.tempo)
     k = next((i for i, r in enumerate(reports) if r.passed), 0)
@@ -225,15 +228,20 @@ def coherent(motion: np.ndarray, f0: int, f1: int, fps: float, held: list[int]) 
 
 def crossfade(old: np.ndarray, new: np.ndarray) -> np.ndarray:
     """``new (L, 25)`` faded in from ``old`` over its first and last ``RAMP_FRAMES`` frames
-    (smoothstep weights that stay below 1 at the stretch's ends; phase on the circle,
+    (smootherstep weights, 0 on the ``HELD_EDGE`` frames at each end; phase on the circle,
     quaternions renormalised)."""
     frames = old.shape[0]
     ramp = min(RAMP_FRAMES, frames // 4)
     if ramp == 0:
         return new
-    u = np.minimum(np.arange(1, frames + 1), np.arange(frames, 0, -1)) / (ramp + 1)
+    # Weight 0 on the two frames at each end: the kept neighbours' stated velocity and
+    # acceleration (central differences reaching one and two frames in) stay coherent.
+    k = np.arange(frames)
+    u = (np.minimum(k, frames - 1 - k) - (HELD_EDGE - 1)) / (ramp + 1)
     w = np.clip(u, 0.0, 1.0)
-    w = (w * w * (3 - 2 * w))[:, None]  # 0 at the seams' outside neighbours, 1 inside
+    # smootherstep: its first and second derivatives vanish at both ends, so the derived
+    # velocity and acceleration do not jump where the fade starts
+    w = (w * w * w * (w * (6 * w - 15) + 10))[:, None]  # 0 at the seams, 1 inside
     new = new.copy()
     q = MotionDim.QUATERNION
     flip = np.sum(new[:, q] * old[:, q], axis=1) < 0  # q and -q: blend the nearer one
