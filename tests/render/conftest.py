@@ -8,7 +8,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-MOCAP = Path(__file__).resolve().parents[2].parent.parent / "shared" / "data" / "mocap"
+MOCAP = Path(__file__).resolve().parents[2].parent / "shared" / "data" / "mocap"
 
 
 @lru_cache(maxsize=1)
