@@ -8,7 +8,7 @@ from __future__ import annotations
 
 import sys
 from pathlib import Path
-from typing import Annotated
+from typing import Annotated, Any
 
 import typer
 import typer._click as click  # the click that typer's commands are built on
@@ -18,25 +18,33 @@ from cc_motiongen import __version__
 from cc_motiongen.cli_options import (
     DEMO_OUT,
     AllOption,
+    AudioDirOption,
     AudioOption,
     CountOption,
     DemoOutOption,
     EditOption,
     EtaOption,
+    ExportOnlyOption,
     FeaturesOption,
     FromOption,
+    GenerateOutOption,
     GuidanceOption,
     JsonOption,
     KeepChannelsOption,
     MaxCandidatesOption,
+    MaxStepsOption,
     MinPassingOption,
     ModelOption,
     MotionFpsOption,
     PathOption,
     RefineOption,
+    ResumeOption,
     SeedOption,
+    SmokeOption,
     StepsOption,
     ToOption,
+    TrainDataOption,
+    TrainOutOption,
 )
 from cc_motiongen.config import Settings, load_settings, settings_to_dict
 from cc_motiongen.errors import CCMGError
@@ -130,7 +138,7 @@ def score(
 
 @app.command("generate")
 def generate_command(
-    out: Annotated[Path, typer.Option("--out", help="Folder for best.npy, candidates.npz, ...")],
+    out: GenerateOutOption,
     model: ModelOption = None,
     features: FeaturesOption = None,
     audio: AudioOption = None,
@@ -149,33 +157,44 @@ def generate_command(
     end: ToOption = None,
     keep_channels: KeepChannelsOption = None,
     path: PathOption = None,
+    audio_dir: AudioDirOption = None,
 ) -> None:
     """Generate motion for a phrase (--features) or a whole song (--audio, phrase by phrase with
     continuity), or regenerate a stretch of an earlier song (--edit); write best.npy,
-    candidates.npz, result.json and the report. Without --model the bundled model is used."""
+    candidates.npz, result.json and the report. Without --model the bundled model is used.
+    With --audio-dir, every song of a folder (resumable; sharded over torchrun's ranks)."""
     from cc_motiongen.inference.generation import edit_request, generate_to_folder, summary_lines
 
+    options: dict[str, Any] = dict(model=model, store_all=all_candidates, refine=refine,
+                                   num_candidates=candidates, steps=steps, guidance_scale=guidance,
+                                   eta=eta, seed=seed, min_passing=min_passing,
+                                   max_candidates=max_candidates)  # fmt: skip
+    if audio_dir is not None:  # issue 20: inference/catalogue.py
+        raise typer.Exit(_catalogue(audio_dir, out, settings_for(config), (features, audio, edit),
+                                    options))  # fmt: skip
+    request = edit_request(edit, start, end, keep_channels, path)
     result = generate_to_folder(
-        out,
-        settings_for(config),
-        model=model,
-        features=features,
-        audio=audio,
-        store_all=all_candidates,
-        refine=refine,
-        num_candidates=candidates,
-        steps=steps,
-        guidance_scale=guidance,
-        eta=eta,
-        seed=seed,
-        min_passing=min_passing,
-        max_candidates=max_candidates,
-        edit=edit_request(edit, start, end, keep_channels, path),
+        out, settings_for(config), features=features, audio=audio, edit=request, **options
     )
     verdict, *lines = summary_lines(result, out)
     passed = result.metrics.selected_passed
     typer.echo(verdict if passed else f"warning: {verdict}", err=not passed)
     typer.echo("\n".join(lines))
+
+
+def _catalogue(
+    source: str, out: str, settings: Settings, given: tuple[object, ...], options: dict[str, Any]
+) -> int:
+    """``generate --audio-dir``: this rank's songs, the merged summary; the exit status."""
+    from cc_motiongen.inference import catalogue
+    from cc_motiongen.training.distributed import distributed
+
+    catalogue.check_catalogue_options(*given)
+    with distributed(catalogue.group_config(settings), "cpu") as shard:  # gloo: barriers only
+        outcomes = catalogue.run_catalogue(source, out, settings, shard, echo=typer.echo, **options)
+    if shard.rank == 0:
+        typer.echo(catalogue.catalogue_message(outcomes, out))
+    return catalogue.exit_status(outcomes)
 
 
 @app.command("report")
@@ -205,35 +224,13 @@ class _ResumeCommand(typer.core.TyperCommand):
 
 @app.command("train", cls=_ResumeCommand)
 def train_command(
-    out: Annotated[
-        str,
-        typer.Option(
-            "--out",
-            help="Run folder (checkpoints, model, logs), or gs://BUCKET/PREFIX to keep the run "
-            "in a bucket (also: cloud.gcs_bucket / gcs_prefix mirror a local folder).",
-        ),
-    ],
-    data: Annotated[
-        str | None, typer.Option("--data", help="Corpus folder or gs://bucket/prefix.")
-    ] = None,
+    out: TrainOutOption,
+    data: TrainDataOption = None,
     config: ConfigOption = None,
-    smoke: Annotated[
-        bool, typer.Option("--smoke", help="Tiny model, a few steps, then a sampling check.")
-    ] = False,
-    resume: Annotated[
-        str | None,
-        typer.Option(
-            "--resume",
-            help="Continue from the latest valid checkpoint (an error when there is none); "
-            "'--resume auto' continues when there is one and starts fresh otherwise.",
-        ),
-    ] = None,
-    max_steps: Annotated[
-        int | None, typer.Option("--max-steps", min=1, help="Optimizer steps (run.max_steps).")
-    ] = None,
-    export_only: Annotated[
-        bool, typer.Option("--export-only", help="Only write RUN/model from the latest checkpoint.")
-    ] = False,
+    smoke: SmokeOption = False,
+    resume: ResumeOption = None,
+    max_steps: MaxStepsOption = None,
+    export_only: ExportOnlyOption = False,
 ) -> None:
     """Train the denoiser on a corpus; SIGTERM saves a checkpoint and exits with status 143.
 

@@ -1,5 +1,6 @@
 """Typer option declarations of the commands that read music and draw motion (``score``,
-``generate``, ``demo``): one name, one help text per option, so the commands stay short."""
+``generate``, ``demo``) and of ``train``: one name, one help text per option, so the commands
+stay short."""
 
 from __future__ import annotations
 
@@ -89,4 +90,52 @@ KeepChannelsOption = Annotated[
 PathOption = Annotated[
     Path | None,
     typer.Option("--path", help="A root path (F, 3) .npy the stretch follows (with --edit)."),
+]
+
+# ---------------------------------------------------------------- generate --audio-dir (issue 20)
+GenerateOutOption = Annotated[
+    str,
+    typer.Option(
+        "--out",
+        help="Folder for best.npy, candidates.npz, ...; with --audio-dir one folder per song "
+        "and summary.json, in a folder or gs://BUCKET/PREFIX.",
+    ),
+]
+AudioDirOption = Annotated[
+    str | None,
+    typer.Option(
+        "--audio-dir",
+        help="A folder or gs:// prefix of songs: generate each into OUT/<song name>; songs "
+        "already complete are skipped; under torchrun the ranks share the songs.",
+    ),
+]
+
+# ---------------------------------------------------------------- train (issue 7)
+TrainOutOption = Annotated[
+    str,
+    typer.Option(
+        "--out",
+        help="Run folder (checkpoints, model, logs), or gs://BUCKET/PREFIX to keep the run "
+        "in a bucket (also: cloud.gcs_bucket / gcs_prefix mirror a local folder).",
+    ),
+]
+TrainDataOption = Annotated[
+    str | None, typer.Option("--data", help="Corpus folder or gs://bucket/prefix.")
+]
+SmokeOption = Annotated[
+    bool, typer.Option("--smoke", help="Tiny model, a few steps, then a sampling check.")
+]
+ResumeOption = Annotated[
+    str | None,
+    typer.Option(
+        "--resume",
+        help="Continue from the latest valid checkpoint (an error when there is none); "
+        "'--resume auto' continues when there is one and starts fresh otherwise.",
+    ),
+]
+MaxStepsOption = Annotated[
+    int | None, typer.Option("--max-steps", min=1, help="Optimizer steps (run.max_steps).")
+]
+ExportOnlyOption = Annotated[
+    bool, typer.Option("--export-only", help="Only write RUN/model from the latest checkpoint.")
 ]

@@ -1,0 +1,234 @@
+"""Where a catalogue's songs come from and where their folders go: a local folder or a
+``gs://`` prefix, both through the storage layer (``data.storage``, fsspec) (issue 20).
+
+:func:`list_songs` lists the audio files of the source (by suffix, hidden files skipped, sorted
+by name); :func:`local_song` gives a song as a local file (a ``gs://`` song is downloaded into a
+temporary folder). :class:`Destination` holds ``OUT`` and answers three questions for the
+catalogue: is a song's folder complete (:meth:`Destination.is_complete`), commit a finished
+local staging folder (:meth:`Destination.commit`), and read / write a small file (the summary).
+
+**Complete** means: ``OUT/<stem>/result.json`` parses as strict JSON and its ``"catalogue"``
+record lists every other file of the folder (``best.npy``, ``candidates.npz``, ``report.png``,
+``report.html``) with its size and SHA-256, and each listed file is in the folder with that
+size. result.json is the last file written: locally the whole folder is staged as
+``OUT/.tmp-<stem>`` and renamed into place (``checkpoint.folder.LocalStorage``), so
+``OUT/<stem>`` only ever appears whole; on GCS, where there is no rename, a song's old objects
+are deleted result.json first, the data files are uploaded, and result.json last. A folder
+whose result.json lacks the record (an interrupted upload, a plain ``generate`` folder, a
+crash) is never done: it is generated again and replaced.
+"""
+
+from __future__ import annotations
+
+import shutil
+import tempfile
+from collections.abc import Iterator
+from contextlib import contextmanager
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+from cc_motiongen.atomic import write_atomic
+from cc_motiongen.checkpoint.folder import LocalStorage, file_entry, parse_json, staging_folder
+from cc_motiongen.data.storage import GCS_PROTOCOLS, is_local, open_filesystem
+from cc_motiongen.data.synth_real import AUDIO_SUFFIXES
+from cc_motiongen.errors import CCMGError, DataError
+from cc_motiongen.output.folder import (
+    BEST_NAME,
+    CANDIDATES_NAME,
+    HTML_NAME,
+    PNG_NAME,
+    RESULT_NAME,
+    write_json,
+)
+
+RECORD_KEY = "catalogue"  # result.json's record of a catalogue song, written last
+DATA_FILES = (BEST_NAME, CANDIDATES_NAME, PNG_NAME, HTML_NAME)  # required in the record
+
+
+def is_remote(root: str) -> bool:
+    return root.startswith(GCS_PROTOCOLS)
+
+
+def _url(fs: Any, path: str, remote: bool) -> str:
+    """``path`` of ``fs`` as the user writes it (``gs://bucket/...`` for GCS)."""
+    return f"gs://{path}" if remote else path
+
+
+def list_songs(source: str) -> list[str]:
+    """The audio files directly in ``source`` (folder or ``gs://`` prefix), sorted by name."""
+    fs, root = open_filesystem(source)
+    try:
+        names = fs.ls(root, detail=False) if fs.isdir(root) else None
+    except OSError as exc:
+        raise DataError(f"cannot list the audio folder: {exc}", file=source) from exc
+    if names is None:
+        raise DataError("audio folder not found", file=source, expected="a folder or gs:// prefix")
+    files = [str(n).rstrip("/") for n in names]
+    songs = [n for n in files if n.lower().endswith(AUDIO_SUFFIXES) and _visible(n)]
+    songs.sort(key=lambda n: n.rsplit("/", 1)[-1])
+    if not songs:
+        raise DataError("no audio files in the audio folder", file=source, expected=AUDIO_SUFFIXES)
+    remote = is_remote(source)
+    return [_url(fs, n, remote) if remote else _as_given(source, n) for n in songs]
+
+
+def _visible(name: str) -> bool:
+    return not name.rsplit("/", 1)[-1].startswith(".")
+
+
+def _as_given(source: str, path: str) -> str:
+    """A local song under the folder as the user gave it (result.json records this path)."""
+    return str(Path(source) / Path(path).name)
+
+
+def song_name(song: str) -> str:
+    """The file name of a song (``a/b/Song.ogg`` -> ``Song.ogg``)."""
+    return song.rstrip("/").rsplit("/", 1)[-1]
+
+
+def song_stem(song: str) -> str:
+    """The folder name of a song's output: its file name without the suffix."""
+    return Path(song_name(song)).stem
+
+
+@contextmanager
+def local_song(song: str) -> Iterator[Path]:
+    """``song`` as a local file: itself, or a ``gs://`` object downloaded for the block."""
+    if not is_remote(song):
+        yield Path(song)
+        return
+    fs, path = open_filesystem(song)
+    with tempfile.TemporaryDirectory(prefix="ccmg-song-") as tmp:
+        target = Path(tmp) / song_name(song)
+        try:
+            fs.get(path, str(target))
+        except OSError as exc:
+            raise DataError(f"cannot download the song: {exc}", file=song) from exc
+        yield target
+
+
+def catalogue_record(folder: Path, song: str, source: str) -> dict[str, Any]:
+    """The ``"catalogue"`` record of a finished folder: every other file's size and SHA-256."""
+    names = sorted(p.name for p in folder.iterdir() if p.is_file() and p.name != RESULT_NAME)
+    files = {name: file_entry((folder / name).read_bytes()) for name in names}
+    return {"song": song, "source": source, "files": files}
+
+
+def seal(folder: Path, song: str, source: str) -> None:
+    """Rewrite ``folder/result.json`` last, with the source and the record of the other files."""
+    doc = parse_json((folder / RESULT_NAME).read_bytes(), folder / RESULT_NAME)
+    doc["input"] = {**doc.get("input", {}), "audio": source}
+    doc[RECORD_KEY] = catalogue_record(folder, song, source)
+    write_json(folder / RESULT_NAME, doc)
+
+
+def record_matches(result: bytes, sizes: dict[str, int], where: str) -> bool:
+    """Whether ``result`` (result.json's bytes) lists every data file with the size found."""
+    try:
+        doc = parse_json(result, where)
+    except CCMGError:
+        return False
+    record = doc.get(RECORD_KEY)
+    files = record.get("files") if isinstance(record, dict) else None
+    if not isinstance(files, dict) or set(DATA_FILES) - set(files):
+        return False
+    return all(
+        isinstance(entry, dict) and sizes.get(name) == entry.get("bytes")
+        for name, entry in files.items()
+    )
+
+
+@dataclass
+class Destination:
+    """``OUT``: a local folder or a ``gs://`` prefix (through fsspec)."""
+
+    root: str
+
+    def __post_init__(self) -> None:
+        self.remote = is_remote(self.root)
+        self.fs, self.path = open_filesystem(self.root)
+        if not is_local(self.fs) and not self.remote:
+            raise DataError("--out is a local folder or gs://bucket/prefix", file=self.root)
+
+    def url(self, rel: str = "") -> str:
+        """Where ``rel`` is, as the user writes it (the summary's ``out``)."""
+        if not self.remote:
+            return str(Path(self.root) / rel) if rel else self.root
+        base = self.root.rstrip("/")
+        return f"{base}/{rel}" if rel else base
+
+    def _at(self, rel: str) -> str:
+        return f"{self.path}/{rel}"
+
+    def sizes(self, stem: str) -> dict[str, int]:
+        """``name -> bytes`` of the files directly in ``OUT/<stem>`` (empty when absent)."""
+        try:
+            entries = self.fs.ls(self._at(stem), detail=True, **self._fresh())
+        except (FileNotFoundError, NotADirectoryError):
+            return {}
+        files = [e for e in entries if e.get("type") == "file"]
+        return {str(e["name"]).rstrip("/").rsplit("/", 1)[-1]: int(e["size"]) for e in files}
+
+    def _fresh(self) -> dict[str, Any]:
+        return {"refresh": True} if self.remote else {}  # gcsfs caches listings
+
+    def is_complete(self, stem: str) -> bool:
+        """Whether ``OUT/<stem>`` is a finished song (see the module docstring)."""
+        sizes = self.sizes(stem)
+        if RESULT_NAME not in sizes:
+            return False
+        data = self.read(f"{stem}/{RESULT_NAME}")
+        return data is not None and record_matches(data, sizes, self.url(f"{stem}/{RESULT_NAME}"))
+
+    def read(self, rel: str) -> bytes | None:
+        """The bytes of ``OUT/rel``, None when it is absent."""
+        try:
+            return bytes(self.fs.cat_file(self._at(rel)))
+        except FileNotFoundError:
+            return None
+
+    def write(self, rel: str, data: bytes) -> None:
+        """``OUT/rel`` written atomically (locally) or as one object (GCS)."""
+        if self.remote:
+            self.fs.pipe_file(self._at(rel), data)
+        else:
+            Path(self.path).mkdir(parents=True, exist_ok=True)
+            write_atomic(Path(self.path) / rel, data)
+
+    def remove(self, rel: str) -> None:
+        if self.remote:
+            self.fs.rm_file(self._at(rel))
+        else:
+            (Path(self.path) / rel).unlink(missing_ok=True)
+
+    @contextmanager
+    def staging(self, stem: str) -> Iterator[Path]:
+        """An empty local folder to write a song into (``OUT/.tmp-<stem>`` locally, so the
+        rename stays on one file system); removed afterwards if it was not committed."""
+        if self.remote:
+            with tempfile.TemporaryDirectory(prefix=f"ccmg-{stem}-") as tmp:
+                yield Path(tmp) / stem
+            return
+        staging = staging_folder(Path(self.path) / stem)
+        staging.rmdir()  # generate_to_folder creates it
+        try:
+            yield staging
+        finally:
+            shutil.rmtree(staging, ignore_errors=True)  # gone already once committed
+
+    def commit(self, staging: Path, stem: str) -> None:
+        """Put a sealed staging folder in place as ``OUT/<stem>`` (result.json last on GCS)."""
+        if not self.remote:
+            LocalStorage().commit(staging, Path(self.path) / stem)
+            return
+        target = self._at(stem)
+        if self.fs.exists(target):
+            old = self.fs.find(target, **self._fresh())
+            old.sort(key=lambda name: not name.endswith(f"/{RESULT_NAME}"))  # result.json first
+            for name in old:
+                self.fs.rm_file(name)
+        names = sorted(p.name for p in staging.iterdir() if p.name != RESULT_NAME)
+        for name in (*names, RESULT_NAME):  # result.json last: then the folder is done
+            self.fs.put_file(str(staging / name), f"{target}/{name}")
+        self.fs.invalidate_cache(target)
