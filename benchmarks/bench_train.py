@@ -17,6 +17,10 @@ the batch size over the median interval, which shrugs off stalls (mean-based rat
 too); the two loops alternate ``--repeats`` times and the best of each is reported.
 Target: ratio >= 0.9.
 
+Every option defaults to the settings' default (``data.cache auto``, ``data.prefetch``), so a
+plain run measures the default path. The device line (``{"kind": "device", ...}``) comes first;
+the result line names the cache mode ``auto`` chose and the load average (the machine is shared).
+
 Run: ``python benchmarks/bench_train.py [--steps 30 --warmup 5 --batch 8 --frames 128]``.
 """
 
@@ -24,6 +28,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import platform
 import tempfile
 import time
@@ -34,7 +39,7 @@ from typing import Any
 import numpy as np
 import torch
 
-from cc_motiongen.config import Settings, load_settings
+from cc_motiongen.config import DataConfig, Settings, load_settings
 from cc_motiongen.data.synthetic import synth_corpus
 from cc_motiongen.device import PRECISIONS, capabilities, resolve_device
 from cc_motiongen.model.denoiser import build_denoiser
@@ -50,7 +55,7 @@ def _settings(args: argparse.Namespace) -> Settings:
     return load_settings(
         device=args.device,
         unet={"base_channels": args.channels},
-        data={"target_frames": args.frames, "cache": args.cache},
+        data={"target_frames": args.frames, "cache": args.cache, "prefetch": args.prefetch},
         training={"batch_size": args.batch, "precision": args.precision},
         run={
             "max_steps": args.warmup + args.steps,
@@ -146,7 +151,10 @@ def main() -> None:
     parser.add_argument("--channels", type=int, default=32, help="unet.base_channels")
     parser.add_argument("--tracks", type=int, default=4)
     parser.add_argument("--repeats", type=int, default=2)
-    parser.add_argument("--cache", default="none", choices=["none", "memory", "disk"])
+    defaults = DataConfig()  # the benchmark's defaults are the settings' defaults
+    caches = ["auto", "none", "memory", "disk"]
+    parser.add_argument("--cache", default=defaults.cache, choices=caches, help="data.cache")
+    parser.add_argument("--prefetch", type=int, default=defaults.prefetch, help="data.prefetch")
     parser.add_argument("--workers", type=int, default=0, help="run.num_workers (ours)")
     parser.add_argument("--precision", default="float32", choices=PRECISIONS)
     parser.add_argument("--device", default="auto")
@@ -185,12 +193,15 @@ def main() -> None:
                 "base_channels": args.channels,
                 "steps": args.steps,
                 "cache": args.cache,
+                "cache_resolved": getattr(data.train.base, "cache", None),
+                "prefetch": args.prefetch,
                 "workers": args.workers,
                 "precision": args.precision,
                 "clock": args.clock,
                 "threads": torch.get_num_threads(),
                 "torch": torch.__version__,
                 "cpu": platform.processor() or platform.machine(),
+                "load_average": [round(x, 2) for x in os.getloadavg()],
             }
         )
     )

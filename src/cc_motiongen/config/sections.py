@@ -365,8 +365,16 @@ class RefineConfig(Section):
 
 class DataConfig(Section):
     target_frames: int = Field(256, ge=16)
-    cache: Literal["none", "memory", "disk"] = "none"
+    cache: Literal["auto", "none", "memory", "disk"] = Field(
+        "auto", description="auto: memory when the prepared phrases fit cache_memory_mb, else disk"
+    )
     cache_dir: str | None = None
+    cache_memory_mb: float = Field(
+        512.0, gt=0, description="data.cache auto: the most prepared phrases kept in memory (MB)"
+    )
+    prefetch: int = Field(
+        2, ge=0, le=64, description="batches prepared ahead in a thread (run.num_workers 0)"
+    )
     split: Literal["track", "random"] = "track"
     val_fraction: float = Field(0.1, ge=0, lt=1)
     split_seed: int = 0

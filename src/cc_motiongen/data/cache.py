@@ -5,6 +5,12 @@ versions at indexing time) and of every setting that shapes the prepared arrays,
 corpus or a new ``target_frames`` never reads a stale entry. Entries are written to a temporary
 name and renamed (safe with several DataLoader workers), and read back through the same
 hostile-file-safe reader as the corpus. Nothing is created until the first ``put``.
+
+``data.cache: auto`` (the default) is resolved by :func:`cache_mode` before anything is loaded:
+``memory`` when the prepared phrases, estimated from their count and shape
+(:func:`prepared_bytes`: float32 ``(target_frames, motion + audio channels)`` each), fit
+``data.cache_memory_mb``, else ``disk``. The mode changes where a prepared phrase is kept, never
+its values (the disk entry holds the same float32 arrays), so batches do not depend on it.
 """
 
 from __future__ import annotations
@@ -16,11 +22,12 @@ import logging
 import math
 import os
 from pathlib import Path
-from typing import Any
+from typing import Any, Literal
 
 import numpy as np
 
 from cc_motiongen.atomic import write_atomic
+from cc_motiongen.config import DataConfig
 from cc_motiongen.data.augment import PreparedPhrase
 from cc_motiongen.data.safe_arrays import ArrayLimits, read_npz
 from cc_motiongen.errors import DataError
@@ -31,6 +38,21 @@ CACHE_VERSION = 3
 CACHE_KEYS = ("frames", "timing")
 HEAD = 6  # tempo (NaN: unknown), fps, duration, beat count, bar count, motion channels
 CACHE_DIR_ENV = "XDG_CACHE_HOME"
+PHRASE_OVERHEAD_BYTES = 4096  # beat and bar times, array and object headers, per phrase
+CacheMode = Literal["none", "memory", "disk"]
+
+
+def prepared_bytes(phrases: int, frames: int, channels: int) -> int:
+    """Estimated memory of ``phrases`` prepared phrases of ``frames`` x ``channels`` float32."""
+    return phrases * (frames * channels * 4 + PHRASE_OVERHEAD_BYTES)
+
+
+def cache_mode(data: DataConfig, phrases: int, channels: int) -> CacheMode:
+    """``data.cache`` with ``auto`` resolved for ``phrases`` of ``channels`` (motion + audio)."""
+    if data.cache != "auto":
+        return data.cache
+    need = prepared_bytes(phrases, data.target_frames, channels)
+    return "memory" if need <= data.cache_memory_mb * 2**20 else "disk"
 
 
 def default_cache_dir() -> Path:

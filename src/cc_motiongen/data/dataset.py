@@ -12,9 +12,11 @@ the phrase (SciPy linear interpolation), so audio and motion stay in sync and be
 from the phrase start) map to frames as ``t * fps``. Values are normalised when a
 :class:`Normalizer` is given.
 
-Caching (``data.cache``): ``none``; ``memory`` (per process: with DataLoader workers use
-``persistent_workers``); ``disk`` (``data.cache_dir``, default ``~/.cache/cc_motiongen/phrases``),
-so the second epoch reads no audio archives. The constructor touches no file.
+Caching (``data.cache``): ``auto`` (default: ``memory`` when the prepared phrases fit
+``data.cache_memory_mb``, else ``disk``; ``data.cache.cache_mode``); ``none``; ``memory`` (per
+process: with DataLoader workers use ``persistent_workers``); ``disk`` (``data.cache_dir``,
+default ``~/.cache/cc_motiongen/phrases``), so the second epoch reads no audio archives. The
+constructor touches no file.
 
 Load errors (paper 13.4): the failing phrase is counted, logged with its id and replaced by the
 next loadable one; once the failed fraction of the dataset exceeds ``data.max_error_fraction``,
@@ -49,7 +51,7 @@ from cc_motiongen.data.augment import (
     resample_at,
     resample_motion,
 )
-from cc_motiongen.data.cache import DiskCache, cache_key, default_cache_dir
+from cc_motiongen.data.cache import DiskCache, cache_key, cache_mode, default_cache_dir
 from cc_motiongen.data.history import (
     SECTIONS,
     STYLES,
@@ -107,7 +109,8 @@ class PhraseDataset(Dataset):
         self.layout = AudioLayout.from_config(loader.audio)
         self._memory: dict[int, PreparedPhrase] = {}
         self._disk = None
-        if data.cache == "disk":
+        self.cache = cache_mode(data, len(self.indices), loader.motion.channels + self.layout.width)
+        if self.cache == "disk":
             self._disk = DiskCache(data.cache_dir or default_cache_dir(), loader.limits)
         self._failed: dict[int, str] = {}
         self._cache_salt = [
@@ -146,7 +149,7 @@ class PhraseDataset(Dataset):
             phrase = prepare_phrase(self.loader.load(index), self.data.target_frames)
             if self._disk is not None:
                 self._disk.put(key, phrase)
-        if self.data.cache == "memory":
+        if self.cache == "memory":
             self._memory[position] = phrase
         return phrase
 

@@ -8,6 +8,13 @@ computes the normaliser on the training split (or takes a checkpoint's), and wra
 motion and audio widths are read from the data (paper 10.5): :meth:`TrainData.unet_config` gives
 the model its input widths without touching the user's settings.
 
+The data cache (``data.cache``, ``data/cache.py``): ``auto`` is resolved once for the corpus
+(:func:`resolved_cache`): prepared phrases stay in memory when they fit
+``data.cache_memory_mb``, else on disk. A memory cache is filled before the first step (by the
+normaliser's pass over the training split, or by :func:`warm` on resume), and without DataLoader
+workers the next ``data.prefetch`` batches are made in a thread while the model trains
+(:class:`PrefetchingLoader`). Neither changes a batch: items are pure functions of their keys.
+
 A context model (``unet.history_context``) gets each phrase with its track's history
 (``data/history.py``); its context draws (context dropout, the jitter of history summaries that
 stands in for generated history, style/section dropout; docs/context.md) come from a NumPy
@@ -16,16 +23,20 @@ generator of the same sample seed, after the diffusion draws, so those are uncha
 
 from __future__ import annotations
 
-from collections.abc import Iterable, Sequence
+import logging
+import threading
+from collections.abc import Iterable, Iterator, Sequence
 from dataclasses import dataclass, replace
-from typing import Any
+from queue import Empty, Full, Queue
+from typing import Any, TypeVar
 
 import numpy as np
 import torch
 from torch import Tensor
 from torch.utils.data import DataLoader, Dataset
 
-from cc_motiongen.config import Settings, TrainingConfig, UNetConfig
+from cc_motiongen.config import DataConfig, Settings, TrainingConfig, UNetConfig
+from cc_motiongen.data.cache import cache_mode, prepared_bytes
 from cc_motiongen.data.dataset import PhraseDataset, collate_phrases
 from cc_motiongen.data.history import PhraseHistory, jitter_summaries
 from cc_motiongen.data.loader import PhraseLoader
@@ -34,6 +45,8 @@ from cc_motiongen.data.splits import split_tracks
 from cc_motiongen.errors import DataError
 from cc_motiongen.model.conditioning import ContextInputs
 from cc_motiongen.training.data_order import SEED_MASK, SampleKey
+
+log = logging.getLogger(__name__)
 
 DRAW_KEYS = ("t", "noise", "drop", "context_drop")
 CONTEXT_STREAM = 1  # the context draws' generator: SeedSequence([draw seed, this])
@@ -157,14 +170,17 @@ def batch_loader(
     seed: int,
     workers: int,
     pin: bool,
+    prefetch: int = 0,
 ) -> DataLoader:
     """Batches of ``dataset`` (``collate_draws``) in the order of the keys of ``order``.
 
     A private generator keeps DataLoader start-up off the global torch RNG, which a resumed run
     restores exactly (an extra draw at a resume point would shift it). Items are pure functions
-    of their keys, so any number of workers yields the same batches.
+    of their keys, so any number of workers yields the same batches. Without workers,
+    ``prefetch`` batches are made ahead in a thread (:class:`PrefetchingLoader`), the same
+    batches in the same order.
     """
-    return DataLoader(
+    return PrefetchingLoader(
         dataset,
         batch_size=batch_size,
         sampler=order,
@@ -172,7 +188,76 @@ def batch_loader(
         num_workers=workers,
         generator=torch.Generator().manual_seed(seed & SEED_MASK),
         pin_memory=pin,
+        depth=prefetch if workers == 0 else 0,
     )
+
+
+class PrefetchingLoader(DataLoader):
+    """A DataLoader whose batches are made up to ``depth`` ahead in a background thread (0: as
+    a plain DataLoader). The iterator is created in the caller's thread and consumed in order by
+    one thread, so the batches and their order are the plain loader's; the thread stops when
+    the caller's iteration ends or is dropped, and an error in it is raised in the caller."""
+
+    def __init__(self, *args: Any, depth: int = 0, **kwargs: Any) -> None:
+        super().__init__(*args, **kwargs)
+        self.depth = depth
+
+    def __iter__(self) -> Any:
+        batches = super().__iter__()
+        return batches if self.depth == 0 else prefetched(batches, self.depth)
+
+
+_T = TypeVar("_T")
+_POLL_S = 0.1  # how often a blocked producer looks whether the consumer has gone
+
+
+def prefetched(items: Iterator[_T], depth: int) -> Iterator[_T]:
+    """``items`` in order, produced up to ``depth`` ahead by a daemon thread."""
+    queue: Queue[tuple[str, Any]] = Queue(maxsize=depth)
+    stop = threading.Event()
+
+    def put(entry: tuple[str, Any]) -> bool:
+        while not stop.is_set():
+            try:
+                queue.put(entry, timeout=_POLL_S)
+                return True
+            except Full:
+                continue
+        return False
+
+    def produce() -> None:
+        try:
+            for item in items:
+                if not put(("item", item)):
+                    return
+            put(("end", None))
+        except BaseException as exc:  # handed to the consumer, raised there
+            put(("error", exc))
+
+    thread = threading.Thread(target=produce, name="ccmg-prefetch", daemon=True)
+    thread.start()
+    try:
+        while True:
+            kind, value = _get(queue, thread)
+            if kind == "end":
+                return
+            if kind == "error":
+                raise value
+            yield value
+    finally:
+        stop.set()
+        thread.join(timeout=10 * _POLL_S)
+
+
+def _get(queue: Queue[tuple[str, Any]], thread: threading.Thread) -> tuple[str, Any]:
+    """The next entry; an error if the producer died without a word (it never should)."""
+    while True:
+        try:
+            return queue.get(timeout=_POLL_S)
+        except Empty:
+            if not thread.is_alive() and queue.empty():
+                message = "the prefetch thread ended without a batch or an error"
+                raise RuntimeError(message) from None
 
 
 @dataclass(frozen=True)
@@ -237,8 +322,12 @@ def prepare_train_data(
         )
     train_idx = [trainable[p] for p in train_pos]
     history = settings.unet.context_history if settings.unet.history_context else 0
+    data = resolved_cache(data, len(trainable), settings)  # "auto": one choice for both splits
     base = PhraseDataset(loader, data, None, train=True, indices=train_idx, history=history)
-    normalizer = normalizer or Normalizer.compute(base)  # the training split only
+    if normalizer is None:
+        normalizer = Normalizer.compute(base)  # the training split only (fills a memory cache)
+    elif data.cache == "memory":
+        warm(base)  # a resumed run: decode before the first step, not during the first epoch
     timesteps, dropout = settings.diffusion.timesteps, settings.training.cond_dropout
     train = SeededDiffusionSamples(
         base.with_normalizer(normalizer),
@@ -258,3 +347,26 @@ def prepare_train_data(
     return TrainData(
         train, val, normalizer, int(first["motion"].shape[0]), int(first["audio"].shape[0])
     )
+
+
+def resolved_cache(data: DataConfig, phrases: int, settings: Settings) -> DataConfig:
+    """``data`` with ``cache: auto`` resolved for the corpus's ``phrases`` (logged)."""
+    if data.cache != "auto":
+        return data
+    channels = settings.motion.channels + settings.audio.feature_dim
+    mode = cache_mode(data, phrases, channels)
+    need = prepared_bytes(phrases, data.target_frames, channels) / 2**20
+    log.info(
+        "data.cache auto: %s (%d phrases, about %.0f MB prepared; data.cache_memory_mb = %g)",
+        mode,
+        phrases,
+        need,
+        data.cache_memory_mb,
+    )
+    return data.model_copy(update={"cache": mode})
+
+
+def warm(dataset: PhraseDataset) -> None:
+    """Prepare every phrase of ``dataset`` once (into its cache), failures counted as usual."""
+    for position in range(len(dataset)):
+        dataset.sample_arrays(position)
