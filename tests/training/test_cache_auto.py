@@ -16,7 +16,12 @@ from cc_motiongen.config import DataConfig, load_settings
 from cc_motiongen.data.cache import cache_mode, prepared_bytes
 from cc_motiongen.errors import DataError
 from cc_motiongen.training.data_order import ResumableOrder
-from cc_motiongen.training.train_data import batch_loader, prefetched, prepare_train_data
+from cc_motiongen.training.train_data import (
+    PrefetchingLoader,
+    batch_loader,
+    prefetched,
+    prepare_train_data,
+)
 
 BATCHES = 5
 BATCH = 3
@@ -54,6 +59,7 @@ def test_the_first_batches_do_not_depend_on_the_cache_or_the_prefetch(
         "auto": _batches(corpus, tmp_path / "auto"),
         "auto, over budget": _batches(corpus, tmp_path / "small", cache_memory_mb=1e-3),
         "auto, prefetch 2": _batches(corpus, tmp_path / "auto", prefetch=2),
+        "none, prefetch 2": _batches(corpus, tmp_path / "none", prefetch=2, cache="none"),
         "disk, prefetch 1": _batches(corpus, tmp_path / "disk", prefetch=1, cache="disk"),
     }
     for name, batches in runs.items():
@@ -65,10 +71,21 @@ def test_the_first_batches_do_not_depend_on_the_cache_or_the_prefetch(
     assert not (tmp_path / "auto" / "cache").exists()  # auto chose memory
 
 
-def test_auto_resolves_once_for_the_corpus(corpus: Path) -> None:
+def test_auto_resolves_once_for_the_corpus_and_prefetches_only_decoding(
+    corpus: Path, tmp_path: Path
+) -> None:
     data = prepare_train_data(str(corpus), load_settings(data=SETTINGS))
     assert data.train.base.cache == "memory"  # type: ignore[attr-defined]
     assert data.val is None or data.val.base.cache == "memory"  # type: ignore[attr-defined]
+    keys = list(ResumableOrder(len(data.train), seed=0, stop=6))
+    memory = batch_loader(data.train, keys, BATCH, seed=0, workers=0, pin=False, prefetch=2)
+    assert isinstance(memory, PrefetchingLoader) and memory.depth == 0  # nothing to decode
+    disk = load_settings(data={**SETTINGS, "cache": "disk", "cache_dir": str(tmp_path)})
+    train = prepare_train_data(str(corpus), disk).train
+    loader = batch_loader(train, keys, BATCH, seed=0, workers=0, pin=False, prefetch=2)
+    assert loader.depth == 2  # type: ignore[attr-defined]
+    with_workers = batch_loader(train, keys, BATCH, seed=0, workers=1, pin=False, prefetch=2)
+    assert with_workers.depth == 0  # type: ignore[attr-defined]
 
 
 class _Failing(Dataset):

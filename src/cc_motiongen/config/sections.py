@@ -373,7 +373,7 @@ class DataConfig(Section):
         512.0, gt=0, description="data.cache auto: the most prepared phrases kept in memory (MB)"
     )
     prefetch: int = Field(
-        2, ge=0, le=64, description="batches prepared ahead in a thread (run.num_workers 0)"
+        2, ge=0, le=64, description="batches decoded ahead in a thread (disk/none, no workers)"
     )
     split: Literal["track", "random"] = "track"
     val_fraction: float = Field(0.1, ge=0, lt=1)

@@ -50,11 +50,6 @@ def is_remote(root: str) -> bool:
     return root.startswith(GCS_PROTOCOLS)
 
 
-def _url(fs: Any, path: str, remote: bool) -> str:
-    """``path`` of ``fs`` as the user writes it (``gs://bucket/...`` for GCS)."""
-    return f"gs://{path}" if remote else path
-
-
 def list_songs(source: str) -> list[str]:
     """The audio files directly in ``source`` (folder or ``gs://`` prefix), sorted by name."""
     fs, root = open_filesystem(source)
@@ -69,8 +64,9 @@ def list_songs(source: str) -> list[str]:
     songs.sort(key=lambda n: n.rsplit("/", 1)[-1])
     if not songs:
         raise DataError("no audio files in the audio folder", file=source, expected=AUDIO_SUFFIXES)
-    remote = is_remote(source)
-    return [_url(fs, n, remote) if remote else _as_given(source, n) for n in songs]
+    if is_remote(source):
+        return [f"gs://{n}" for n in songs]  # gcsfs lists "bucket/prefix/name"
+    return [_as_given(source, n) for n in songs]
 
 
 def _visible(name: str) -> bool:
@@ -211,7 +207,6 @@ class Destination:
                 yield Path(tmp) / stem
             return
         staging = staging_folder(Path(self.path) / stem)
-        staging.rmdir()  # generate_to_folder creates it
         try:
             yield staging
         finally:

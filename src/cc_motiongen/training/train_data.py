@@ -11,9 +11,10 @@ the model its input widths without touching the user's settings.
 The data cache (``data.cache``, ``data/cache.py``): ``auto`` is resolved once for the corpus
 (:func:`resolved_cache`): prepared phrases stay in memory when they fit
 ``data.cache_memory_mb``, else on disk. A memory cache is filled before the first step (by the
-normaliser's pass over the training split, or by :func:`warm` on resume), and without DataLoader
-workers the next ``data.prefetch`` batches are made in a thread while the model trains
-(:class:`PrefetchingLoader`). Neither changes a batch: items are pure functions of their keys.
+normaliser's pass over the training split, or by :func:`warm` on resume); otherwise, without
+DataLoader workers, the next ``data.prefetch`` batches are read and decoded in a thread while the
+model trains (:class:`PrefetchingLoader`). Neither changes a batch: items are pure functions of
+their keys.
 
 A context model (``unet.history_context``) gets each phrase with its track's history
 (``data/history.py``); its context draws (context dropout, the jitter of history summaries that
@@ -83,6 +84,11 @@ class SeededDiffusionSamples(Dataset):
 
     def __len__(self) -> int:
         return len(self.base)  # type: ignore[arg-type]
+
+    @property
+    def decodes(self) -> bool:
+        """Whether an item reads and decodes files (no memory cache holds its phrase)."""
+        return getattr(self.base, "cache", "none") != "memory"
 
     def __getitem__(self, key: SampleKey) -> dict[str, Any]:
         index, seed = key
@@ -176,10 +182,12 @@ def batch_loader(
 
     A private generator keeps DataLoader start-up off the global torch RNG, which a resumed run
     restores exactly (an extra draw at a resume point would shift it). Items are pure functions
-    of their keys, so any number of workers yields the same batches. Without workers,
-    ``prefetch`` batches are made ahead in a thread (:class:`PrefetchingLoader`), the same
-    batches in the same order.
+    of their keys, so any number of workers yields the same batches. Without workers, when
+    items decode files (``dataset.decodes``: no memory cache), ``prefetch`` batches are made
+    ahead in a thread (:class:`PrefetchingLoader`), the same batches in the same order; items
+    from a memory cache cost about 0.5 ms each, less than the thread would save.
     """
+    decodes = getattr(dataset, "decodes", True)
     return PrefetchingLoader(
         dataset,
         batch_size=batch_size,
@@ -188,7 +196,7 @@ def batch_loader(
         num_workers=workers,
         generator=torch.Generator().manual_seed(seed & SEED_MASK),
         pin_memory=pin,
-        depth=prefetch if workers == 0 else 0,
+        depth=prefetch if workers == 0 and decodes else 0,
     )
 
 
