@@ -53,6 +53,8 @@ HASH_EXCLUDED = (
     "run.num_workers",
     "run.log_every",
     "data.cache",
+    "data.cache_memory_mb",
+    "data.prefetch",
     "data.cache_dir",
 )
 DEFINITION_KEYS = ("index", "k", "by", "seed", "train_tracks", "test_tracks", "config_hash")
