@@ -339,6 +339,9 @@ class SamplingConfig(Section):
         description="draw on the model's training grid (data.target_frames per phrase) and "
         "resample to motion.fps, or draw at motion.fps directly",
     )
+    solver: Literal["ddim", "dpmpp_2m"] = Field(
+        "ddim", description="reverse-process solver over sampling.steps (docs/inference.md)"
+    )
 
 
 class RefineConfig(Section):

@@ -290,12 +290,13 @@ class SpeculativeSampler:
         tempo: float | None = None,
         span_frames: int | None = None,
     ) -> np.ndarray:
-        """DDIM candidates for ``seeds`` (one generator each): physical ``(n, frames, 25)``.
+        """Candidates for ``seeds`` by ``sampling.solver``, one generator each: physical
+        ``(n, frames, 25)``.
 
         ``audio (1, D, F)``, ``context (1, E)``, ``inpaint`` are shared (tempo: :meth:`x0_hook`).
         """
         generators = [torch.Generator().manual_seed(seed) for seed in seeds]
-        x0 = self.diffusion.ddim_sample(
+        x0 = self.diffusion.sample(
             self.denoiser,
             (len(seeds), MotionDim.CHANNELS, frames),
             audio=audio,
@@ -307,6 +308,7 @@ class SpeculativeSampler:
             context=context,
             inpaint=inpaint,
             precision=self.precision,
+            solver=cfg.solver,
         )
         physical = self.normalizer.denormalize_motion(x0.float().cpu())  # (n, 25, F)
         return np.ascontiguousarray(physical.numpy().transpose(0, 2, 1), dtype=np.float32)

@@ -12,7 +12,8 @@ cumulative product of ``1 - betas``; ``v = sqrt(alphas_cumprod) eps - sqrt(1 - a
   and the full DDPM reverse process as that step with ``eta = 1`` over every step, which equals the
   DDPM posterior ``q(x_{t-1} | x_t, x0)``.
 * The sampling loop evaluates the denoiser through classifier-free guidance (``guidance.py``,
-  9.4) and clamps each x0 estimate with the clamp it is given (``clamp.py``, 9.5).
+  9.4), clamps each x0 estimate with the clamp it is given (``clamp.py``, 9.5) and hands that
+  x0 model to a solver (``solvers.py``: DDIM, DPM-Solver++ 2M), inpainting after every step.
 * Randomness is an argument: one ``torch.Generator`` per candidate draws that candidate's noise.
 
 The denoiser is always an argument, never an attribute (STYLE 2).
@@ -34,6 +35,7 @@ from cc_motiongen.errors import ConfigError, ShapeError
 from cc_motiongen.model.clamp import Clip
 from cc_motiongen.model.guidance import Denoiser, Guidance, expand_batch
 from cc_motiongen.model.noise import CandidateNoise, check_sample_shape
+from cc_motiongen.model.solvers import Solver, SolverHooks, ddim, ddim_update, get_solver
 
 MAX_BETA = 0.999  # cosine schedule cap, so the last steps stay invertible (Nichol & Dhariwal)
 SPACINGS = ("leading", "trailing")
@@ -253,28 +255,16 @@ class GaussianDiffusion(nn.Module):
         """
         a_t = self._alphas_cumprod64[t]
         a_prev = self._alphas_cumprod64[t_prev] if t_prev >= 0 else 1.0
-        sa, s1a = math.sqrt(a_t), math.sqrt(1 - a_t)
         steps = torch.full((x_t.shape[0],), t, dtype=torch.long, device=x_t.device)
         x0 = self.predict_x0(model_output, x_t, steps)
         if clip is not None:
             x0 = clip(x0)
-        sigma = eta * math.sqrt((1 - a_prev) / (1 - a_t) * (1 - a_t / a_prev))
-        direction = math.sqrt(max(1 - a_prev - sigma**2, 0.0))
-        # eps = (x_t - sa x0) / s1a (the eps of x_t and the possibly clipped x0) substituted:
-        # x_prev = (sqrt(a_prev) - direction sa / s1a) x0 + (direction / s1a) x_t; both
-        # coefficients are at most 1 in size, and it costs two passes over the batch.
-        x_prev = torch.mul(x0, math.sqrt(a_prev) - direction * sa / s1a)
-        x_prev.add_(x_t, alpha=direction / s1a)
-        if sigma > 0:
-            if noise is None:
-                raise ShapeError("eta > 0 needs a noise tensor", expected=tuple(x_t.shape))
-            _same_shape(noise, x_t, "noise")
-            x_prev.add_(noise, alpha=sigma)
+        x_prev, sigma = ddim_update(x0, x_t, a_t, a_prev, eta, noise)
         return DDIMStep(x_prev, x0, sigma)
 
     # ------------------------------------------------------------------ samplers
 
-    def ddim_sample(
+    def sample(
         self,
         model: Denoiser,
         shape: Sequence[int],
@@ -288,8 +278,10 @@ class GaussianDiffusion(nn.Module):
         context: Tensor | None = None,
         inpaint: tuple[Tensor, Tensor] | None = None,
         precision: torch.dtype | None = None,
+        solver: str = "ddim",
     ) -> Tensor:
-        """DDIM samples ``shape = (N, C, T)`` in normalised units, one generator per candidate.
+        """Samples ``shape = (N, C, T)`` in normalised units, one generator per candidate, by
+        ``solver`` (``model/solvers.py``: ``ddim``, ``dpmpp_2m``) over ``steps`` DDIM timesteps.
 
         ``audio`` is ``(N or 1, D, T)`` or None (unconditional); ``inpaint = (known x0 (N or 1,
         C, T), mask (N or 1, 1 or C, T))``: after every step the masked part of x is replaced by
@@ -297,10 +289,13 @@ class GaussianDiffusion(nn.Module):
         bfloat16, float16) autocasts the denoiser only; None leaves the caller's autocast as is.
         Timesteps follow ``diffusion.timestep_spacing``.
         """
+        update = get_solver(solver)
         schedule = ddim_timesteps(self.num_timesteps, steps, self.config.timestep_spacing)
         pairs = list(zip(schedule, [*schedule[1:], -1], strict=True))
         inputs = SampleInputs(audio, generators, guidance_scale, clip, context, inpaint, precision)
-        return self._sample_loop(model, shape, pairs, eta, inputs)
+        return self._sample_loop(model, shape, pairs, eta, inputs, update)
+
+    ddim_sample = sample  # the name every caller used before the solvers (default: DDIM)
 
     def ddpm_sample(
         self,
@@ -327,6 +322,7 @@ class GaussianDiffusion(nn.Module):
         pairs: list[tuple[int, int]],
         eta: float,
         inputs: SampleInputs,
+        update: Solver = ddim,
     ) -> Tensor:
         """The reverse loop over ``(t, t_prev)`` pairs; returns a normal (non-inference) tensor."""
         n = check_sample_shape(shape, inputs.generators)
@@ -341,17 +337,20 @@ class GaussianDiffusion(nn.Module):
             known = (
                 None if inputs.inpaint is None else _check_inpaint(inputs.inpaint, shape, device)
             )
+
+            def x0_model(x: Tensor, t: int) -> Tensor:  # guidance, eps/x0/v -> x0, the clip
+                steps = torch.full((n,), t, dtype=torch.long, device=x.device)
+                x0 = self.predict_x0(guide(x, t), x, steps)
+                return x0 if inputs.clip is None else inputs.clip(x0)
+
+            def impose(x: Tensor, t: int) -> Tensor:
+                return self._impose(x, cast(tuple[Tensor, Tensor], known), t, noise)
+
             x = noise.draw()  # x_T, candidate k from generator k
             if known is not None:
-                x = self._impose(x, known, pairs[0][0], noise)
-            for t, t_prev in pairs:
-                out = guide(x, t)
-                step_noise = noise.draw() if eta > 0 and t_prev >= 0 else None
-                x = self.ddim_step(
-                    out, x, t, t_prev, eta=eta, noise=step_noise, clip=inputs.clip
-                ).prev_sample
-                if known is not None:
-                    x = self._impose(x, known, t_prev, noise)
+                x = impose(x, pairs[0][0])
+            hooks = SolverHooks(eta, noise.draw, None if known is None else impose)
+            x = update(x0_model, x, self._alphas_cumprod64, pairs, hooks)
         return x.clone()  # outside inference mode: usable in autograd later (refinement)
 
     def _impose(self, x: Tensor, known: tuple[Tensor, Tensor], t: int, noise: CandidateNoise):
