@@ -16,8 +16,9 @@ The comparisons (issue 20), one JSON line each with ``device``, ``precision``,
   same precision (a ``skipped`` line with the reason where the device has none natively);
 * ``solver``: our DPM-Solver++ 2M vs diffusers' DPM-Solver++ 2M at its equal-quality step count
   (``--solver-steps``, docs/inference.md), float32;
-* ``end_to_end``: our default sampling (``sampling.solver`` at ``sampling.steps``) in the
-  fastest accurate precision vs diffusers' DDIM at ``--steps`` float32.
+* ``end_to_end``: our default sampling (``sampling.solver`` at ``sampling.steps``, or
+  ``--end-solver``/``--end-steps``) in the fastest accurate precision vs diffusers' DDIM at
+  ``--steps`` float32.
 
     python benchmarks/bench_sampling.py             # the four comparisons
     python benchmarks/bench_sampling.py --scaling   # plus candidates (1,4,16,64) x frames
@@ -279,7 +280,6 @@ def compare(bench: Bench, settings: list[Setting], repeats: int) -> dict[Setting
 
 def comparisons(args: argparse.Namespace, fast: str | None) -> dict[str, Setting | str]:
     """The four like-for-like lines; a string is the reason a comparison is skipped."""
-    default = SamplingConfig()
     best = fast or "float32"
     return {
         "float32": Setting("ddim", args.steps, "float32", "ddim", args.steps, "float32"),
@@ -289,7 +289,7 @@ def comparisons(args: argparse.Namespace, fast: str | None) -> dict[str, Setting
         "solver": Setting(
             "dpmpp_2m", args.solver_steps, "float32", "dpmpp_2m", args.solver_steps, "float32"
         ),
-        "end_to_end": Setting(default.solver, default.steps, best, "ddim", args.steps, "float32"),
+        "end_to_end": Setting(args.end_solver, args.end_steps, best, "ddim", args.steps, "float32"),
     }
 
 
@@ -338,6 +338,9 @@ def parse_args() -> argparse.Namespace:
     parser.add_argument("--steps", type=int, default=50, help="DDIM steps of the baselines")
     parser.add_argument("--solver-steps", type=int, default=EQUAL_QUALITY_STEPS,
                         help="DPM-Solver++ 2M steps of the solver comparison")  # fmt: skip
+    default = SamplingConfig()
+    parser.add_argument("--end-solver", default=default.solver, help="ours end to end")
+    parser.add_argument("--end-steps", type=int, default=default.steps, help="ours end to end")
     parser.add_argument("--frames", type=int, default=256)
     parser.add_argument("--repeats", type=int, default=5)
     parser.add_argument("--device", default="cpu", help="cpu or cuda")
