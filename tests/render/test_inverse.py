@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import numpy as np
 import pytest
 
@@ -38,3 +40,47 @@ def test_bvh_carries_the_latent_root_exactly(cmu_latent, cmu_decoded) -> None:
     np.testing.assert_allclose(root - root[0], want, atol=2e-6)
     omega = angular_velocity(cmu_decoded.root_quaternion, 30.0)
     np.testing.assert_allclose(omega, cmu_latent[:, MotionDim.ANGULAR_VELOCITY], atol=1e-3)
+
+
+LOOP = Path(__file__).resolve().parents[2].parent / "shared" / "data" / "loops" / "loop_garzul.flac"
+
+
+@pytest.fixture(scope="module")
+def generated() -> np.ndarray:
+    """A motion the bundled model returns for a real loop (contract projection on)."""
+    if not LOOP.is_file():
+        pytest.skip(f"the loops are not at {LOOP.parent}")
+    from cc_motiongen.checkpoint.exported import load_model
+    from cc_motiongen.config import load_settings
+    from cc_motiongen.data.condition import song_condition
+    from cc_motiongen.data.features import analyze_audio
+    from cc_motiongen.inference.generation import frames_for, resolve_model, sampling_with
+    from cc_motiongen.inference.sampler import SpeculativeSampler
+
+    settings = load_settings()
+    sampler = SpeculativeSampler.from_model(load_model(resolve_model(None)), settings)
+    analysis = analyze_audio(LOOP, settings.audio, progress=False)
+    condition = song_condition(analysis, (0.0, analysis.duration))
+    sampling = sampling_with(settings.sampling, num_candidates=4, steps=10, seed=0)
+    frames = frames_for(analysis.duration, sampler.fps)
+    return sampler.generate(condition, frames, sampling).best.motion
+
+
+@pytest.mark.slow
+def test_a_generated_motion_comes_back_through_the_encoder(generated) -> None:
+    """The root, its rates, the bones and the floor meet the issue's tolerances on what the
+    model returns too. Tension, momentum, stability and beat landing are measured here but not
+    asserted: the generated latents ask for less extension than the CMU skeleton can reach
+    (docs/render.md gives the figures); the CMU test above pins them on ground truth."""
+    from cc_motiongen.render.decode import decode_motion
+
+    report = inverse_report(generated, decode_motion(generated, 30.0))
+    assert report.frames == generated.shape[0]
+    assert report.position_mm < 2.0
+    assert report.orientation_deg < 0.5
+    assert report.velocity_mm_s < 2.0 * 30
+    assert report.angular_velocity_deg_s < 0.5 * 30
+    assert report.bone_length_change_m < 1e-9
+    assert report.lowest_foot_m > -0.02
+    for name in ("tension", "momentum", "stability"):
+        assert all(np.isfinite(report.relative[name])), name
