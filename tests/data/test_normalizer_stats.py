@@ -86,7 +86,9 @@ def test_constant_channels_keep_unit_std_and_stay_finite() -> None:
 
 def test_streaming_pass_holds_one_phrase_not_the_corpus(tmp_path: Path) -> None:
     write_corpus(tmp_path, tracks=10, phrases=4)  # 40 phrases
-    data = DataConfig(target_frames=256)
+    # without a cache: data.cache auto would keep the corpus in memory on purpose (it fits the
+    # budget); the statistics pass itself must stream
+    data = DataConfig(target_frames=256, cache="none")
     ds = PhraseDataset(PhraseLoader(tmp_path, data=data), data)
     corpus_bytes = len(ds) * 256 * (25 + 163) * 4  # what a full float32 copy would take
     tracemalloc.start()
