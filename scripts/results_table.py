@@ -13,21 +13,9 @@ import json
 from pathlib import Path
 from typing import Any
 
-ROWS = (
-    "raw_pass_rate",
-    "selected_pass_rate",
-    "refined_fraction",
-    "musicality",
-    "musicality_single",
-    "musicality_unconditional",
-    "musicality_mismatched",
-    "bas_music_to_motion",
-    "bas_motion_to_music",
-    "fid_k",
-    "fid_g",
-    "div_k",
-    "div_g",
-)
+from cc_motiongen.evaluation.page import MAIN_METRICS
+
+ROWS = MAIN_METRICS  # the evaluation page's headline metrics, in the contract's order
 GRID_ROWS = ("raw_pass_rate", "musicality", "bas_music_to_motion", "fid_k")
 
 
