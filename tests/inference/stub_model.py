@@ -107,7 +107,7 @@ def identity_normalizer() -> Normalizer:
 
 
 def make_sampler(
-    bank: list[np.ndarray], refine: bool = False, **sampling: object
+    bank: list[np.ndarray], refine: bool = False, refine_when: str = "failing", **sampling: object
 ) -> SpeculativeSampler:
     # The bank's rows are fixed x0 predictions whose ranking the tests pin: drawn without the
     # contract projection, which would make the incoherent and glitched rows pass.
@@ -123,7 +123,7 @@ def make_sampler(
         sampling=cfg,
         sanity=SANITY,
         musicality=SETTINGS.musicality,
-        refine=RefineConfig(enabled=refine),
+        refine=RefineConfig(enabled=refine, when=refine_when),
     )
 
 

@@ -129,6 +129,18 @@ def test_refinement_can_rescue_an_all_failing_draw() -> None:
     assert not result.candidates[0].sanity.passed  # the candidate list is as drawn
 
 
+def test_a_passing_top_candidate_is_returned_as_drawn_unless_refine_when_always() -> None:
+    drawn = make_sampler(BANK, refine=True).generate(condition(), FRAMES)
+    assert drawn.best.index == 3 and drawn.best.sanity.passed
+    np.testing.assert_array_equal(drawn.best.motion, drawn.candidates[0].motion)
+    assert drawn.refinement is None and not drawn.refined
+    assert drawn.metrics.refined_fraction == 0.0 and drawn.metrics.refinement_time_s == 0.0
+    assert drawn.verdict.status == "ok"
+    polished = make_sampler(BANK, refine=True, refine_when="always").generate(condition(), FRAMES)
+    assert polished.refinement is not None  # the passing top candidate went through refinement
+    assert polished.metrics.refinement_time_s > 0.0
+
+
 def test_condition_width_is_checked() -> None:
     cond = condition()
     narrow = type(cond)(

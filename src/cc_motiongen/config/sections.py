@@ -348,6 +348,9 @@ class RefineConfig(Section):
     """Proximal refinement of the selected candidate (docs/inference.md)."""
 
     enabled: bool = True
+    when: Literal["failing", "always"] = Field(
+        "failing", description="failing: only when no candidate passed; always: the passing too"
+    )
     smooth: bool = Field(
         True,
         description="first stage: least Gaussian smoothing meeting the jerk bound, "

@@ -1,10 +1,12 @@
 """Refinement at selection time: which ranked candidates are refined, and which is returned.
 
 :class:`RankedRefinement` is step 4's refinement of :class:`~cc_motiongen.inference.sampler.
-SpeculativeSampler` (paper 11.7): the top candidate when it passes; when none passed, the first
-``refine.attempts`` of the ranking, returning the most musical one that refinement makes pass
-(else the top candidate's outcome): without raw passes the ranking cannot use musicality,
-refinement plus scoring can. An accepted refinement gets its Beat Alignment Score again.
+SpeculativeSampler` (paper 11.7). A passing top candidate is returned as drawn (``refine.when =
+"failing"``, the default: the exception, not the rule) or refined (``"always"``). When none
+passed: the first ``refine.attempts`` of the ranking, returning the most musical one that
+refinement makes pass (else the top candidate's outcome): without raw passes the ranking cannot
+use musicality, refinement plus scoring can. An accepted refinement gets its Beat Alignment
+Score again.
 
 ``memo``: ``cc-motiongen evaluate`` selects from the same draws many ways; with a dict here a
 candidate is refined once per condition object and its recorded outcome (time included) is
@@ -48,10 +50,13 @@ class RankedRefinement:
 
     def refine_ranked(
         self, ranked: list[Candidate], condition: AudioCondition, timer: dict[str, float]
-    ) -> tuple[Candidate, RefinementOutcome]:
-        """The returned candidate and its refinement outcome; time added to
+    ) -> tuple[Candidate, RefinementOutcome | None]:
+        """The returned candidate and its refinement outcome (None: a passing top candidate
+        under ``refine.when = "failing"``, returned as drawn); time added to
         ``timer["refinement"]``."""
         if ranked[0].sanity.passed:
+            if self.config.when == "failing":
+                return ranked[0], None
             outcome = self.refine(ranked[0], condition)
             timer["refinement"] += outcome.time_s
             return outcome.candidate, outcome
