@@ -1,7 +1,7 @@
 # Ablation "no-attention" (paper 15): configs/bundled.yaml with one change, unet.attention_levels
 # [2] -> [] (the U-Net has no self-attention at any level). Trained like the bundled model:
-#   cc-motiongen synth-data --out corpus --tracks 64 --seed 0
-#   cc-motiongen train --data corpus --out runs/no-attention --config configs/ablation-no-attention.yaml
+#   bash scripts/train_bundled.sh runs/bundled   # writes the corpus runs/bundled/corpus
+#   cc-motiongen train --data runs/bundled/corpus --out runs/no-attention --config configs/ablation-no-attention.yaml
 # then evaluated with cc-motiongen evaluate --model runs/no-attention/model (docs/evaluation.md).
 # tests/evaluation/test_ablation_configs.py checks that this file differs from bundled.yaml in that
 # key alone.
@@ -15,6 +15,7 @@ unet:
   channel_mults: [1, 2, 4]
   attention_levels: []  # ablated: bundled.yaml has [2]
   attention_heads: 4
+  kernel_size: 3
 training:
   batch_size: 32
   lr: 0.0008
@@ -22,6 +23,8 @@ training:
   cond_dropout: 0.1
   ema_decay: 0.995
   seed: 0
+  loss_velocity: 0.2
+  loss_acceleration: 0.2
 run:
   max_steps: 1200
   checkpoint_every: 250

@@ -4,8 +4,8 @@
 # features are concatenated to the motion at the U-Net input), so removing the audio conditioning
 # of the bundled model means removing that input: this model learns the motion prior alone and
 # ignores the music it is given (guidance then has no effect). Trained like the bundled model:
-#   cc-motiongen synth-data --out corpus --tracks 64 --seed 0
-#   cc-motiongen train --data corpus --out runs/no-audio-conditioner --config configs/ablation-no-audio-conditioner.yaml
+#   bash scripts/train_bundled.sh runs/bundled   # writes the corpus runs/bundled/corpus
+#   cc-motiongen train --data runs/bundled/corpus --out runs/no-audio-conditioner --config configs/ablation-no-audio-conditioner.yaml
 # tests/evaluation/test_ablation_configs.py checks that this file differs from bundled.yaml in that
 # key alone.
 diffusion:
@@ -18,6 +18,7 @@ unet:
   channel_mults: [1, 2, 4]
   attention_levels: [2]
   attention_heads: 4
+  kernel_size: 3
   conditioner: none  # ablated: bundled.yaml leaves the default, concat
 training:
   batch_size: 32
@@ -26,6 +27,8 @@ training:
   cond_dropout: 0.1
   ema_decay: 0.995
   seed: 0
+  loss_velocity: 0.2
+  loss_acceleration: 0.2
 run:
   max_steps: 1200
   checkpoint_every: 250

@@ -1,9 +1,12 @@
 """Markdown tables of an ``evaluation.json`` (``cc-motiongen evaluate``) for the README.
 
-Usage: ``python scripts/results_table.py EVAL/evaluation.json [--grid]``. Prints, per set, the
-base cell, its ablations and ``--compare`` models and the set's ground truth as columns and the
-headline metrics as rows, each ``value [low, high]``; ``--grid`` adds the grid cells (pass rate,
-musicality, BAS, FID_k and seconds per minute of music).
+Usage: ``python scripts/results_table.py EVAL/evaluation.json [--grid] [--checks]
+[--before OLD/evaluation.json]``. Prints, per set, the base cell, its ablations and ``--compare``
+models and the set's ground truth as columns and the headline metrics as rows, each
+``value [low, high]``; ``--before`` puts another evaluation's base cell of the same set first
+(e.g. the previously shipped model on the same sets); ``--checks`` adds every check's raw pass
+rate; ``--grid`` adds the grid cells (pass rate, musicality, BAS, FID_k and seconds per minute
+of music).
 """
 
 from __future__ import annotations
@@ -39,8 +42,17 @@ def base_columns(doc: dict[str, Any], record: dict[str, Any]) -> list[tuple[str,
     return [(c["ablation"] or "shipped", c["metrics"]) for c in same]
 
 
-def set_table(doc: dict[str, Any], name: str, record: dict[str, Any]) -> list[str]:
+def set_table(
+    doc: dict[str, Any],
+    name: str,
+    record: dict[str, Any],
+    before: dict[str, Any] | None = None,
+    checks: bool = False,
+) -> list[str]:
     columns = base_columns(doc, record)
+    if before is not None and name in before["sets"]:
+        old = base_columns(before, before["sets"][name])[0][1]
+        columns.insert(0, ("before", old))
     if record.get("ground_truth"):
         columns.append(("ground truth", record["ground_truth"]))
     lines = [
@@ -50,7 +62,11 @@ def set_table(doc: dict[str, Any], name: str, record: dict[str, Any]) -> list[st
         "| metric | " + " | ".join(c for c, _ in columns) + " |",
         "|---|" + "---|" * len(columns),
     ]
-    for row in ROWS:
+    rows = list(ROWS)
+    if checks:
+        rows += sorted(k for k in columns[-1][1] if k.startswith("raw_pass_rate."))
+        rows = sorted(set(rows), key=rows.index)
+    for row in rows:
         lines.append(f"| `{row}` | " + " | ".join(fmt(m.get(row)) for _, m in columns) + " |")
     return lines
 
@@ -74,15 +90,18 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("evaluation", type=Path)
     parser.add_argument("--grid", action="store_true")
+    parser.add_argument("--checks", action="store_true", help="every check's raw pass rate")
+    parser.add_argument("--before", type=Path, default=None, help="an older evaluation.json")
     args = parser.parse_args()
     doc = json.loads(args.evaluation.read_text())
+    before = json.loads(args.before.read_text()) if args.before else None
     base = doc["base_cell"]
     print(
         f"Base cell: {base['candidates']} candidates x {base['steps']} steps x guidance "
         f"{base['guidance']:g}; device: {doc['device']}; command: `{doc['command']}`\n"
     )
     for name, record in doc["sets"].items():
-        print("\n".join(set_table(doc, name, record)))
+        print("\n".join(set_table(doc, name, record, before, args.checks)))
         print()
         if args.grid:
             print("\n".join(grid_table(record)))

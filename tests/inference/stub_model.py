@@ -130,5 +130,7 @@ def make_sampler(
 def stub_generation(out: Path, refine: bool = True) -> Path:
     """A generation folder of the bank (every candidate kept), written by the real writer."""
     cond = condition()
-    result = make_sampler(BANK, refine=refine).generate(cond, FRAMES)
+    # refine.when "always": the passing top candidate is refined too, so the folder carries a
+    # kept refinement record (the default "failing" would return it as drawn)
+    result = make_sampler(BANK, refine=refine, refine_when="always").generate(cond, FRAMES)
     return write_generation(out, result, cond, store_all=True, info={"input": {"features": "x"}})

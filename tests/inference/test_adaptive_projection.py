@@ -3,8 +3,8 @@ because raw candidates of the bundled model pass (issue 17, part 5).
 
 Real music (a loop of ../shared/data), the bundled model, ``min_passing = 1`` in rounds of 4:
 with the projection the first rounds already hold a passing candidate, so far fewer than the
-budget are drawn and the returned motion needs no refinement; without it none passes and the
-whole budget is drawn.
+budget are drawn and the returned motion is returned as drawn, unrefined; without it none
+passes and the whole budget is drawn.
 """
 
 from __future__ import annotations
@@ -41,7 +41,9 @@ def test_adaptive_mode_stops_early_with_the_projection() -> None:
     assert result.metrics.raw_passed >= 1
     assert result.metrics.num_samples < BUDGET  # stopped before the budget
     assert result.best.sanity.passed
-    assert result.refinement is not None and result.refinement.passed_before  # raw pass
+    # refine.when "failing" (the default): a passing candidate is returned as drawn
+    assert result.refinement is None and not result.refined
+    assert result.metrics.refinement_time_s == 0.0
 
 
 def test_without_the_projection_the_whole_budget_is_drawn() -> None:

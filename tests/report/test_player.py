@@ -125,8 +125,11 @@ def test_the_candidate_choice_lists_the_best_and_a_few_others(phrase: Path) -> N
     options = re.findall(r'<option value="(\d+)">([^<]*)</option>', page)
     data = load_generation(phrase)
     ranked = [int(i) for i in data.arrays["index"]]
+    # the top candidate passed and was returned as drawn (refine.when "failing"): it is the
+    # returned motion, so the choice lists the next three instead of repeating it
+    assert np.array_equal(data.arrays["motion"][0], data.best)
     expected = ["returned motion (best.npy)"] + [
-        f"candidate {i} (rank {r}, passed)" for r, i in enumerate(ranked[:3])
+        f"candidate {i} (rank {r}, passed)" for r, i in list(enumerate(ranked))[1:4]
     ]
     assert [label for _, label in options] == expected
     assert len(options) == SHOWN_CANDIDATES == len(player_data(page)["motions"])
