@@ -104,6 +104,7 @@ class GenerationResult:
     refinement: RefinementRecord | None = None
     phrases: tuple[SongPhrase, ...] = ()
     beat: BeatConfidence | None = None  # of the audio file analysed; None for stored phrases
+    schedule: str | None = None  # a song's phrase schedule that ran (two_pass, in_order)
 
     @property
     def refined(self) -> bool:

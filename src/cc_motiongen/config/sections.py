@@ -322,13 +322,14 @@ class SamplingConfig(Section):
     eta: float = Field(0.0, ge=0, le=1)
     seed: int = 0
     max_batch: int = Field(16, gt=0)
-    precision: Precision = Field(
-        "float32", description="autocast of the denoiser; auto: fastest native (docs/model.md)"
-    )
+    precision: Precision = Field("float32", description="autocast of the denoiser; "
+                                 "auto: fastest native (docs/model.md)")  # fmt: skip
     return_all: bool = False
     min_passing: int | None = Field(None, gt=0)
     max_candidates: int | None = Field(None, gt=0)
     overlap_frames: int = Field(8, ge=0, description="frames carried across phrase seams")
+    song_schedule: Literal["two_pass", "in_order"] = Field("two_pass", description="a song's "
+        "phrases: even, then odd in batches, or in order (docs/inference.md)")  # fmt: skip
     project_x0: bool = Field(
         True,
         description="project every x0 estimate onto the latent contract (model/contract.py); "

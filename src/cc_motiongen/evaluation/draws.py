@@ -9,8 +9,8 @@ candidates is the time of the rounds up to ``N``, as a generation of ``N`` would
 
 Phrases with the same frames and tempo (the in-loop contract projection depends on both; the
 full phrases of a track share them) are drawn in one batch per round, each row with its phrase's
-audio, ``phrase_batch`` rows at most; each phrase is charged its share of the batch's time. Rows
-are independent (one generator each), so batching changes no sample.
+audio, ``phrase_batch`` rows at most (``inference/batching.py``); each phrase is charged its share
+of the batch's time. Rows are independent (one generator each), so batching changes no sample.
 """
 
 from __future__ import annotations
@@ -19,10 +19,10 @@ import time
 from dataclasses import dataclass
 
 import numpy as np
-import torch
 
 from cc_motiongen.config import SamplingConfig
 from cc_motiongen.evaluation.sets import EvalPhrase
+from cc_motiongen.inference.batching import PhraseRows, draw_batched
 from cc_motiongen.inference.sampler import SpeculativeSampler
 from cc_motiongen.types import SanityReport
 
@@ -95,19 +95,13 @@ def _draw_group(
     start = 0
     for r, end in enumerate(ends):
         seeds = [sampling.seed + k for k in range(start, end)]
-        per_batch = max(1, phrase_batch // len(seeds))
-        for first in range(0, len(phrases), per_batch):
-            chunk = list(range(first, min(first + per_batch, len(phrases))))
+        rows = [PhraseRows(a, seeds) for a in audio]
+        batches = draw_batched(sampler, rows, frames, condition, sampling, phrase_batch)
+        for i, (drawn, shared) in enumerate(batches):
             tick = time.perf_counter()
-            rows = _stack([audio[i] for i in chunk], len(seeds))
-            batch = sampler.draw_round(rows, None, condition, frames, seeds * len(chunk), sampling)
-            shared = (time.perf_counter() - tick) / len(chunk)
-            for j, i in enumerate(chunk):
-                tick = time.perf_counter()
-                drawn = batch[j * len(seeds) : (j + 1) * len(seeds)]
-                reports[i] += sampler.checker.check_batch(drawn, sampler.fps, condition.tempo)
-                motions[i].append(drawn)
-                clock[i, r] = shared + time.perf_counter() - tick
+            reports[i] += sampler.checker.check_batch(drawn, sampler.fps, condition.tempo)
+            motions[i].append(drawn)
+            clock[i, r] = shared + time.perf_counter() - tick
         start = end
     seeds_all = [sampling.seed + k for k in range(ends[-1])]
     return [
@@ -120,10 +114,3 @@ def _draw_group(
         )
         for i in range(len(phrases))
     ]
-
-
-def _stack(audio: list[torch.Tensor | None], repeat: int) -> torch.Tensor | None:
-    """``(len(audio) * repeat, D, G)``: each phrase's audio repeated for its candidates."""
-    if audio[0] is None:
-        return None
-    return torch.cat([a.expand(repeat, -1, -1) for a in audio if a is not None])

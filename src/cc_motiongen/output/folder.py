@@ -181,7 +181,7 @@ def result_record(
         },
         "metrics": metrics_record(result.metrics),
         "refinement": None if result.refinement is None else asdict(result.refinement),
-        "details": {"song_score": song_score} if song else {},
+        "details": {"song_score": song_score, "song_schedule": result.schedule} if song else {},
         "beat": beat_record(result),
         "condition": {
             "audio_fps": condition.fps,
