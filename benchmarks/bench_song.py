@@ -8,9 +8,17 @@ the report (``report_s``). ``other_s`` is what the parts leave of ``total_s`` (s
 loop's own bookkeeping). Prints one JSON line with ``device``, ``audio``, ``music_s``,
 ``total_s``, ``seconds_per_minute`` (of music), the parts, ``refinement_time_fraction``
 (refinement's share of ``total_s``), ``cpu_s`` (process CPU seconds: on a shared machine the wall
-time also counts the other users) and the song's quality (pass rates, score, refined phrases).
+time also counts the other users) and the song's quality (pass rates, score, refined phrases,
+``seam_rotation_deg`` and ``seam_jerk``: the largest frame-to-frame rotation and position jerk
+within 3 frames of a seam of the returned song, and the whole song's check values
+``song_rotation_deg`` and ``song_jerk``).
+
+``--schedule both`` generates the song with each ``sampling.song_schedule`` (``in_order``, then
+``two_pass``; same song, settings and seeds) and prints a device line first, one line per
+schedule, then ``two_pass_vs_in_order``: the ratios of their sampling and song seconds.
 
     python benchmarks/bench_song.py [AUDIO] [--config FILE] [--device cpu|cuda] [--precision P]
+        [--steps S] [--candidates N] [--schedule two_pass|in_order|both]
 """
 
 from __future__ import annotations
@@ -20,6 +28,7 @@ import json
 import tempfile
 import time
 from pathlib import Path
+from typing import Any
 
 import torch
 
@@ -40,6 +49,10 @@ def parse_args() -> argparse.Namespace:
     parser.add_argument("--device", default=None, help="overrides the settings' device")
     parser.add_argument("--precision", default=None, help="overrides sampling.precision")
     parser.add_argument("--threads", type=int, default=torch.get_num_threads())
+    parser.add_argument("--steps", type=int, default=None, help="overrides sampling.steps")
+    parser.add_argument("--candidates", type=int, default=None, help="sampling.num_candidates")
+    parser.add_argument("--schedule", choices=["two_pass", "in_order", "both"], default=None,
+                        help="sampling.song_schedule; both: each, side by side")  # fmt: skip
     return parser.parse_args()
 
 
@@ -47,10 +60,29 @@ def settings_for(args: argparse.Namespace):
     settings = load_settings(args.config)
     if args.device is not None:
         settings = settings.model_copy(update={"device": args.device})
-    if args.precision is not None:
-        sampling = settings.sampling.model_copy(update={"precision": args.precision})
+    named = {"precision": args.precision, "steps": args.steps, "num_candidates": args.candidates,
+             "song_schedule": args.schedule}  # fmt: skip
+    update = {k: v for k, v in named.items() if v is not None}
+    if update:
+        sampling = settings.sampling.model_copy(update=update)
         settings = settings.model_copy(update={"sampling": sampling})
     return settings
+
+
+def seam_figures(result: GenerationResult) -> dict[str, float]:
+    """Largest rotation step (degrees) and jerk within 3 frames of a seam, and of the song."""
+    from cc_motiongen.validation.sanity import jerk_magnitude, max_rotation_deg, quaternion_norms
+
+    motion = result.best.motion[None]
+    rotation, jerk = [0.0], [0.0]
+    for seam in (p.start_frame for p in result.phrases[1:]):
+        window = motion[:, max(seam - 4, 0) : seam + 3]  # steps and jerks touching the seam
+        rotation.append(float(max_rotation_deg(window, quaternion_norms(window))[0]))
+        jerk.append(float(jerk_magnitude(window, result.fps).max()))
+    song_rotation = max_rotation_deg(motion, quaternion_norms(motion))[0]
+    return dict(seam_rotation_deg=round(max(rotation), 2), seam_jerk=round(max(jerk), 1),
+                song_rotation_deg=round(float(song_rotation), 2),
+                song_jerk=round(float(jerk_magnitude(motion, result.fps).max()), 1))  # fmt: skip
 
 
 def timed_song(args: argparse.Namespace) -> tuple[dict[str, float], GenerationResult, float]:
@@ -90,6 +122,22 @@ def timed_song(args: argparse.Namespace) -> tuple[dict[str, float], GenerationRe
 def main() -> None:
     args = parse_args()
     torch.set_num_threads(args.threads)
+    if args.schedule != "both":
+        print(json.dumps(run_once(args)), flush=True)
+        return
+    device_type = torch.device(settings_device(args)).type
+    print(json.dumps({"device": capabilities(device_type).describe()}), flush=True)
+    lines: dict[str, dict[str, Any]] = {}
+    for schedule in ("in_order", "two_pass"):
+        lines[schedule] = run_once(argparse.Namespace(**{**vars(args), "schedule": schedule}))
+        print(json.dumps(lines[schedule]), flush=True)
+    two, one = lines["two_pass"], lines["in_order"]
+    ratio = {k: round(two[k] / max(one[k], 1e-9), 3) for k in ("sampling_s", "song_s", "total_s")}
+    print(json.dumps({"two_pass_vs_in_order": ratio}), flush=True)
+
+
+def run_once(args: argparse.Namespace) -> dict[str, Any]:
+    """One timed song: its JSON line."""
     cpu_start = time.process_time()
     times, result, music_s = timed_song(args)
     m = result.metrics
@@ -112,8 +160,9 @@ def main() -> None:
         raw_pass_rate=round(m.sanity_pass_rate, 4), song_passed=m.selected_passed,
         best_score=round(m.best_score, 4), refined_fraction=round(m.refined_fraction, 4),
         solver=settings_for(args).sampling.solver, steps=settings_for(args).sampling.steps,
+        schedule=result.schedule, song_s=round(times["song_s"], 3), **seam_figures(result),
     )  # fmt: skip
-    print(json.dumps(line), flush=True)
+    return line
 
 
 def settings_device(args: argparse.Namespace) -> str:
