@@ -30,8 +30,8 @@ FAST = ["--candidates", "4", "--steps", "10", "--seed", "0"]
 FPS = 30.0
 
 
-def run(*args: str | Path, env: dict[str, str] | None = None) -> None:
-    done = CliRunner().invoke(app, ["generate", *map(str, args)], env=env, catch_exceptions=False)
+def run(*args: str | Path) -> None:
+    done = CliRunner().invoke(app, ["generate", *map(str, args)], catch_exceptions=False)
     assert done.exit_code == 0, done.output
 
 
@@ -44,9 +44,7 @@ def earlier(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, Path]:
     root = tmp_path_factory.mktemp("edit")
     song = write_song(root / "song.wav")
     out = root / "earlier"
-    # an in-order song: the edits below fail quaternion_continuity on the two-pass one (its odd
-    # phrase turns to meet a freshly drawn neighbour, across w = 0; issue 20)
-    run("--audio", song, "--out", out, *FAST, env={"CCMG_SAMPLING__SONG_SCHEDULE": "in_order"})
+    run("--audio", song, "--out", out, *FAST)
     return song, out
 
 

@@ -47,7 +47,8 @@ from cc_motiongen.types import AudioFeatures, MotionDim
 # Five phrases whose frames differ by rounding (60, 61, 59, 61) and a shorter tail (44).
 EDGES = (0.0, 2.0, 4.03, 6.0, 8.02, 9.5)
 OVERLAP = 8
-FAST = {"steps": 3, "num_candidates": 2, "return_all": True}
+# the two-pass schedule is asked for explicitly: the default is in order (docs/inference.md)
+FAST = {"steps": 3, "num_candidates": 2, "return_all": True, "song_schedule": "two_pass"}
 EXACT = {"frame_grid": "native", "project_x0": False}  # the drawn frames are the fixed ones
 
 
@@ -227,7 +228,7 @@ def test_the_plan_stops_each_phrase_on_its_own() -> None:
     g, b = (lambda k: shifted_accents(0, k)), (lambda k: incoherent_velocity(1.5, k))
     bank = [g(0), b(1), b(2), b(3), g(4), g(5), b(6), g(7)]
     sampler = make_sampler(bank, num_candidates=6, overlap_frames=0, min_passing=1,
-                           max_candidates=6, max_batch=1)  # fmt: skip
+                           max_candidates=6, max_batch=1, song_schedule="two_pass")  # fmt: skip
     song = song_of(sampler, analysis((0.0, 4.0, 8.0, 12.0, 16.0))).result
     assert song.schedule == "two_pass"
     assert [p.result.metrics.num_samples for p in song.phrases] == [1, 1, 4, 2]

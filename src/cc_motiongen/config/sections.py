@@ -328,8 +328,8 @@ class SamplingConfig(Section):
     min_passing: int | None = Field(None, gt=0)
     max_candidates: int | None = Field(None, gt=0)
     overlap_frames: int = Field(8, ge=0, description="frames carried across phrase seams")
-    song_schedule: Literal["two_pass", "in_order"] = Field("two_pass", description="a song's "
-        "phrases: even, then odd in batches, or in order (docs/inference.md)")  # fmt: skip
+    song_schedule: Literal["in_order", "two_pass"] = Field("in_order", description="a song's "
+        "phrases in order, or even then odd in batches (docs/inference.md)")  # fmt: skip
     project_x0: bool = Field(
         True,
         description="project every x0 estimate onto the latent contract (model/contract.py); "
