@@ -141,6 +141,22 @@ def test_a_passing_top_candidate_is_returned_as_drawn_unless_refine_when_always(
     assert polished.metrics.refinement_time_s > 0.0
 
 
+def test_a_short_phrase_is_drawn_on_a_proportionally_shorter_grid() -> None:
+    loaded = load_model(BUNDLED_MODEL)
+    sampler = SpeculativeSampler.from_model(loaded)
+    grid, audio = loaded.settings.data.target_frames, loaded.settings.audio
+    full = audio.bars_per_phrase * audio.beats_per_bar * 60 / 120.0 * sampler.fps  # at 120 bpm
+    assert sampler.draw_frames(round(full), 120.0) == grid  # a full phrase: the model's grid
+    assert sampler.draw_frames(round(2 * full), 120.0) == grid  # never longer than it
+    quarter = sampler.draw_frames(round(full / 4), 120.0)  # a lead-in of a quarter phrase
+    assert quarter == grid // 4 and quarter % 4 == 0
+    assert sampler.draw_frames(round(full / 4) + 1, 120.0) == grid // 4 + 4  # rounded up
+    assert sampler.draw_frames(2, 120.0) == 16  # at least the shortest phrase
+    assert sampler.draw_frames(round(full / 4)) == grid  # no tempo: the model's grid
+    native = load_settings(sampling={"frame_grid": "native"})
+    assert SpeculativeSampler.from_model(loaded, native).draw_frames(37, 120.0) == 37
+
+
 def test_condition_width_is_checked() -> None:
     cond = condition()
     narrow = type(cond)(

@@ -36,7 +36,9 @@ def raw_passes(sampler: SpeculativeSampler, song, cfg: SamplingConfig) -> int:
     for span in spans:
         condition = song_condition(song, (span.start_time, span.end_time))
         frames = round((span.end_time - span.start_time) * sampler.fps)
-        audio, context = sampler.condition_tensors(condition, sampler.draw_frames(frames))
+        audio, context = sampler.condition_tensors(
+            condition, sampler.draw_frames(frames, song.tempo)
+        )
         seeds = list(range(CANDIDATES))
         batch = sampler.draw_round(audio, context, condition, frames, seeds, cfg)
         passed += sum(r.passed for r in sampler.checker.check_batch(batch, sampler.fps, song.tempo))

@@ -143,8 +143,10 @@ def test_a_phrase_drawn_in_the_batch_equals_it_drawn_alone(tiny_run: TinyRun) ->
         np.testing.assert_allclose(by_seed(song.phrases[0].result)[seed], drawn, atol=1e-4)
     # phrase 1: pass 2, inpainted at both ends, over song frames 52:129
     frames, start = OVERLAP + 61 + OVERLAP, 60 - OVERLAP
-    inpaint = seam_inpaint(sampler, frames, motion[52:60], motion[121:129], OVERLAP + 61)
     cond = song_condition(song_analysis, (start / FPS, (start + frames) / FPS))
+    inpaint = seam_inpaint(
+        sampler, frames, motion[52:60], motion[121:129], OVERLAP + 61, tempo=cond.tempo
+    )
     alone = sampler.generate(cond, frames, phrase_sampling(sampling, 1), inpaint)
     for seed, drawn in by_seed(alone).items():
         np.testing.assert_allclose(by_seed(song.phrases[1].result)[seed], drawn, atol=1e-4)
@@ -153,12 +155,14 @@ def test_a_phrase_drawn_in_the_batch_equals_it_drawn_alone(tiny_run: TinyRun) ->
 def test_rows_of_a_batch_are_independent(tiny_run: TinyRun) -> None:
     sampler, song_analysis = tiny_sampler(tiny_run), analysis()
     frames = 40
-    grid = sampler.draw_frames(frames)
+    grid = sampler.draw_frames(frames, song_analysis.tempo)
     rows = []
     for k, (seeds, start) in enumerate((([3, 4], 0.0), ([9], 3.0), ([5, 6, 7], 6.0))):
         cond = song_condition(song_analysis, (start, start + frames / FPS))
         block = np.random.default_rng(k).normal(size=(4, MotionDim.CHANNELS)).astype(np.float32)
-        inpaint = seam_inpaint(sampler, frames, block, block[::-1].copy(), frames - 4)
+        inpaint = seam_inpaint(
+            sampler, frames, block, block[::-1].copy(), frames - 4, tempo=song_analysis.tempo
+        )
         rows.append(PhraseRows(sampler.condition_tensors(cond, grid)[0], seeds, inpaint))
     together = draw_batched(sampler, rows, frames, cond, sampler.sampling, max_rows=64)
     chunked = draw_batched(sampler, rows, frames, cond, sampler.sampling, max_rows=3)
@@ -182,7 +186,7 @@ def in_order_reference(
         start = (first - overlap) / FPS
         cond = song_condition(song, (start, start + frames / FPS))
         previous = np.concatenate(pieces)[-overlap:] if overlap else None
-        inpaint = seam_inpaint(sampler, frames, previous)
+        inpaint = seam_inpaint(sampler, frames, previous, tempo=cond.tempo)
         seed = sampling.model_copy(update={"seed": sampling.seed + 1000 * i})
         result = sampler.generate(cond, frames, seed, inpaint)
         pieces.append(result.best.motion[overlap : overlap + last - first])
@@ -203,16 +207,16 @@ def test_seam_inpaint_left_block_on_the_grid(tiny_run: TinyRun) -> None:
     """The left block alone: grid frames 0 .. round(L G / F) - 1 hold it, the rest are free."""
     sampler = tiny_sampler(tiny_run)
     block = np.random.default_rng(0).normal(size=(8, MotionDim.CHANNELS)).astype(np.float32)
-    values, mask = seam_inpaint(sampler, 120, block) or (None, None)
+    values, mask = seam_inpaint(sampler, 120, block, tempo=None) or (None, None)
     grid = sampler.draw_frames(120)
     assert values is not None and mask is not None
     assert values.shape == (1, MotionDim.CHANNELS, grid) and mask.shape == (1, 1, grid)
     known = round(8 * grid / 120)
     assert mask[0, 0].tolist() == [1.0] * known + [0.0] * (grid - known)
-    both = seam_inpaint(sampler, 120, block, block, 112)
+    both = seam_inpaint(sampler, 120, block, block, 112, tempo=None)
     assert both is not None and both[1][0, 0, -4:].tolist() == [1.0] * 4
     assert both[1].sum() == 2 * known and torch.equal(both[0][..., :known], values[..., :known])
-    assert seam_inpaint(sampler, 120, None) is None
+    assert seam_inpaint(sampler, 120, None, tempo=None) is None
 
 
 def test_span_groups_pad_by_at_most_two_frames() -> None:

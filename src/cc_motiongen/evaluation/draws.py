@@ -87,7 +87,7 @@ def _draw_group(
     """:func:`draw_phrases` for phrases of equal frames and tempo."""
     ends = round_ends(counts, sampling.max_batch)
     frames, condition = phrases[0].frames, phrases[0].condition
-    grid = sampler.draw_frames(frames)
+    grid = sampler.draw_frames(frames, condition.tempo)
     audio = [sampler.condition_tensors(p.condition, grid)[0] for p in phrases]
     motions: list[list[np.ndarray]] = [[] for _ in phrases]
     reports: list[list[SanityReport]] = [[] for _ in phrases]

@@ -114,12 +114,19 @@ def edit_window(f0: int, f1: int, total: int, pad: int) -> tuple[int, int]:
 
 
 def edit_inpaint(
-    sampler: SpeculativeSampler, window: np.ndarray, a: int, b: int, held: list[int]
+    sampler: SpeculativeSampler,
+    window: np.ndarray,
+    a: int,
+    b: int,
+    held: list[int],
+    *,
+    tempo: float | None,
 ) -> tuple[torch.Tensor, torch.Tensor]:
-    """Known values ``(1, 25, G)`` normalised and mask ``(1, 25, G)`` on the draw grid: every
+    """Known values ``(1, 25, G)`` normalised and mask ``(1, 25, G)`` on the draw grid at
+    ``tempo`` (:meth:`SpeculativeSampler.draw_frames`, as ``generate`` draws it): every
     channel outside output frames ``a:b`` of ``window (W, 25)``, the held channels inside."""
     frames = window.shape[0]
-    grid = sampler.draw_frames(frames)
+    grid = sampler.draw_frames(frames, tempo)
     on_grid = window if grid == frames else resample_motion_frames(window, grid)
     values = sampler.normalizer.normalize_motion(on_grid).astype(np.float32)
     times = np.arange(grid) * (frames / grid)  # in output frames
@@ -154,7 +161,7 @@ def edit_song(
                            f0 / fps, analysis)  # fmt: skip
     if context is not None:
         condition = replace(condition, context=context[1])
-    inpaint = edit_inpaint(sampler, target[w0:w1], f0 - w0, f1 - w0, held)
+    inpaint = edit_inpaint(sampler, target[w0:w1], f0 - w0, f1 - w0, held, tempo=condition.tempo)
     drawn = sampler.generate(condition, w1 - w0, sampling, inpaint)
     song, chosen = _splice_best(sampler, drawn, target, (f0, f1, w0), held, analysis)
     record = {

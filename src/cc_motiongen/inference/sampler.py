@@ -20,6 +20,7 @@ phrase's tail as ``inpaint``.
 
 from __future__ import annotations
 
+import math
 import time
 from collections.abc import Callable
 
@@ -79,12 +80,15 @@ class SpeculativeSampler:
         refine: RefineConfig | None = None,
         clip: Clip | None = None,
         grid_frames: int | None = None,
+        phrase_beats: int | None = None,
     ) -> None:
         self.denoiser = denoiser.eval()
         # The model was trained on phrases resampled to ``grid_frames`` frames (data.target_frames):
         # drawing on that grid and resampling to the requested frames keeps the motion's time
         # scale (velocity vs position per frame) the one the model learned.
         self.grid_frames = grid_frames if sampling.frame_grid == "model" else None
+        self.phrase_beats = phrase_beats  # beats of a full training phrase (bars x beats per bar)
+        self.grid_multiple = 2 ** (len(unet.channel_mults) - 1)
         self.diffusion = diffusion
         self.normalizer = normalizer
         self.fps = float(fps)
@@ -133,12 +137,22 @@ class SpeculativeSampler:
             refine=user.refine,
             clip=clip,
             grid_frames=loaded.settings.data.target_frames,
+            phrase_beats=loaded.settings.audio.bars_per_phrase
+            * loaded.settings.audio.beats_per_bar,
         )
 
-    def draw_frames(self, frames: int) -> int:
-        """Frames of the grid candidates are drawn on (and ``inpaint`` is given on) for an
-        output of ``frames``: the model's phrase grid, or ``frames`` itself."""
-        return self.grid_frames or frames
+    def draw_frames(self, frames: int, tempo: float | None = None) -> int:
+        """Grid frames to draw (and inpaint) an output of ``frames`` at ``tempo`` on: the model's
+        phrase grid for a full phrase, a proportionally shorter one for a lead-in or tail (on
+        the full grid its motion is squeezed, 2-4x too fast), ``frames`` itself when native."""
+        if self.grid_frames is None:
+            return frames
+        if tempo is None or not tempo > 0 or self.phrase_beats is None:
+            return self.grid_frames
+        full = self.phrase_beats * 60.0 / tempo * self.fps  # a full phrase's output frames
+        m = self.grid_multiple
+        short = m * math.ceil(self.grid_frames * frames / full / m)
+        return int(min(self.grid_frames, max(short, MIN_FRAMES)))
 
     # ---------------------------------------------------------------- one phrase
 
@@ -153,7 +167,7 @@ class SpeculativeSampler:
 
         ``sampling`` overrides the sampler's config for this call; ``inpaint`` = (known motion
         ``(1, 25, G)`` normalised, mask ``(1, 1, G)``) fixes frames for continuity, on the draw
-        grid ``G = self.draw_frames(frames)``.
+        grid ``G = self.draw_frames(frames, condition.tempo)``.
         """
         if frames < MIN_FRAMES:
             raise ShapeError(
@@ -212,7 +226,7 @@ class SpeculativeSampler:
     ) -> tuple[np.ndarray, list[int], list[SanityReport]]:
         """Rounds of DDIM + sanity checks until the plan is fulfilled."""
         todo = plan(cfg)
-        grid = self.draw_frames(frames)
+        grid = self.draw_frames(frames, condition.tempo)
         audio, context = self.condition_tensors(condition, grid)
         motions: list[np.ndarray] = []
         seeds: list[int] = []
@@ -246,7 +260,7 @@ class SpeculativeSampler:
         """One round of candidates for ``seeds``: physical ``(n, frames, 25)``, drawn on the
         draw grid (``audio``/``context`` from :meth:`condition_tensors` at that grid) and
         resampled to ``frames``, then projected onto the contract again at the output rate."""
-        grid = self.draw_frames(frames)
+        grid = self.draw_frames(frames, condition.tempo)
         batch = self.draw(audio, context, seeds, grid, cfg, inpaint, condition.tempo, frames)
         if grid != frames:
             batch = np.stack([resample_motion_frames(m, frames) for m in batch])

@@ -240,7 +240,7 @@ def _phrase(
     if context is not None:
         condition = replace(condition, context=context)
     previous = np.concatenate(pieces)[-overlap:] if overlap else None
-    inpaint = seam_inpaint(sampler, frames, previous)
+    inpaint = seam_inpaint(sampler, frames, previous, tempo=condition.tempo)
     result = sampler.generate(condition, frames, phrase_sampling(sampling, i), inpaint)
     return result, result.best.motion[overlap : overlap + last - first]
 

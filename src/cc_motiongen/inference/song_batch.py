@@ -69,9 +69,11 @@ def seam_inpaint(
     left: np.ndarray | None,
     right: np.ndarray | None = None,
     right_at: int = 0,
+    *,
+    tempo: float | None,
 ) -> tuple[torch.Tensor, torch.Tensor] | None:
     """Known values ``(1, 25, G)`` normalised and mask ``(1, 1, G)`` on the draw grid
-    ``G = sampler.draw_frames(frames)`` of a segment of ``frames`` output frames: its first
+    ``G = sampler.draw_frames(frames, tempo)`` of a segment of ``frames`` output frames: its first
     ``len(left)`` frames are ``left`` (physical ``(L, 25)``: the previous phrase's end) and its
     frames ``right_at : right_at + len(right)`` are ``right`` (``(R, 25)``: the next phrase's
     start). None when neither is given. A block covers the grid frames from
@@ -79,7 +81,7 @@ def seam_inpaint(
     blocks = [(at, b) for at, b in ((0, left), (right_at, right)) if b is not None and len(b)]
     if not blocks:
         return None
-    grid = sampler.draw_frames(frames)
+    grid = sampler.draw_frames(frames, tempo)
     values = np.zeros((grid, MotionDim.CHANNELS), dtype=np.float32)
     mask = np.zeros((1, 1, grid), dtype=np.float32)
     for at, block in blocks:
@@ -215,9 +217,14 @@ def _job(
     start = (segment.first - segment.before) / fps
     drawn = song_condition(analysis, (start, start + span / fps))
     own = song_condition(analysis, (start, start + segment.frames / fps))
-    audio = sampler.condition_tensors(drawn, sampler.draw_frames(span))[0]
+    audio = sampler.condition_tensors(drawn, sampler.draw_frames(span, drawn.tempo))[0]
     inpaint = seam_inpaint(
-        sampler, span, segment.left, segment.right, segment.before + segment.length
+        sampler,
+        span,
+        segment.left,
+        segment.right,
+        segment.before + segment.length,
+        tempo=drawn.tempo,
     )
     base = phrase_sampling(sampling, segment.index).seed
     return _Job(segment, own, PhraseRows(audio, [], inpaint), base)
