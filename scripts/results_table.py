@@ -3,7 +3,8 @@
 Usage: ``python scripts/results_table.py EVAL/evaluation.json [--grid] [--checks]
 [--before OLD/evaluation.json]``. Prints, per set, the base cell, its ablations and ``--compare``
 models and the set's ground truth as columns and the headline metrics as rows, each
-``value [low, high]``; ``--before`` puts another evaluation's base cell of the same set first
+``value [low, high]``; ``--cell CxSxG`` shows that grid cell instead of the base cell;
+``--before`` puts another evaluation's same cell (else its base cell) of the same set first
 (e.g. the previously shipped model on the same sets); ``--checks`` adds every check's raw pass
 rate; ``--grid`` adds the grid cells (pass rate, musicality, BAS, FID_k and seconds per minute
 of music).
@@ -32,14 +33,18 @@ def fmt(metric: dict[str, Any] | None, digits: int = 3) -> str:
     return f"{text} [{low:.{digits}g}, {high:.{digits}g}]"
 
 
-def base_columns(doc: dict[str, Any], record: dict[str, Any]) -> list[tuple[str, dict]]:
-    base = doc["base_cell"]
+def base_columns(
+    doc: dict[str, Any], record: dict[str, Any], cell: dict[str, Any] | None = None
+) -> list[tuple[str, dict]]:
+    """The columns of ``cell`` (default: the base cell) and of the ablations and models there."""
+    base = cell or doc["base_cell"]
     same = [
         c
         for c in record["cells"]
         if all(c[k] == v for k, v in base.items()) or str(c["ablation"]).startswith("model:")
     ]
-    return [(c["ablation"] or "shipped", c["metrics"]) for c in same]
+    label = "shipped" if base == doc["base_cell"] else "{candidates}x{steps}x{guidance:g}"
+    return [(c["ablation"] or label.format(**base), c["metrics"]) for c in same]
 
 
 def set_table(
@@ -48,11 +53,14 @@ def set_table(
     record: dict[str, Any],
     before: dict[str, Any] | None = None,
     checks: bool = False,
+    cell: dict[str, Any] | None = None,
 ) -> list[str]:
-    columns = base_columns(doc, record)
+    columns = base_columns(doc, record, cell)
     if before is not None and name in before["sets"]:
-        old = base_columns(before, before["sets"][name])[0][1]
-        columns.insert(0, ("before", old))
+        old = base_columns(before, before["sets"][name], cell) or base_columns(
+            before, before["sets"][name]
+        )
+        columns.insert(0, ("before", old[0][1]))
     if record.get("ground_truth"):
         columns.append(("ground truth", record["ground_truth"]))
     lines = [
@@ -92,7 +100,12 @@ def main() -> None:
     parser.add_argument("--grid", action="store_true")
     parser.add_argument("--checks", action="store_true", help="every check's raw pass rate")
     parser.add_argument("--before", type=Path, default=None, help="an older evaluation.json")
+    parser.add_argument("--cell", default=None, help="CxSxG: this cell instead of the base")
     args = parser.parse_args()
+    cell = None
+    if args.cell:
+        c, s, g = args.cell.split("x")
+        cell = {"candidates": int(c), "steps": int(s), "guidance": float(g)}
     doc = json.loads(args.evaluation.read_text())
     before = json.loads(args.before.read_text()) if args.before else None
     base = doc["base_cell"]
@@ -101,7 +114,7 @@ def main() -> None:
         f"{base['guidance']:g}; device: {doc['device']}; command: `{doc['command']}`\n"
     )
     for name, record in doc["sets"].items():
-        print("\n".join(set_table(doc, name, record, before, args.checks)))
+        print("\n".join(set_table(doc, name, record, before, args.checks, cell)))
         print()
         if args.grid:
             print("\n".join(grid_table(record)))

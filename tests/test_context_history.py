@@ -161,7 +161,9 @@ def test_exported_context_model_samples_as_in_memory(trained) -> None:
 def test_song_loop_passes_the_generated_history(trained, tmp_path: Path) -> None:
     _, model_dir = trained
     loaded = load_model(model_dir)
-    settings = load_settings(refine={"enabled": False}, sampling={"steps": 3, "num_candidates": 2})
+    # without the projection the stitched song is its pieces as drawn, which the history reads
+    sampling = {"steps": 3, "num_candidates": 2, "project_x0": False}
+    settings = load_settings(refine={"enabled": False}, sampling=sampling)
     sampler = SpeculativeSampler.from_model(loaded, settings)
     analysis = analyze_audio(write_song(tmp_path / "song.wav"), settings.audio)
     song = generate_song(sampler, analysis, settings.sampling)

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import itertools
 import json
+import math
 from pathlib import Path
 
 import numpy as np
@@ -133,7 +134,8 @@ def test_odd_phrases_carry_their_neighbours_frames_at_both_ends(tiny_run: TinyRu
 
 
 def test_a_phrase_drawn_in_the_batch_equals_it_drawn_alone(tiny_run: TinyRun) -> None:
-    sampler = tiny_sampler(tiny_run)
+    # no projection: the song is then its pieces, whose frames the neighbours were given
+    sampler = tiny_sampler(tiny_run, project_x0=False)
     song = song_of(sampler).result
     motion, sampling, song_analysis = song.best.motion, sampler.sampling, analysis()
     # phrase 0: pass 1, no inpainting, drawn at its own span (the longest of its group)
@@ -190,7 +192,10 @@ def in_order_reference(
         seed = sampling.model_copy(update={"seed": sampling.seed + 1000 * i})
         result = sampler.generate(cond, frames, seed, inpaint)
         pieces.append(result.best.motion[overlap : overlap + last - first])
-    return np.concatenate(pieces)[:total]
+    stitched = np.concatenate(pieces)[:total]
+    if sampling.project_x0:  # the stitched song is projected onto the contract (its seams)
+        stitched = sampler.projection.time_major(stitched[None], FPS, None)[0]
+    return stitched
 
 
 def test_in_order_is_the_loop_as_it_was(tiny_run: TinyRun) -> None:
@@ -204,18 +209,22 @@ def test_in_order_is_the_loop_as_it_was(tiny_run: TinyRun) -> None:
 
 
 def test_seam_inpaint_left_block_on_the_grid(tiny_run: TinyRun) -> None:
-    """The left block alone: grid frames 0 .. round(L G / F) - 1 hold it, the rest are free."""
+    """The left block alone: grid frames 0 .. ceil((L - 1) G / F) hold it (its last frame
+    included), the rest are free; a right block at frame a from floor(a G / F) to the end."""
     sampler = tiny_sampler(tiny_run)
     block = np.random.default_rng(0).normal(size=(8, MotionDim.CHANNELS)).astype(np.float32)
     values, mask = seam_inpaint(sampler, 120, block, tempo=None) or (None, None)
     grid = sampler.draw_frames(120)
     assert values is not None and mask is not None
     assert values.shape == (1, MotionDim.CHANNELS, grid) and mask.shape == (1, 1, grid)
-    known = round(8 * grid / 120)
+    known = math.ceil(7 * grid / 120) + 1
     assert mask[0, 0].tolist() == [1.0] * known + [0.0] * (grid - known)
+    last = sampler.normalizer.normalize_motion(block[-1:])[0, :3]  # the seam's own frame
+    np.testing.assert_allclose(values[0, :3, known - 1].numpy(), last, atol=1e-5)
     both = seam_inpaint(sampler, 120, block, block, 112, tempo=None)
-    assert both is not None and both[1][0, 0, -4:].tolist() == [1.0] * 4
-    assert both[1].sum() == 2 * known and torch.equal(both[0][..., :known], values[..., :known])
+    right = grid - math.floor(112 * grid / 120)
+    assert both is not None and both[1][0, 0, -right:].tolist() == [1.0] * right
+    assert both[1].sum() == known + right and torch.equal(both[0][..., :known], values[..., :known])
     assert seam_inpaint(sampler, 120, None, tempo=None) is None
 
 

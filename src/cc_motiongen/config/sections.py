@@ -317,7 +317,7 @@ class DistributedConfig(Section):
 
 class SamplingConfig(Section):
     num_candidates: int = Field(16, gt=0)
-    steps: int = Field(50, gt=0)
+    steps: int = Field(20, gt=0)
     guidance_scale: float = Field(2.5, ge=0)
     eta: float = Field(0.0, ge=0, le=1)
     seed: int = 0

@@ -29,6 +29,7 @@ history, so :func:`song_schedule` keeps it in order whatever ``sampling.song_sch
 
 from __future__ import annotations
 
+import math
 import time
 from dataclasses import dataclass, field
 from typing import Literal
@@ -76,8 +77,9 @@ def seam_inpaint(
     ``G = sampler.draw_frames(frames, tempo)`` of a segment of ``frames`` output frames: its first
     ``len(left)`` frames are ``left`` (physical ``(L, 25)``: the previous phrase's end) and its
     frames ``right_at : right_at + len(right)`` are ``right`` (``(R, 25)``: the next phrase's
-    start). None when neither is given. A block covers the grid frames from
-    ``round(start * G / frames)`` to ``round(end * G / frames)`` (one at least)."""
+    start). None when neither is given. A block of output frames ``a .. b - 1`` covers the grid
+    frames ``floor(a G / frames)`` to ``ceil((b - 1) G / frames)``, so its first and last frames
+    are both held (grid times outside the block take its end values)."""
     blocks = [(at, b) for at, b in ((0, left), (right_at, right)) if b is not None and len(b)]
     if not blocks:
         return None
@@ -85,8 +87,10 @@ def seam_inpaint(
     values = np.zeros((grid, MotionDim.CHANNELS), dtype=np.float32)
     mask = np.zeros((1, 1, grid), dtype=np.float32)
     for at, block in blocks:
-        g0 = round(at * grid / frames)
-        g1 = max(g0 + 1, round((at + len(block)) * grid / frames))
+        # every grid frame from the block's first frame to its last, both held exactly (a
+        # shorter block left the previous phrase's last frames out of the seam)
+        g0 = math.floor(at * grid / frames)
+        g1 = min(grid, math.ceil((at + len(block) - 1) * grid / frames) + 1)
         times = np.arange(g0, g1) * (frames / grid) - at  # in the block's output frames
         if len(block) >= 2:
             known = resample_motion(block, 1.0, np.clip(times, 0, len(block) - 1))
