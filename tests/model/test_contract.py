@@ -14,6 +14,7 @@ import pytest
 import torch
 
 import cc_motiongen
+import cc_motiongen.model.contract as contract
 from cc_motiongen.config import SanityConfig
 from cc_motiongen.data.normalize import Normalizer
 from cc_motiongen.errors import ShapeError
@@ -93,6 +94,23 @@ def test_projection_is_idempotent(projection, normalizer) -> None:
     twice = projection.physical(once, FPS, TEMPO)
     scale = once.abs().amax(dim=(0, 2), keepdim=True).clamp_min(1.0)
     assert torch.allclose(twice / scale, once / scale, atol=1e-9, rtol=0)
+
+
+def test_a_long_motion_takes_the_sparse_solve_with_the_same_projection(
+    projection, normalizer, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """A stitched song (over DENSE_MAX_FRAMES frames) is solved sparsely: the same projection
+    as the dense map's, and it meets the contract checks by construction."""
+    frames = contract.DENSE_MAX_FRAMES + 88
+    x = random_estimates(normalizer, 2, seed=5, frames=frames).double()
+    sparse_out = projection.physical(x, FPS, TEMPO)
+    monkeypatch.setattr(contract, "DENSE_MAX_FRAMES", 10**6)
+    dense_out = projection.physical(x, FPS, TEMPO)
+    scale = dense_out.abs().amax(dim=(0, 2), keepdim=True).clamp_min(1.0)
+    assert torch.allclose(sparse_out / scale, dense_out / scale, atol=1e-9, rtol=0)
+    values = measured(sparse_out)
+    assert (values["velocity_coherence"] <= ROUNDING).all()
+    assert (values["acceleration_coherence"] <= ROUNDING).all()
 
 
 def test_projection_is_batched_over_candidates(projection, normalizer) -> None:

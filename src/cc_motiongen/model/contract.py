@@ -44,6 +44,7 @@ PHASE_RATE_TARGET = 0.5  # pull the phase rate within this fraction of sanity.ph
 CURVATURE_MARGIN = 1e-3  # relative: held curvature sits this far inside the sanity bound
 CURVATURE_SPEED_FLOOR = 1.0  # m/s, as data/latents.py (which the model layer cannot import)
 MAP_CACHE = 8  # (frames, fps, device, dtype) linear maps kept
+DENSE_MAX_FRAMES = 512  # longer motions (a whole song) use the sparse factorisation, O(frames)
 
 
 @contextmanager
@@ -242,12 +243,7 @@ class ContractProjection:
         quat = unit_quaternions(x[:, MotionDim.QUATERNION])
         out[:, MotionDim.QUATERNION] = quat
         out[:, MotionDim.ANGULAR_VELOCITY] = quaternion_rate(quat, fps)
-        stated = torch.cat([x[:, g] for g in _TRIPLE], dim=-1)  # (B, 3, 3F)
-        maps = self.position_map(x.shape[2], fps, x)  # (3, 3F, F)
-        # One product per candidate, not one for the batch: a GEMM's rounding depends on its
-        # row count, and candidate k must not change with the candidates drawn beside it.
-        rows = [torch.bmm(stated[b : b + 1].transpose(0, 1), maps) for b in range(x.shape[0])]
-        position = torch.cat(rows, dim=1).transpose(0, 1)  # (B, 3, F)
+        position = self.positions(x, fps)  # (B, 3, F)
         velocity = time_derivative(position, fps, axis=-1)
         acceleration = time_derivative(velocity, fps, axis=-1)
         for group, value in zip(_TRIPLE, (position, velocity, acceleration), strict=True):
@@ -259,6 +255,23 @@ class ContractProjection:
         out[:, MotionDim.STABILITY] = x[:, MotionDim.STABILITY].clamp(0.0, 1.0)
         out[:, MotionDim.PHASE] = self.phase(x[:, MotionDim.PHASE], fps, tempo)
         return out
+
+    def positions(self, x: Tensor, fps: float) -> Tensor:
+        """The coherent positions ``(B, 3, T)`` of physical ``x (B, 25, T)``: a dense map
+        product up to :data:`DENSE_MAX_FRAMES` frames (a phrase in the sampling loop), the
+        sparse solve beyond (a stitched song: the dense map of 1844 frames took 2.5 s)."""
+        frames = x.shape[2]
+        if frames > DENSE_MAX_FRAMES:
+            solve = CoherentProjection(frames, fps, self.scale)
+            solved = [solve(*(x[b, g].T.double().cpu().numpy() for g in _TRIPLE))[0].T
+                      for b in range(x.shape[0])]  # fmt: skip
+            return torch.as_tensor(np.stack(solved)).to(x.device, x.dtype)
+        stated = torch.cat([x[:, g] for g in _TRIPLE], dim=-1)  # (B, 3, 3F)
+        maps = self.position_map(frames, fps, x)  # (3, 3F, F)
+        # One product per candidate, not one for the batch: a GEMM's rounding depends on its
+        # row count, and candidate k must not change with the candidates drawn beside it.
+        rows = [torch.bmm(stated[b : b + 1].transpose(0, 1), maps) for b in range(x.shape[0])]
+        return torch.cat(rows, dim=1).transpose(0, 1)
 
     def time_major(self, motion: np.ndarray, fps: float, tempo: float | None) -> np.ndarray:
         """:meth:`physical` of time-major ``(n, F, 25)`` NumPy motion, float32 out."""
