@@ -10,12 +10,14 @@
 # for evaluation and never enter the corpus: HELD_OUT below (evaluate them with
 # `cc-motiongen evaluate --audio-dir OUT/heldout-music`). OUT/run: the training run, OUT/run/model
 # the exported model (copy it to src/cc_motiongen/assets/model to ship it).
-# TRACKS (default 64) and CCMG_* settings (e.g. CCMG_RUN__MAX_STEPS) override for a smoke run.
+# TRACKS (default 64) and CCMG_* settings (e.g. CCMG_RUN__MAX_STEPS) override for a smoke run;
+# BUNDLED_CLI names the cc-motiongen to run (default .venv/bin/cc-motiongen).
 set -euo pipefail
+shopt -s nullglob  # a folder without .ogg or .flac files adds none
 out=${1:?usage: bash scripts/train_bundled.sh OUT [SHARED_DATA]}
 shared=${2:-$(dirname "$0")/../../shared/data}
 here=$(cd "$(dirname "$0")/.." && pwd)
-cli=${CCMG_CLI:-$here/.venv/bin/cc-motiongen}
+cli=${BUNDLED_CLI:-$here/.venv/bin/cc-motiongen}
 HELD_OUT=("Kevin_MacLeod_-_Vibe_Ace.ogg" "Hungarian_Dance_number_5_-_Allegro_in_F_sharp_minor_(string_orchestra).ogg")
 
 for dir in "$shared/music" "$shared/loops" "$shared/mocap"; do
