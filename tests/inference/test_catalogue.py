@@ -18,18 +18,22 @@ import sys
 from pathlib import Path
 
 import pytest
+import torch
 from tiny_model import TinyRun, shared_data
 
 from cc_motiongen.checkpoint.folder import file_entry
 from cc_motiongen.config import load_settings
 from cc_motiongen.errors import ConfigError
+from cc_motiongen.inference import catalogue
 from cc_motiongen.inference.catalogue import (
     SUMMARY_NAME,
     check_catalogue_options,
+    rank_device,
     run_catalogue,
     shard_of,
 )
 from cc_motiongen.inference.catalogue_store import RECORD_KEY, Destination, record_matches
+from cc_motiongen.inference.generation import load_generation_model
 from cc_motiongen.output.folder import RESULT_NAME
 from cc_motiongen.training.distributed import DistContext
 from gcs_emulator import create_bucket, gcs_emulator, storage_client, upload_folder
@@ -83,6 +87,13 @@ def test_ranks_share_the_sorted_songs_without_overlap() -> None:
     assert shares == [[0, 3, 6], [1, 4], [2, 5]]
     assert sorted(i for share in shares for i in share) == list(range(7))
     assert shard_of(songs, 0, 1) == list(range(7))
+
+
+def test_each_rank_samples_on_its_own_gpu() -> None:
+    assert rank_device("cuda", 3) == "cuda:3"  # torchrun: one GPU per local rank
+    assert rank_device("cuda:1", 3) == "cuda:1"  # an explicit index is the user's choice
+    assert rank_device("cpu", 3) == "cpu"
+    assert rank_device("auto", 2) == ("cuda:2" if torch.cuda.is_available() else "cpu")
 
 
 def test_audio_dir_refuses_a_single_song_option() -> None:
@@ -163,7 +174,7 @@ def test_two_torchrun_ranks_write_what_one_process_writes_and_resume(
 
 @pytest.mark.slow
 def test_a_catalogue_in_a_bucket_reads_and_writes_gs(
-    music: Path, tiny_run: TinyRun, tmp_path: Path
+    music: Path, tiny_run: TinyRun, tmp_path: Path, monkeypatch: pytest.MonkeyPatch
 ) -> None:
     settings = load_settings()
     single = DistContext()
@@ -192,6 +203,15 @@ def test_a_catalogue_in_a_bucket_reads_and_writes_gs(
                                                         SONGS[1]: "skipped-done"}  # fmt: skip
         garzul = bucket.blob("out/run1/loop_garzul/best.npy").download_as_bytes()
     local = tmp_path / "local"
+    loads: list[str] = []
+
+    def counted(model: str | Path | None, device: str) -> object:
+        loads.append(device)
+        return load_generation_model(model, device)
+
+    monkeypatch.setattr(catalogue, "load_generation_model", counted)
     run_catalogue(str(music), str(local), settings, single, model=tiny_run.model,
                   echo=lines.append, **OPTIONS)  # fmt: skip
     assert (local / "loop_garzul" / "best.npy").read_bytes() == garzul
+    # loaded once for the three songs, on the rank's device, and reused unchanged
+    assert loads == [rank_device(settings.device, 0)]

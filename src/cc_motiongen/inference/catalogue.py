@@ -33,6 +33,7 @@ from pathlib import Path
 from typing import Any, Literal, Protocol
 
 from cc_motiongen.config import DistributedConfig, Settings
+from cc_motiongen.device import resolve_device
 from cc_motiongen.errors import CCMGError, ConfigError
 from cc_motiongen.inference.catalogue_store import (
     Destination,
@@ -42,7 +43,11 @@ from cc_motiongen.inference.catalogue_store import (
     song_name,
     song_stem,
 )
-from cc_motiongen.inference.generation import generate_to_folder, resolve_model
+from cc_motiongen.inference.generation import (
+    generate_to_folder,
+    load_generation_model,
+    resolve_model,
+)
 
 log = logging.getLogger(__name__)
 
@@ -60,6 +65,9 @@ class Shard(Protocol):
 
     @property
     def world_size(self) -> int: ...
+
+    @property
+    def local_rank(self) -> int: ...
 
     def barrier(self) -> None: ...
 
@@ -80,6 +88,15 @@ def group_config(settings: Settings) -> DistributedConfig:
     """The catalogue's process group: ``distributed`` with a barrier long enough for a share."""
     timeout = max(settings.distributed.timeout_s, BARRIER_TIMEOUT_S)
     return settings.distributed.model_copy(update={"timeout_s": timeout})
+
+
+def rank_device(device: str, local_rank: int) -> str:
+    """Where a rank samples: ``cuda:LOCAL_RANK`` when ``device`` resolves to an unindexed
+    ``cuda`` (one GPU per rank, as torchrun lays them out), else ``device`` resolved."""
+    resolved = resolve_device(device)
+    if resolved == "cuda":
+        return f"cuda:{local_rank}"
+    return resolved
 
 
 def shard_of(songs: Sequence[str], rank: int, world_size: int) -> list[int]:
@@ -110,11 +127,15 @@ def run_catalogue(
     **options: Any,
 ) -> list[SongOutcome]:
     """Generate this rank's share of the songs in ``source`` into ``out``; the merged summary
-    (every rank's songs) is returned on every rank. ``options`` go to ``generate_to_folder``."""
+    (every rank's songs) is returned on every rank. ``options`` go to ``generate_to_folder``.
+    The model is loaded once, on this rank's device (:func:`rank_device`)."""
     resolve_model(model)  # a usage error answers before any song
     songs = list_songs(source)
     destination = Destination(out)
     mine = shard_of(songs, shard.rank, shard.world_size)
+    device = rank_device(settings.device, shard.local_rank)
+    if mine:
+        options["loaded"] = load_generation_model(model, device)
     outcomes = []
     for n, i in enumerate(mine, start=1):
         started = time.perf_counter()

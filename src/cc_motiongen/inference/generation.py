@@ -24,6 +24,7 @@ from cc_motiongen.results import GenerationResult
 from cc_motiongen.types import AudioCondition
 
 if TYPE_CHECKING:  # torch-heavy: imported when generating, so a usage error answers at once
+    from cc_motiongen.checkpoint.exported import LoadedModel
     from cc_motiongen.inference.edit import EditRequest
     from cc_motiongen.inference.sampler import SpeculativeSampler
 
@@ -51,6 +52,16 @@ def resolve_model(path: str | Path | None) -> Path:
     if not folder.is_dir():
         raise CheckpointError("model folder not found", file=folder, expected="a directory")
     return folder
+
+
+def load_generation_model(model: str | Path | None, device: str) -> LoadedModel:
+    """The model ``generate`` samples with (:func:`resolve_model`), loaded on ``device``
+    (``auto`` resolved as ``device.resolve_device`` does)."""
+    folder = resolve_model(model)  # before the heavy imports: a usage error answers at once
+    from cc_motiongen.checkpoint.exported import load_model
+    from cc_motiongen.device import resolve_device
+
+    return load_model(folder, device=resolve_device(device))
 
 
 def frames_for(duration_s: float, fps: float) -> int:
@@ -87,23 +98,23 @@ def generate_to_folder(
     refine: bool | None = None,
     report: bool = True,
     edit: EditRequest | None = None,
+    loaded: LoadedModel | None = None,
     **overrides: Any,
 ) -> GenerationResult:
     """``cc-motiongen generate``: load the model, generate one stored phrase (``features``) or
     a whole audio file (``audio``), or a stretch of an earlier song (``edit``), write the
     generation folder and its report. ``overrides`` are SamplingConfig fields (None = config);
-    ``refine`` overrides ``refine.enabled``."""
+    ``refine`` overrides ``refine.enabled``. ``loaded``: ``model`` already loaded (by
+    :func:`load_generation_model`; the catalogue loads it once per rank), used as it is."""
     if (features is None) == (audio is None):
         raise ConfigError("give exactly one of --features PHRASE.audio.npz or --audio FILE")
     if edit is not None:
         _check_edit(edit, out, audio)
-    folder = resolve_model(model)  # before the heavy imports: a usage error answers at once
-    from cc_motiongen.checkpoint.exported import load_model
-    from cc_motiongen.device import resolve_device
+    if loaded is None:
+        loaded = load_generation_model(model, settings.device)
     from cc_motiongen.inference.sampler import SpeculativeSampler
 
     settings = with_refine(settings, refine)
-    loaded = load_model(folder, device=resolve_device(settings.device))
     # return_all: the record lists every candidate; store_all decides which motions are kept
     sampling = sampling_with(settings.sampling, **overrides, return_all=True)
     sampler = SpeculativeSampler.from_model(loaded, settings)
