@@ -219,6 +219,23 @@ def test_stored_settings_of_the_old_layout_migrate() -> None:
     assert stored.refine.score_margin == 0.5
 
 
+def test_a_removed_key_says_why_and_a_stored_one_is_dropped(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    with pytest.raises(ConfigError, match=r"refine\.lr was removed: .*L-BFGS-B") as err:
+        load_settings(refine={"lr": 0.5})
+    assert err.value.key == "refine.lr"
+    monkeypatch.setenv("CCMG_REFINE__LR", "1.0")
+    with pytest.raises(ConfigError, match=r"refine\.lr was removed"):
+        load_settings()
+    monkeypatch.delenv("CCMG_REFINE__LR")
+    doc = settings_to_dict(load_settings(refine={"steps": 7}))
+    doc["refine"]["lr"] = 1.0  # what every model exported before the removal stores
+    doc["sampling"]["refine_lr"] = 1.0  # and the layout before that
+    stored = settings_from_dict(doc)
+    assert stored.refine.steps == 7 and "lr" not in settings_to_dict(stored)["refine"]
+
+
 def test_loading_is_reentrant_the_file_belongs_to_the_call(tmp_path: Path) -> None:
     first, second = tmp_path / "a.yaml", tmp_path / "b.yaml"
     first.write_text(yaml.safe_dump({"sampling": {"steps": 3}}))

@@ -2,6 +2,12 @@
 
 from __future__ import annotations
 
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+
 import numpy as np
 import pytest
 import torch
@@ -132,6 +138,37 @@ def test_jerky_candidate_is_smoothed_below_the_jerk_threshold() -> None:
     outcome = refine_candidate(candidate, refiner, checker, scorer, condition(), FPS, 1.0)
     assert outcome.record.passed_after, outcome.candidate.sanity.summary()
     assert outcome.record.max_change["position"] < 0.1  # the noise is 0.02; the path stays put
+
+
+GRADIENT_STAGE = """
+import json, sys
+import numpy as np
+from inference_fixtures import FPS, SANITY, TEMPO, good_motion
+from cc_motiongen.config import RefineConfig
+from cc_motiongen.inference.refine import ProximalRefiner
+from cc_motiongen.types import MotionDim, time_derivative
+
+jerky = good_motion().astype(np.float64)
+jerky[:, MotionDim.POSITION] += np.random.default_rng(2).normal(0, 0.02, (len(jerky), 3))
+jerky[:, MotionDim.VELOCITY] = time_derivative(jerky[:, MotionDim.POSITION], FPS)
+jerky[:, MotionDim.ACCELERATION] = time_derivative(jerky[:, MotionDim.VELOCITY], FPS)
+refiner = ProximalRefiner(RefineConfig(smooth=False, steps=50), SANITY)  # the gradient alone
+out = refiner.refine(jerky.astype(np.float32), FPS, None, TEMPO)
+print(json.dumps({"before": refiner.violation_values(jerky, FPS)["jerk"],
+                  "after": refiner.violation_values(out, FPS)["jerk"],
+                  "dynamo": "torch._dynamo" in sys.modules}))
+"""
+
+
+def test_the_gradient_stage_removes_jerk_without_importing_torch_dynamo() -> None:
+    """L-BFGS alone (no smoothing stage) takes the jerk hinge down, in a fresh process that
+    never imports ``torch._dynamo`` (constructing a torch optimizer would: ~1.4 s per run)."""
+    env = {**os.environ, "PYTHONPATH": str(Path(__file__).parent)}
+    done = subprocess.run([sys.executable, "-c", GRADIENT_STAGE], env=env, capture_output=True,
+                          text=True, timeout=300, check=True)  # fmt: skip
+    found = json.loads(done.stdout.strip().splitlines()[-1])
+    assert found["before"] > 0 and found["after"] < 0.01 * found["before"], found
+    assert not found["dynamo"]
 
 
 def test_jumpy_orientation_with_smooth_position_is_repaired() -> None:

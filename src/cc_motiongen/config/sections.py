@@ -363,7 +363,6 @@ class RefineConfig(Section):
         description="when none passes, refine this many (best first); keep the most musical",
     )
     steps: int = Field(50, gt=0, description="L-BFGS iterations at most")
-    lr: float = Field(1.0, gt=0, description="L-BFGS step scale; 1 = full quasi-Newton step")
     proximity: float = Field(1.0, ge=0, description="weight of the distance to the sample")
     score_margin: float = Field(
         0.02, ge=0, description="largest musicality drop a kept refinement may cost"

@@ -53,6 +53,10 @@ MOVED_KEYS: dict[str, str] = {
     "sampling.refine": "refine.enabled",
     **{f"sampling.refine_{k}": f"refine.{k}" for k in RefineConfig.model_fields if k != "enabled"},
 }
+# Keys that were removed, key -> why. A user's file or environment with one is an error saying
+# why; a stored configuration drops it.
+_NO_STEP_SCALE = "refinement takes full quasi-Newton steps (SciPy's L-BFGS-B); remove the key"
+REMOVED_KEYS: dict[str, str] = {"refine.lr": _NO_STEP_SCALE, "sampling.refine_lr": _NO_STEP_SCALE}
 # training.amp's values in the precision vocabulary.
 AMP_PRECISION = {"none": "float32", "bf16": "bfloat16", "fp16": "float16"}
 
@@ -135,6 +139,9 @@ class Settings(BaseSettings):
         if isinstance(data, dict):
             for old, new, values, key in moved_keys_in(data):
                 raise moved_key_error(old, new, values[key])
+            for old, why, values, key in moved_keys_in(data, REMOVED_KEYS):
+                raise ConfigError(f"{old} was removed: {why}", key=old,
+                                  found=f"{old}: {values[key]!r}")  # fmt: skip
         return data
 
     @model_validator(mode="after")
@@ -153,10 +160,13 @@ class Settings(BaseSettings):
         return self
 
 
-def moved_keys_in(doc: dict[str, Any]) -> list[tuple[str, str, dict[str, Any], str]]:
-    """``(old, new, section dict, key)`` of every moved key present in a settings dict."""
+def moved_keys_in(
+    doc: dict[str, Any], table: dict[str, str] = MOVED_KEYS
+) -> list[tuple[str, str, dict[str, Any], str]]:
+    """``(old, new, section dict, key)`` of every key of ``table`` (old -> new, by default the
+    moved keys) present in a settings dict."""
     found = []
-    for old, new in MOVED_KEYS.items():
+    for old, new in table.items():
         section, key = old.split(".")
         values = doc.get(section)
         if isinstance(values, dict) and key in values:
@@ -177,8 +187,11 @@ def moved_key_error(old: str, new: str, value: Any) -> ConfigError:
 
 
 def migrate_stored(doc: dict[str, Any]) -> dict[str, Any]:
-    """A stored settings dict in today's layout: keys of older layouts moved to their sections."""
+    """A stored settings dict in today's layout: keys of older layouts moved to their sections,
+    removed keys dropped."""
     out = {k: dict(v) if isinstance(v, dict) else v for k, v in doc.items()}
+    for _, _, values, key in moved_keys_in(out, REMOVED_KEYS):
+        values.pop(key)
     for old, new, values, key in moved_keys_in(out):
         value = values.pop(key)
         if old == "training.amp":

@@ -30,6 +30,7 @@ from dataclasses import dataclass
 from typing import Protocol
 
 import numpy as np
+import scipy.optimize
 import torch
 
 from cc_motiongen.config import RefineConfig, SanityConfig
@@ -58,6 +59,7 @@ ANGLE_TARGET = 0.5  # aim the rotation-step hinge at this fraction of the sanity
 GRADIENT_TERMS = ("jerk", "quat_step")  # the violations projection cannot remove
 LBFGS_HISTORY = 20
 LBFGS_TOLERANCE = 1e-9
+LBFGS_EVALUATIONS = 2  # objective evaluations per iteration at most (line search included)
 
 
 class _Checker(Protocol):
@@ -89,7 +91,6 @@ class ProximalRefiner:
 
     def __init__(self, refine: RefineConfig, sanity: SanityConfig) -> None:
         self.steps = refine.steps
-        self.lr = refine.lr
         self.proximity = refine.proximity
         self.smooth = refine.smooth
         self.sanity = sanity
@@ -184,31 +185,39 @@ class ProximalRefiner:
         return refined.numpy().astype(np.float32)
 
     def _descend(self, anchor: torch.Tensor, s: torch.Tensor, fps: float) -> torch.Tensor:
-        """``anchor + s * delta`` after L-BFGS on the violations plus the proximity term."""
-        delta = torch.zeros_like(anchor, requires_grad=True)
-        # L-BFGS with a strong-Wolfe line search: the active terms are smooth hinges on
-        # position and rotation steps, where quasi-Newton steps remove high-frequency jerk in a
-        # few iterations (Adam needed 100-200 steps for the same; docs/inference.md).
-        optimizer = torch.optim.LBFGS(
-            [delta],
-            lr=self.lr,
-            max_iter=self.steps,
-            history_size=LBFGS_HISTORY,
-            tolerance_grad=LBFGS_TOLERANCE,
-            tolerance_change=LBFGS_TOLERANCE**2,
-            line_search_fn="strong_wolfe",
-        )
+        """``anchor + s * delta`` after L-BFGS on the violations plus the proximity term.
 
-        def objective() -> torch.Tensor:
-            optimizer.zero_grad(set_to_none=True)
-            x = anchor + s * delta
-            loss = sum(self.violations(x, fps).values()) + self.proximity * torch.mean(delta**2)
+        SciPy's L-BFGS-B (no bounds) with the gradient from torch autograd, in float64: the
+        active terms are smooth hinges on position and rotation steps, where quasi-Newton steps
+        remove high-frequency jerk in a few iterations (Adam needed 100-200 steps for the same;
+        docs/inference.md). Not ``torch.optim.LBFGS``: constructing any torch optimizer imports
+        ``torch._dynamo``, ~1.4 s that a song's first refinement paid (SciPy is loaded already).
+        """
+        shape = anchor.shape
+
+        def objective(flat: np.ndarray) -> tuple[float, np.ndarray]:
+            delta = torch.from_numpy(flat.reshape(shape)).requires_grad_(True)
+            loss = sum(self.violations(anchor + s * delta, fps).values())
+            loss = loss + self.proximity * torch.mean(delta**2)
             loss.backward()
-            return loss
+            assert delta.grad is not None  # delta is a leaf that requires a gradient
+            return float(loss.detach()), delta.grad.numpy().ravel()
 
         with one_thread():
-            optimizer.step(objective)
-        return (anchor + s * delta).detach()
+            found = scipy.optimize.minimize(
+                objective,
+                np.zeros(anchor.numel()),
+                jac=True,
+                method="L-BFGS-B",
+                options={
+                    "maxiter": self.steps,
+                    "maxfun": LBFGS_EVALUATIONS * self.steps,
+                    "maxcor": LBFGS_HISTORY,
+                    "gtol": LBFGS_TOLERANCE,
+                    "ftol": LBFGS_TOLERANCE**2,
+                },
+            )
+        return anchor + s * torch.from_numpy(found.x.reshape(shape))
 
     def violation_values(self, motion: np.ndarray, fps: float) -> dict[str, float]:
         """The violations of a numpy motion as plain floats (for reports)."""
