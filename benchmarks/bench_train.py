@@ -1,13 +1,16 @@
 """Training throughput: our trainer against a bare loop on the same model (paper 10, 14).
 
-Prints one JSON line with ``ours_samples_per_s``, ``bare_samples_per_s`` and ``ratio``:
+Prints one JSON line with ``ours_samples_per_s``, ``bare_samples_per_s``, ``ratio`` and, like
+for like, ``bare_foreach_samples_per_s`` and ``ratio_vs_bare_foreach``:
 
 * ours: :class:`~cc_motiongen.training.trainer.Trainer` on a built-in corpus written to disk,
   with everything a run does per step: data loading from the files, per-sample seeded draws,
   conditioning dropout, the LR schedule, clipping, EMA, the progress bar and TensorBoard logging
   (``run.log_every``); validation, sampling checks and checkpoints are left to their usual
   sparse cadences (none fall inside the timed steps);
-* bare: forward + backward + AdamW step of the same model on batches built beforehand.
+* bare: forward + backward + AdamW step of the same model on batches built beforehand, with
+  PyTorch's default AdamW (a per-tensor loop on the CPU) and, like for like, with the
+  multi-tensor (``foreach``) AdamW the trainer uses (``ratio_vs_bare_foreach``).
 
 Both are timed the same way: the interval between consecutive optimizer steps after the warm-up
 (``Optimizer.register_step_post_hook``), on the wall clock or, with ``--clock cpu``, on this
@@ -110,14 +113,21 @@ def ours(
 
 
 def bare(
-    settings: Settings, data: TrainData, warmup: int, steps: int, clock_kind: str
+    settings: Settings,
+    data: TrainData,
+    warmup: int,
+    steps: int,
+    clock_kind: str,
+    foreach: bool | None = None,
 ) -> tuple[float, float]:
     device = torch.device(resolve_device(settings.device))
     torch.manual_seed(settings.training.seed)
     model = build_denoiser(data.unet_config(settings.unet)).to(device).train()
     diffusion = GaussianDiffusion(settings.diffusion).to(device)
     cfg = settings.training
-    opt = torch.optim.AdamW(model.parameters(), lr=cfg.lr, weight_decay=cfg.weight_decay)
+    opt = torch.optim.AdamW(
+        model.parameters(), lr=cfg.lr, weight_decay=cfg.weight_decay, foreach=foreach
+    )
     total = (warmup + steps) * cfg.batch_size
     keys = list(ResumableOrder(len(data.train), seed=cfg.seed, stop=total))
     batches = []
@@ -173,17 +183,24 @@ def main() -> None:
         settings = _settings(args)
         synth_corpus(root, settings.audio, settings.motion, tracks=args.tracks, progress=False)
         data = prepare_train_data(str(root), settings)
-        ours_rates, bare_rates = [], []
+        ours_rates, bare_rates, foreach_rates = [], [], []
         for k in range(args.repeats):
             bare_rates.append(bare(settings, data, args.warmup, args.steps, args.clock))
             ours_rates.append(ours(settings, data, Path(tmp) / f"run{k}", args.warmup, args.clock))
+            foreach_rates.append(
+                bare(settings, data, args.warmup, args.steps, args.clock, foreach=True)
+            )
     best_ours, best_bare = max(r[0] for r in ours_rates), max(r[0] for r in bare_rates)
+    best_foreach = max(r[0] for r in foreach_rates)
     print(
         json.dumps(
             {
                 "ours_samples_per_s": round(best_ours, 2),
                 "bare_samples_per_s": round(best_bare, 2),
                 "ratio": round(best_ours / best_bare, 3),
+                # like for like: the bare loop with the trainer's multi-tensor AdamW
+                "bare_foreach_samples_per_s": round(best_foreach, 2),
+                "ratio_vs_bare_foreach": round(best_ours / best_foreach, 3),
                 "ours_runs_median_mean": [[round(x, 2) for x in r] for r in ours_rates],
                 "bare_runs_median_mean": [[round(x, 2) for x in r] for r in bare_rates],
                 "device": resolve_device(settings.device),

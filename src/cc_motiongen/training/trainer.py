@@ -106,11 +106,15 @@ class Trainer:
         # What the training forward runs: DDP around the model under torchrun (context FiLM
         # layers get no gradient without a context, which DDP must be told about).
         self.net = self.dist.wrap(self.model, find_unused=self.unet.context_dim > 0)
+        # foreach: one multi-tensor call per update instead of a Python loop over the ~100
+        # parameters (PyTorch's choice on CUDA, not on the CPU); bitwise the same weights as the
+        # per-tensor loop, 4.7 vs 8.0 ms per step at the default width on the 2-core EPYC.
         self.optimizer = torch.optim.AdamW(
             self.model.parameters(),
             lr=self.cfg.lr,
             betas=self.cfg.betas,
             weight_decay=self.cfg.weight_decay,
+            foreach=True,
         )
         self.total_steps = planned_steps(settings, data.samples_per_epoch)
         warmup, total = self.cfg.warmup_steps, self.total_steps
