@@ -59,6 +59,8 @@ def test_generate_writes_every_file_and_metric(outs: dict[str, Path], tiny_run: 
     best = np.load(out / "best.npy")
     assert best.dtype == np.float32 and best.shape == (round(phrase["duration"] * 30), 25)
     assert result["fps"] == 30.0 and result["frames"] == best.shape[0]
+    stored = json.loads((tiny_run.model / "config.json").read_text())["diffusion"]
+    assert result["sampling"]["timestep_spacing"] == stored["timestep_spacing"]  # the model's
     assert sorted(c["seed"] for c in result["candidates"]) == [0, 1, 2, 3]
     for cand in result["candidates"]:
         assert len(cand["checks"]) >= 10

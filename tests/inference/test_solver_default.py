@@ -1,6 +1,7 @@
-"""The default solver at its default steps draws candidates that pass as often as DDIM at 50
-steps (issue 20, part 2): the bundled model, a small fixed set of phrases of real music (a loop
-of ../shared/data), the raw sanity pass rate of the drawn candidates. Not a timing."""
+"""The default solver at its default steps, and the documented fast setting (DPM-Solver++ 2M at
+10 steps on trailing timesteps), draw candidates that pass as often as DDIM at 50 steps (issue
+20, part 2): the bundled model, a small fixed set of phrases of real music (a loop of
+../shared/data), the raw sanity pass rate of the drawn candidates. Not a timing."""
 
 from __future__ import annotations
 
@@ -45,16 +46,34 @@ def raw_passes(sampler: SpeculativeSampler, song, cfg: SamplingConfig) -> int:
     return passed
 
 
-def test_default_solver_passes_within_the_interval_of_ddim_50() -> None:
+FAST = {
+    "sampling": {"solver": "dpmpp_2m", "steps": 10},
+    "diffusion": {"timestep_spacing": "trailing"},
+}
+
+
+@pytest.mark.parametrize("overrides", [{}, FAST], ids=["default", "fast"])
+def test_solver_setting_passes_within_the_interval_of_ddim_50(overrides: dict) -> None:
     if not LOOP.is_file():
         pytest.skip(f"{LOOP} is absent")
-    settings = load_settings()
+    settings = load_settings(**overrides)
     song = analyze_audio(LOOP, settings.audio, progress=False)
-    sampler = SpeculativeSampler.from_model(load_model(BUNDLED_MODEL), settings)
-    default = settings.sampling
-    ddim_50 = default.model_copy(update={"solver": "ddim", "steps": 50})
+    model = load_model(BUNDLED_MODEL)
+    sampler = SpeculativeSampler.from_model(model, settings)
+    chosen = settings.sampling
+    ddim_50 = load_settings().sampling.model_copy(update={"solver": "ddim", "steps": 50})
     n = PHRASES * CANDIDATES
-    reference = raw_passes(sampler, song, ddim_50)
-    got = reference if default == ddim_50 else raw_passes(sampler, song, default)
+    reference = raw_passes(SpeculativeSampler.from_model(model, load_settings()), song, ddim_50)
+    got = reference if not overrides and chosen == ddim_50 else raw_passes(sampler, song, chosen)
     assert reference > 0  # the set is one where DDIM-50 passes: the comparison can fail
-    assert got / n >= wilson_low(reference, n), (default.solver, default.steps, got, reference)
+    assert got / n >= wilson_low(reference, n), (chosen.solver, chosen.steps, got, reference)
+
+
+def test_timestep_spacing_is_the_models_unless_the_settings_set_it() -> None:
+    model = load_model(BUNDLED_MODEL)
+    assert model.diffusion.config.timestep_spacing == "leading"  # what the bundled model stores
+    plain = SpeculativeSampler.from_model(model, load_settings())
+    assert plain.diffusion is model.diffusion
+    trailing = SpeculativeSampler.from_model(model, load_settings(**FAST))
+    assert trailing.diffusion.config.timestep_spacing == "trailing"
+    assert trailing.diffusion.config.schedule == model.diffusion.config.schedule

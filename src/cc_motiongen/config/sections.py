@@ -120,7 +120,7 @@ class DiffusionConfig(Section):
         None, gt=0, description="x0 clamp in physical units; None uses sanity.max_abs"
     )
     timestep_spacing: Literal["leading", "trailing"] = Field(
-        "leading", description="DDIM steps as diffusers names them (docs/model.md)"
+        "leading", description="sampling's timesteps, named as in diffusers (docs/model.md)"
     )
 
     @model_validator(mode="after")

@@ -130,7 +130,11 @@ def generate_to_folder(
     info: dict[str, Any] = {
         "input": {"features": _text(features), "audio": _text(audio)},
         "model": {"path": str(loaded.source or model), "step": loaded.step},
-        "sampling": sampling.model_dump(),
+        # the timesteps: the model's spacing unless the settings set one (from_model)
+        "sampling": {
+            **sampling.model_dump(),
+            "timestep_spacing": sampler.diffusion.config.timestep_spacing,
+        },
         **{name: getattr(settings, name).model_dump() for name in RECORDED_SECTIONS},
         **extra,
     }

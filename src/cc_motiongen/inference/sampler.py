@@ -120,14 +120,14 @@ class SpeculativeSampler:
         cls, loaded: LoadedModel, settings: Settings | None = None
     ) -> SpeculativeSampler:
         """A sampler for a :class:`~cc_motiongen.checkpoint.LoadedModel`. Motion fps and the
-        diffusion come from the model; sampling, sanity, musicality and the x0 clamp
-        (``diffusion.clip_x0``, ``diffusion.clip_value``, checked against that sanity section)
-        from ``settings`` (the user's), else from the model's stored settings."""
+        diffusion come from the model (its ``timestep_spacing`` too unless ``settings`` set it);
+        sampling, sanity, musicality and the x0 clamp (``diffusion.clip_x0``, ``clip_value``,
+        checked against that sanity section) from ``settings``, else the model's settings."""
         user = settings or loaded.settings
         clip = x0_clamp(user.diffusion, user.sanity, loaded.normalizer)
         return cls(
             loaded.denoiser,
-            loaded.diffusion,
+            loaded.diffusion.with_spacing(user.diffusion),
             loaded.normalizer,
             fps=loaded.settings.motion.fps,
             unet=loaded.settings.unet,

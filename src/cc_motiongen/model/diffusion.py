@@ -297,6 +297,14 @@ class GaussianDiffusion(nn.Module):
 
     ddim_sample = sample  # the name every caller used before the solvers (default: DDIM)
 
+    def with_spacing(self, user: DiffusionConfig) -> GaussianDiffusion:
+        """Itself, or a copy on ``user``'s timesteps where ``user`` sets ``timestep_spacing``
+        (a sampling choice: training never reads it)."""
+        if "timestep_spacing" not in user.model_fields_set:
+            return self
+        config = self.config.model_copy(update={"timestep_spacing": user.timestep_spacing})
+        return GaussianDiffusion(config).to(cast(Tensor, self.betas).device)
+
     def ddpm_sample(
         self,
         model: Denoiser,
