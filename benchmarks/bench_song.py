@@ -140,6 +140,7 @@ def run_once(args: argparse.Namespace) -> dict[str, Any]:
     """One timed song: its JSON line."""
     cpu_start = time.process_time()
     times, result, music_s = timed_song(args)
+    result_settings = settings_for(args)
     m = result.metrics
     parts = dict(
         featurize_s=times["featurize_s"], sampling_s=m.diffusion_time_s,
@@ -159,7 +160,7 @@ def run_once(args: argparse.Namespace) -> dict[str, Any]:
         phrases=len(result.phrases), candidates=m.num_samples,
         raw_pass_rate=round(m.sanity_pass_rate, 4), song_passed=m.selected_passed,
         best_score=round(m.best_score, 4), refined_fraction=round(m.refined_fraction, 4),
-        solver=settings_for(args).sampling.solver, steps=settings_for(args).sampling.steps,
+        solver=result_settings.sampling.solver, steps=result_settings.sampling.steps,
         schedule=result.schedule, song_s=round(times["song_s"], 3), **seam_figures(result),
     )  # fmt: skip
     return line

@@ -61,6 +61,7 @@ from cc_motiongen.validation.musicality import MusicalityScorer
 from cc_motiongen.validation.sanity import SanityChecker
 
 MIN_FRAMES = 16  # the shortest phrase: the checks and the scorer need a few frames
+TIMER_KEYS = ("diffusion", "validation", "refinement")  # where a generation's seconds go
 
 
 class SpeculativeSampler:
@@ -175,7 +176,7 @@ class SpeculativeSampler:
             )
         cfg = sampling or self.sampling
         start = time.perf_counter()
-        timer = {"diffusion": 0.0, "validation": 0.0, "refinement": 0.0}
+        timer = dict.fromkeys(TIMER_KEYS, 0.0)
         motions, seeds, reports = self._draw_until_done(condition, frames, cfg, inpaint, timer)
         return self.select(motions, seeds, reports, condition, cfg, timer=timer, start=start)
 
@@ -199,7 +200,7 @@ class SpeculativeSampler:
         """
         cfg = cfg or self.sampling
         start = time.perf_counter() if start is None else start
-        timer = timer or {"diffusion": 0.0, "validation": 0.0, "refinement": 0.0}
+        timer = timer or dict.fromkeys(TIMER_KEYS, 0.0)
         candidates = self._assess(motions, seeds, reports, condition, timer)
         ranked = order(candidates)
         best, outcome = ranked[0], None

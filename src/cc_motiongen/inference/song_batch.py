@@ -43,7 +43,7 @@ from cc_motiongen.data.condition import song_condition
 from cc_motiongen.data.features import SongAnalysis
 from cc_motiongen.inference.batching import PhraseRows, draw_batched
 from cc_motiongen.inference.plan import Plan, plan
-from cc_motiongen.inference.sampler import MIN_FRAMES, SpeculativeSampler
+from cc_motiongen.inference.sampler import MIN_FRAMES, TIMER_KEYS, SpeculativeSampler
 from cc_motiongen.model.denoiser import ContextDenoiser
 from cc_motiongen.results import GenerationResult
 from cc_motiongen.types import AudioCondition, MotionDim, SanityReport
@@ -167,9 +167,7 @@ class _Job:
     seeds: list[int] = field(default_factory=list)
     motions: list[np.ndarray] = field(default_factory=list)
     reports: list[SanityReport] = field(default_factory=list)
-    timer: dict[str, float] = field(
-        default_factory=lambda: {"diffusion": 0.0, "validation": 0.0, "refinement": 0.0}
-    )
+    timer: dict[str, float] = field(default_factory=lambda: dict.fromkeys(TIMER_KEYS, 0.0))
 
     def done(self, todo: Plan) -> bool:
         passing = sum(r.passed for r in self.reports)
