@@ -395,3 +395,8 @@ class DataConfig(Section):
     energy_mfcc0: bool = Field(True, description="energy scaling also shifts MFCC 0 (dB mel DCT)")
     max_metadata_bytes: int = Field(16 * 2**20, gt=0)
     norm_min_std: float = Field(1e-6, gt=0, description="channels with a smaller std keep std 1")
+    phrase_frame: Literal["floor", "world"] = Field(
+        "floor",
+        description="floor: each training phrase in the floor frame of its first frame (root at "
+        "the origin facing +z, data/floor_frame.py); world: as stored",
+    )

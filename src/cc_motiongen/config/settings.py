@@ -190,6 +190,8 @@ def migrate_stored(doc: dict[str, Any]) -> dict[str, Any]:
     """A stored settings dict in today's layout: keys of older layouts moved to their sections,
     removed keys dropped."""
     out = {k: dict(v) if isinstance(v, dict) else v for k, v in doc.items()}
+    if isinstance(out.get("data"), dict):  # stored before phrases had a floor frame: world
+        out["data"].setdefault("phrase_frame", "world")
     for _, _, values, key in moved_keys_in(out, REMOVED_KEYS):
         values.pop(key)
     for old, new, values, key in moved_keys_in(out):

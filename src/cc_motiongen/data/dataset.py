@@ -52,6 +52,7 @@ from cc_motiongen.data.augment import (
     resample_motion,
 )
 from cc_motiongen.data.cache import DiskCache, cache_key, cache_mode, default_cache_dir
+from cc_motiongen.data.floor_frame import in_own_floor
 from cc_motiongen.data.history import (
     SECTIONS,
     STYLES,
@@ -69,16 +70,18 @@ from cc_motiongen.types import PhraseData
 logger = logging.getLogger(__name__)
 
 
-def prepare_phrase(phrase: PhraseData, frames: int) -> PreparedPhrase:
-    """Motion and stacked audio sampled at ``frames`` evenly spaced times over the phrase."""
+def prepare_phrase(phrase: PhraseData, frames: int, floor: bool = False) -> PreparedPhrase:
+    """Motion and stacked audio sampled at ``frames`` evenly spaced times over the phrase; with
+    ``floor`` the motion in the floor frame of its first frame (``data.phrase_frame``)."""
     if phrase.motion is None:
         raise DataError(
             "phrase has no motion file; it cannot be a training sample",
             key=f"{phrase.track_id}/{phrase.phrase_id}",
         )
     times = np.arange(frames) * (phrase.duration / frames)
+    motion = resample_motion(phrase.motion, phrase.motion_fps, times)
     return PreparedPhrase(
-        motion=resample_motion(phrase.motion, phrase.motion_fps, times),
+        motion=in_own_floor(motion) if floor else motion,
         audio=resample_at(phrase.audio.stack(), phrase.audio.fps, times),
         tempo=phrase.tempo,
         beat_times=np.asarray(phrase.beat_times, dtype=np.float64),
@@ -118,6 +121,7 @@ class PhraseDataset(Dataset):
             loader.audio.model_dump(mode="json"),
             loader.motion.model_dump(mode="json"),
             data.duration_tolerance_s,
+            data.phrase_frame,
         ]
 
     def __len__(self) -> int:
@@ -146,7 +150,11 @@ class PhraseDataset(Dataset):
         key = self._cache_key(index) if self._disk is not None else ""
         phrase = self._disk.get(key) if self._disk is not None else None
         if phrase is None:
-            phrase = prepare_phrase(self.loader.load(index), self.data.target_frames)
+            phrase = prepare_phrase(
+                self.loader.load(index),
+                self.data.target_frames,
+                floor=self.data.phrase_frame == "floor",
+            )
             if self._disk is not None:
                 self._disk.put(key, phrase)
         if self.cache == "memory":

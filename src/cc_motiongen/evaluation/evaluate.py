@@ -150,6 +150,7 @@ def context_for(
     opts: EvaluateOptions,
     scale: FeatureScale,
     reference: dict[str, Any],
+    reference_motions: tuple[Any, ...] = (),
 ) -> SetContext:
     return SetContext(
         Selectors(loaded, settings),
@@ -159,6 +160,7 @@ def context_for(
         reference,
         opts.phrase_batch,
         opts.progress,
+        reference_motions,
     )
 
 
@@ -174,11 +176,11 @@ def run_evaluation(opts: EvaluateOptions, settings: Settings) -> dict[str, Any]:
     reference = scale.z(ref.motions, ref.fps)
     base = base_cell(opts.grid, settings)
     cells = all_cells(opts.grid, opts.ablations, base)
-    ctx = context_for(loaded, settings, opts, scale, reference)
+    ctx = context_for(loaded, settings, opts, scale, reference, ref.motions)
     records = {eset.name: evaluate_set(ctx, eset, cells, base) for eset in sets}
     for name, folder in opts.compare:
         other = load_model(resolve_model(folder), device=device)
-        octx = context_for(other, settings, opts, scale, reference)
+        octx = context_for(other, settings, opts, scale, reference, ref.motions)
         for eset in sets:
             record = evaluate_set(octx, eset, [base], base)["cells"][0]
             records[eset.name]["cells"].append(record | {"ablation": f"model:{name}"})

@@ -19,6 +19,7 @@ from tqdm import tqdm
 from cc_motiongen.config import SamplingConfig
 from cc_motiongen.evaluation.cells import Cell, Outcome, Selectors
 from cc_motiongen.evaluation.draws import PhraseDraws, draw_phrases
+from cc_motiongen.evaluation.ratios import median_ratios
 from cc_motiongen.evaluation.sets import EvalPhrase, EvalSet
 from cc_motiongen.evaluation.summary import (
     FeatureScale,
@@ -48,6 +49,7 @@ class SetContext:
     reference: dict[str, np.ndarray]  # z-scored reference features per space
     phrase_batch: int
     progress: bool
+    reference_motions: tuple[np.ndarray, ...] = ()  # what the ratios compare with, no truth
 
     @property
     def scoring(self) -> Scoring:
@@ -154,6 +156,10 @@ def cell_record(
         fps,
         BOOTSTRAP_SEED,  # type: ignore[arg-type]
     )
+    paired = truth is not None
+    against = truth if truth is not None else list(ctx.reference_motions)
+    if against:
+        metrics |= median_ratios(returned, against, fps, BOOTSTRAP_SEED, paired)
     minutes = eset.music_s(fps) / SECONDS_PER_MINUTE
     return {
         "candidates": cell.candidates,
@@ -204,6 +210,7 @@ def ground_truth_record(ctx: SetContext, eset: EvalSet) -> dict[str, Any]:
     metrics = phrase_estimates(rows, BOOTSTRAP_SEED)
     truth = [[p.truth] for p in eset.phrases if p.truth is not None]
     metrics |= set_estimates(truth, None, ctx.reference, ctx.scale, scoring.fps, BOOTSTRAP_SEED)
+    metrics |= median_ratios(truth, [t[0] for t in truth], scoring.fps, BOOTSTRAP_SEED, True)
     return to_json(metrics)
 
 

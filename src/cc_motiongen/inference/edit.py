@@ -30,6 +30,7 @@ import torch
 from cc_motiongen.config import SamplingConfig
 from cc_motiongen.data.condition import song_condition
 from cc_motiongen.data.features import SongAnalysis
+from cc_motiongen.data.floor_frame import FloorFrame, frame_at, from_floor, to_floor
 from cc_motiongen.errors import ConfigError, DataError
 from cc_motiongen.inference.sampler import MIN_FRAMES, SpeculativeSampler, resample_motion_frames
 from cc_motiongen.inference.song import song_context, song_spans
@@ -161,9 +162,11 @@ def edit_song(
                            f0 / fps, analysis)  # fmt: skip
     if context is not None:
         condition = replace(condition, context=context[1])
-    inpaint = edit_inpaint(sampler, target[w0:w1], f0 - w0, f1 - w0, held, tempo=condition.tempo)
+    frame = frame_at(target[w0:w1], 0)  # the model draws in the window's floor frame
+    window = to_floor(target[w0:w1], frame)
+    inpaint = edit_inpaint(sampler, window, f0 - w0, f1 - w0, held, tempo=condition.tempo)
     drawn = sampler.generate(condition, w1 - w0, sampling, inpaint)
-    song, chosen = _splice_best(sampler, drawn, target, (f0, f1, w0), held, analysis)
+    song, chosen = _splice_best(sampler, drawn, target, (f0, f1, w0), held, analysis, frame)
     record = {
         "source": str(request.source), "from_s": request.start_s, "to_s": request.end_s,
         "frames": [f0, f1], "window": [w0, w1], "keep_channels": list(request.keep_channels),
@@ -198,14 +201,17 @@ def _splice_best(
     frames: tuple[int, int, int],
     held: list[int],
     analysis: SongAnalysis,
+    frame: FloorFrame,
 ) -> tuple[Candidate, Candidate]:
-    """Each candidate (rank order, the selected one first) spliced into the song; the first
+    """Each candidate (rank order, the selected one first), drawn in ``frame``, spliced into the
+    song; the first
     whose song passes, else the top one: (the song as a candidate, the window's candidate)."""
     f0, f1, w0 = frames
     order = [drawn.best, *(c for c in drawn.candidates if c.index != drawn.best.index)]
     songs = np.stack([target] * len(order))
     for k, candidate in enumerate(order):
-        drawn_motion = coherent(candidate.motion, 0, len(candidate.motion), sampler.fps, [])
+        placed = from_floor(candidate.motion, frame)
+        drawn_motion = coherent(placed, 0, len(placed), sampler.fps, [])
         songs[k, f0:f1] = crossfade(target[f0:f1], drawn_motion[f0 - w0 : f1 - w0])
         songs[k][f0:f1, held] = target[f0:f1, held]
         # the fade's own slope enters D[position]: derive velocity/acceleration after it

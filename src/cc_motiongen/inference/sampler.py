@@ -82,8 +82,10 @@ class SpeculativeSampler:
         clip: Clip | None = None,
         grid_frames: int | None = None,
         phrase_beats: int | None = None,
+        phrase_frame: str = "world",
     ) -> None:
         self.denoiser = denoiser.eval()
+        self.phrase_frame = phrase_frame  # the frame the model was trained in (data.phrase_frame)
         # The model was trained on phrases resampled to ``grid_frames`` frames (data.target_frames):
         # drawing on that grid and resampling to the requested frames keeps the motion's time
         # scale (velocity vs position per frame) the one the model learned.
@@ -140,6 +142,7 @@ class SpeculativeSampler:
             grid_frames=loaded.settings.data.target_frames,
             phrase_beats=loaded.settings.audio.bars_per_phrase
             * loaded.settings.audio.beats_per_bar,
+            phrase_frame=loaded.settings.data.phrase_frame,
         )
 
     def draw_frames(self, frames: int, tempo: float | None = None) -> int:

@@ -41,6 +41,7 @@ import torch
 from cc_motiongen.config import SamplingConfig
 from cc_motiongen.data.condition import song_condition
 from cc_motiongen.data.features import PhraseSpan, SongAnalysis
+from cc_motiongen.data.floor_frame import frame_at, from_floor, to_floor
 from cc_motiongen.data.history import PhraseHistory, bar_phase, build_history, phrase_summary
 from cc_motiongen.inference.refine import RefinementOutcome, refine_candidate
 from cc_motiongen.inference.sampler import MIN_FRAMES, SpeculativeSampler
@@ -241,10 +242,21 @@ def _phrase(
     condition = song_condition(analysis, (seg_start, seg_start + frames / fps))
     if context is not None:
         condition = replace(condition, context=context)
-    previous = np.concatenate(pieces)[-overlap:] if overlap else None
-    inpaint = seam_inpaint(sampler, frames, previous, tempo=condition.tempo)
+    song = np.concatenate(pieces) if pieces else None
+    previous = song[-overlap:] if song is not None and overlap else None
+    # the model draws in a phrase's floor frame (data/floor_frame.py): the held frames are
+    # moved into theirs, and the phrase is placed back where they are (or, with no held frames,
+    # at the pose of the song's last frame)
+    frame = (
+        None
+        if song is None
+        else frame_at(song if previous is None else previous, -1 if previous is None else 0)
+    )
+    left = None if previous is None or frame is None else to_floor(previous, frame)
+    inpaint = seam_inpaint(sampler, frames, left, tempo=condition.tempo)
     result = sampler.generate(condition, frames, phrase_sampling(sampling, i), inpaint)
-    return result, result.best.motion[overlap : overlap + last - first]
+    motion = result.best.motion if frame is None else from_floor(result.best.motion, frame)
+    return result, motion[overlap : overlap + last - first]
 
 
 def _progress(items: list[Any], on: bool) -> Any:

@@ -11,6 +11,12 @@ schedule keeps one inpainted side per seam and draws half the song at a time:
    The piece it adds to the song is its own frames only, so every seam is inpainted from the odd
    side.
 
+Every phrase is drawn in its floor frame (``data/floor_frame.py``), an odd one in that of its held
+frames, and the pieces are then placed one after the other (:func:`placed`). A model trained in
+the floor frame (``data.phrase_frame: floor``) does not know where phrase ``i + 1`` will stand
+before phrase ``i`` is drawn, so its odd phrases are inpainted at their start only, and an even
+phrase begins at the pose where the odd one before it ended.
+
 Within a pass, segments are drawn in groups of one output span (hence one draw grid and one
 in-loop projection, ``SpeculativeSampler.x0_hook``; the tempo is the song's): a group takes every
 segment at most :data:`PAD_FRAMES` shorter than its longest and draws them all at the longest
@@ -41,6 +47,7 @@ from cc_motiongen.config import SamplingConfig
 from cc_motiongen.data.augment import resample_motion
 from cc_motiongen.data.condition import song_condition
 from cc_motiongen.data.features import SongAnalysis
+from cc_motiongen.data.floor_frame import frame_at, from_floor, in_own_floor
 from cc_motiongen.inference.batching import PhraseRows, draw_batched
 from cc_motiongen.inference.plan import Plan, plan
 from cc_motiongen.inference.sampler import MIN_FRAMES, TIMER_KEYS, SpeculativeSampler
@@ -137,6 +144,7 @@ def draw_two_pass(
     """Per phrase (song frames ``first:last`` of ``ranges``): its result and the frames it adds
     to the song, drawn by the two-pass schedule (module docstring)."""
     overlap = sampling.overlap_frames
+    world = sampler.phrase_frame == "world"  # a floor-frame model: the next place is not known
     pieces: dict[int, np.ndarray] = {}
     results: dict[int, GenerationResult] = {}
     for parity in (0, 1):
@@ -146,14 +154,30 @@ def draw_two_pass(
             left = right = None
             if parity and overlap:  # odd: the neighbours' pieces are drawn
                 before = pieces[i - 1]
-                left = before[len(before) - min(overlap, first, len(before)) :]
-                right = pieces[i + 1][:overlap] if i + 1 < len(ranges) else None
+                left = in_own_floor(before[len(before) - min(overlap, first, len(before)) :])
+                right = pieces[i + 1][:overlap] if i + 1 < len(ranges) and world else None
             segments.append(Segment(i, first, last - first, left, right))
         done = draw_segments(sampler, analysis, sampling, segments)
         for segment, result in zip(segments, done, strict=True):
             results[segment.index] = result
             pieces[segment.index] = segment.piece(result.best.motion)
-    return [(results[i], pieces[i]) for i in range(len(ranges))]
+    return [(results[i], piece) for i, piece in enumerate(placed(pieces, len(ranges), overlap))]
+
+
+def placed(pieces: dict[int, np.ndarray], count: int, overlap: int) -> list[np.ndarray]:
+    """The pieces, each drawn in its own floor frame (an odd one in that of its held frames),
+    moved in order to where the song is: an odd piece after its held frames, an even one at the
+    pose of the song's last frame (data/floor_frame.py)."""
+    out: list[np.ndarray] = []
+    for i in range(count):
+        piece = pieces[i]
+        if out:
+            song = np.concatenate(out)
+            held = min(overlap, len(song)) if i % 2 else 0
+            frame = frame_at(song[-held:], 0) if held else frame_at(song, -1)
+            piece = from_floor(piece, frame)
+        out.append(piece)
+    return out
 
 
 @dataclass
