@@ -1,9 +1,12 @@
-"""The architecture of src/ as tests (issue 15): the import graph is a DAG and files stay short.
+"""The architecture of src/ as tests: the import graph is a DAG and follows the stated layers.
 
 The detector is plain functions over a root folder (``import_graph``, ``find_cycles``,
-``long_files``), so the same code that checks ``src/cc_motiongen`` is first checked on small fake
-packages built in ``tmp_path``. Every import counts: at module level, inside functions and under
-``if TYPE_CHECKING:`` (a cycle dodged with a typing-only import is still a cycle, STYLE.md).
+``layer_violations``), so the same code that checks ``src/cc_motiongen`` is first checked on small
+fake packages built in ``tmp_path``. Every import counts: at module level, inside functions and
+under ``if TYPE_CHECKING:`` (a cycle dodged with a typing-only import is still a cycle).
+
+Files are cut by concept, not by a line count: there is no length limit. What is enforced instead
+is the layering docs/architecture.md states, package by package (``LAYERS``).
 """
 
 from __future__ import annotations
@@ -13,7 +16,38 @@ from pathlib import Path
 from textwrap import dedent
 
 PACKAGE = Path(__file__).resolve().parents[1] / "src" / "cc_motiongen"
-MAX_LINES = 400  # STYLE.md: files under ~400 lines
+
+# What each top-level package or module of cc_motiongen may import (besides itself), as
+# docs/architecture.md states it, from the bottom up (None: the top, which may import anything).
+# A unit missing here is an error: a new package takes its place in the layers, here and in the
+# document, when it is made.
+_FLOOR = {"errors", "types", "results", "atomic"}
+LAYERS: dict[str, set[str] | None] = {
+    "errors": set(),
+    "types": {"errors"},
+    "results": {"errors", "types"},
+    "atomic": {"errors", "types"},
+    "config": {"errors", "types"},
+    "device": {"config", "errors", "types"},
+    "data": _FLOOR | {"config"},
+    "model": _FLOOR | {"config", "device", "data"},
+    "validation": _FLOOR | {"config", "data"},
+    "checkpoint": _FLOOR | {"config", "data", "model"},
+    "training": _FLOOR | {"config", "device", "data", "model", "validation", "checkpoint"},
+    "output": _FLOOR,
+    "render": _FLOOR | {"data", "output"},
+    "report": _FLOOR | {"config", "validation", "render", "output"},
+    "inference": _FLOOR
+    | {"config", "device", "data", "model", "validation", "checkpoint", "output"}
+    | {"render", "report"},
+    "evaluation": _FLOOR
+    | {"config", "device", "data", "model", "validation", "checkpoint", "output"}
+    | {"render", "report", "inference", "training", "cli_options"},
+    "cli_options": _FLOOR | {"config", "data"},
+    "cli": None,  # the top: it may import anything
+    "__main__": {"cli"},
+    "cc_motiongen": set(),  # the package's __init__ imports nothing of it
+}
 
 # module -> {imported module: line of the first import of it}
 Graph = dict[str, dict[str, int]]
@@ -130,13 +164,26 @@ def describe_cycle(root: Path, graph: Graph, cycle: list[str]) -> str:
     return "\n".join([" -> ".join(cycle), *edges])
 
 
-def long_files(root: Path, limit: int = MAX_LINES) -> dict[str, int]:
-    """Files under ``root`` (relative path -> line count) with more than ``limit`` lines."""
-    counts = {
-        str(path.relative_to(root)): len(path.read_text().splitlines())
-        for path in sorted(root.rglob("*.py"))
-    }
-    return {name: lines for name, lines in counts.items() if lines > limit}
+def unit_of(module: str) -> str:
+    """The layer a module belongs to: its top-level package or module under the root package."""
+    parts = module.split(".")
+    return parts[1] if len(parts) > 1 else parts[0]
+
+
+def layer_violations(graph: Graph, layers: dict[str, set[str] | None]) -> list[str]:
+    """Every import that crosses layers where ``layers`` does not allow it, and unknown units."""
+    found = []
+    for module, imports in sorted(graph.items()):
+        here = unit_of(module)
+        if here not in layers:
+            found.append(f"{module}: its unit {here!r} has no place in the layers")
+            continue
+        allowed = layers[here]
+        for target, line in sorted(imports.items()):
+            there = unit_of(target)
+            if allowed is not None and there != here and there not in allowed:
+                found.append(f"{module}:{line} imports {target} ({here} may not import {there})")
+    return found
 
 
 def write_package(root: Path, files: dict[str, str]) -> Path:
@@ -202,13 +249,24 @@ def test_cycle_through_a_function_level_import_is_found_and_named(tmp_path) -> N
     ]
 
 
-def test_long_files_names_files_over_the_limit_only(tmp_path) -> None:
+def test_layer_violations_name_the_import_and_the_unknown_unit(tmp_path) -> None:
     pkg = write_package(
         tmp_path,
-        {"pkg/__init__.py": "", "pkg/ok.py": "x = 1\n" * 400, "pkg/sub/long.py": "x = 1\n" * 401},
+        {
+            "pkg/__init__.py": "",
+            "pkg/low/__init__.py": "",
+            "pkg/low/a.py": "from pkg.high import b\n",
+            "pkg/high/__init__.py": "",
+            "pkg/high/b.py": "import pkg.low.a\n",
+            "pkg/stray.py": "import pkg.low\n",
+        },
     )
-    assert long_files(pkg) == {"sub/long.py": 401}
-    assert long_files(pkg, limit=0) == {"ok.py": 400, "sub/long.py": 401}
+    layers = {"low": {"errors"}, "high": {"low"}, "pkg": set()}
+    assert layer_violations(import_graph(pkg), layers) == [
+        "pkg.low.a:1 imports pkg.high.b (low may not import high)",
+        "pkg.stray: its unit 'stray' has no place in the layers",
+    ]
+    assert layer_violations(import_graph(pkg), {**layers, "low": {"high"}, "stray": {"low"}}) == []
 
 
 # --- the package ----------------------------------------------------------------------------
@@ -223,8 +281,8 @@ def test_the_package_import_graph_has_no_cycle() -> None:
     )
 
 
-def test_no_source_file_is_over_400_lines() -> None:
-    offenders = long_files(PACKAGE)
-    assert not offenders, f"files over {MAX_LINES} lines (split along a concept): " + ", ".join(
-        f"{name} ({lines})" for name, lines in sorted(offenders.items(), key=lambda kv: -kv[1])
+def test_the_package_follows_the_layers_of_docs_architecture() -> None:
+    violations = layer_violations(import_graph(PACKAGE), LAYERS)
+    assert not violations, "imports against the layers of docs/architecture.md:\n" + "\n".join(
+        violations
     )
