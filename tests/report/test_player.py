@@ -8,6 +8,8 @@ import base64
 import io
 import json
 import re
+import subprocess
+import sys
 from dataclasses import replace
 from html.parser import HTMLParser
 from pathlib import Path
@@ -18,6 +20,7 @@ import pytest
 import soundfile as sf
 from player_folders import phrase_folder, song_folder
 from stub_model import stub_generation
+from tiny_model import shared_data
 
 from cc_motiongen.output.folder import load_generation
 from cc_motiongen.render.decode import decode_motion
@@ -106,6 +109,36 @@ def test_the_music_is_inline_ogg_as_long_as_the_motion(phrase: Path) -> None:
     assert data["duration"] == pytest.approx(120 / 30.0)
     assert len(ogg) < 40_000  # 4 s: well under 10 kB/s
     assert np.abs(samples).max() > 0.1  # the music, not silence
+
+
+SONG_SECONDS = 360.0  # a six-minute song: libsndfile crashed on one Vorbis write of 95 s or more
+
+
+@pytest.mark.slow
+def test_a_six_minute_song_is_encoded_whole(tmp_path: Path) -> None:
+    """A real recording tiled to six minutes, encoded in a child process (a crash of the encoder
+    is then this test's failure, not the test run's end): as long as asked, and the music."""
+    real, rate = sf.read(
+        shared_data("music") / "Karissa_Hobbs_-_Lets_Go_Fishin.ogg", dtype="float32"
+    )
+    song = np.tile(real, 3)[: round(SONG_SECONDS * rate)]
+    assert rate == AUDIO_RATE and song.size == round(SONG_SECONDS * rate)
+    sf.write(tmp_path / "six.wav", song, rate)
+    code = (
+        "import sys; from pathlib import Path; from cc_motiongen.report.player import ogg_audio;"
+        "sys.stdout.buffer.write(ogg_audio(Path(sys.argv[1]), float(sys.argv[2])))"
+    )
+    child = subprocess.run(
+        [sys.executable, "-c", code, str(tmp_path / "six.wav"), str(SONG_SECONDS)],
+        capture_output=True,
+        timeout=300,
+    )
+    assert child.returncode == 0, child.stderr.decode(errors="replace")[-2000:]
+    decoded, decoded_rate = sf.read(io.BytesIO(child.stdout), dtype="float32")
+    assert decoded_rate == AUDIO_RATE and decoded.size == song.size
+    assert np.corrcoef(decoded, song)[0, 1] > 0.98  # lossy, but the same music throughout
+    tail = slice(-round(10 * rate), None)  # the last block too, not silence
+    assert np.corrcoef(decoded[tail], song[tail])[0, 1] > 0.98
 
 
 def test_the_page_draws_the_decoding_it_is_given(tmp_path: Path) -> None:

@@ -43,6 +43,7 @@ PLAYER_STEPS = 40  # the decoder's Adam steps for the page's preview (the BVH/MP
 SHOWN_CANDIDATES = 4  # the returned motion and at most three stored candidates
 AUDIO_RATE = 22050
 VORBIS_LEVEL = 0.7  # soundfile's compression_level: libsndfile's Vorbis quality 0.3
+AUDIO_BLOCK_SECONDS = 10  # the encoder is handed the music this many seconds at a time
 QUANT_MAX = 32000
 
 
@@ -155,9 +156,21 @@ def ogg_audio(path: Path, duration: float) -> bytes:
         mono = resample_poly(mono, AUDIO_RATE, rate).astype(np.float32)
     n = round(duration * AUDIO_RATE)
     mono = np.pad(mono[:n], (0, max(0, n - mono.size)))
+    return vorbis_bytes(mono)
+
+
+def vorbis_bytes(mono: np.ndarray) -> bytes:
+    """Mono float32 samples at :data:`AUDIO_RATE` as Ogg Vorbis, written in blocks of
+    :data:`AUDIO_BLOCK_SECONDS`: libsndfile 1.2.2 crashes (SIGSEGV) when one write call hands
+    its Vorbis encoder about 95 s or more at once; block by block, any length encodes."""
+    import soundfile as sf
+
+    block = AUDIO_BLOCK_SECONDS * AUDIO_RATE
     buffer = io.BytesIO()
-    sf.write(buffer, mono, AUDIO_RATE, format="OGG", subtype="VORBIS",
-             compression_level=VORBIS_LEVEL)  # fmt: skip
+    with sf.SoundFile(buffer, "w", AUDIO_RATE, 1, format="OGG", subtype="VORBIS",
+                      compression_level=VORBIS_LEVEL) as sink:  # fmt: skip
+        for start in range(0, mono.size, block):
+            sink.write(mono[start : start + block])
     return buffer.getvalue()
 
 
