@@ -346,26 +346,39 @@ def encode_bvh_command(
         int | None,
         typer.Option("--bars-per-phrase", min=1, help="Bars per phrase [audio.bars_per_phrase]."),
     ] = None,
+    skeleton: Annotated[
+        str,
+        typer.Option(
+            "--skeleton", help="Joint map: auto, cmu, cc_base or mixamo (auto: by the names)."
+        ),
+    ] = "auto",
+    mirror: Annotated[
+        bool, typer.Option("--mirror", help="Also write each take's left-right mirror.")
+    ] = False,
     config: ConfigOption = None,
 ) -> None:
-    """Encode BVH takes into 25-channel latents; with --audio, write them as music pairs."""
+    """Encode BVH takes (any humanoid skeleton, retargeted onto CMU's) into 25-channel latents;
+    with --audio, write them as music pairs."""
     from cc_motiongen.data.features import analyze_audio
     from cc_motiongen.data.mocap import encode_bvh
 
     settings = settings_for(config)
     song = analyze_audio(audio, settings.audio) if audio is not None else None
     for file in files:
-        folder = encode_bvh(
-            file,
-            out,
-            audio=settings.audio,
-            fps=fps,
-            song=song,
-            offset=offset,
-            unit_scale=unit_scale,
-            bars_per_phrase=bars_per_phrase,
-        )
-        typer.echo(f"wrote {folder}")
+        for mirrored in (False, True) if mirror else (False,):
+            folder = encode_bvh(
+                file,
+                out,
+                audio=settings.audio,
+                fps=fps,
+                song=song,
+                offset=offset,
+                unit_scale=unit_scale,
+                bars_per_phrase=bars_per_phrase,
+                skeleton=skeleton,
+                mirrored=mirrored,
+            )
+            typer.echo(f"wrote {folder}")
     if song is None:
         typer.echo(
             "note: motion-only tracks (no .audio.npz); pass --audio SONG to write training pairs"

@@ -187,9 +187,9 @@ def _local_transforms(take: BvhTake) -> tuple[list[Rotation | None], list[np.nda
     return rotations, translations
 
 
-def forward_kinematics(take: BvhTake, scale: float) -> tuple[np.ndarray, np.ndarray]:
-    """World positions ``(F, J, 3)`` in metres (joints and end sites, file order) and the
-    root's world orientation ``(F, 4)`` (w, x, y, z)."""
+def world_transforms(take: BvhTake, scale: float) -> tuple[np.ndarray, list[Rotation]]:
+    """World positions ``(F, J, 3)`` in metres (joints and end sites, file order) and each
+    joint's world rotation over the frames."""
     rotations, translations = _local_transforms(take)
     frames = take.frames.shape[0]
     world_rot: list[Rotation] = []
@@ -204,8 +204,14 @@ def forward_kinematics(take: BvhTake, scale: float) -> tuple[np.ndarray, np.ndar
         parent_rot = world_rot[joint.parent]
         positions[:, j] = positions[:, joint.parent] + parent_rot.apply(translations[j])
         world_rot.append(parent_rot * local)
-    root_quat = world_rot[0].as_quat(scalar_first=True)
-    return positions * scale, root_quat
+    return positions * scale, world_rot
+
+
+def forward_kinematics(take: BvhTake, scale: float) -> tuple[np.ndarray, np.ndarray]:
+    """World positions ``(F, J, 3)`` in metres (joints and end sites, file order) and the
+    root's world orientation ``(F, 4)`` (w, x, y, z)."""
+    positions, world_rot = world_transforms(take, scale)
+    return positions, world_rot[0].as_quat(scalar_first=True)
 
 
 def rest_pose(take: BvhTake) -> np.ndarray:

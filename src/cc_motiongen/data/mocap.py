@@ -48,6 +48,7 @@ from cc_motiongen.data.latents import (
     quat_normalize,
     sign_continuous,
 )
+from cc_motiongen.data.retarget import mirror_cmu, to_cmu
 from cc_motiongen.data.writer import PhraseRecord, write_track
 from cc_motiongen.errors import DataError
 from cc_motiongen.types import AudioFeatures, time_derivative
@@ -294,6 +295,14 @@ def record_of(phrase: EncodedPhrase) -> PhraseRecord:
     )
 
 
+def read_take(
+    path: str | Path, skeleton: str = "auto", unit_scale: float | None = None
+) -> tuple[BvhTake, float | None]:
+    """A BVH file on the CMU skeleton (retargeted through its joint map, ``data/retarget.py``)
+    and the unit scale to read it with."""
+    return to_cmu(parse_bvh(path), skeleton, unit_scale)
+
+
 def encode_bvh(
     path: str | Path,
     out: str | Path,
@@ -305,9 +314,16 @@ def encode_bvh(
     unit_scale: float | None = None,
     bars_per_phrase: int | None = None,
     track_id: str | None = None,
+    skeleton: str = "auto",
+    mirrored: bool = False,
 ) -> Path:
-    """Encode one BVH file and write it as a track (with audio when ``song`` is given)."""
-    take = parse_bvh(path)
+    """Encode one BVH file (any humanoid skeleton with a joint map) and write it as a track
+    (with audio when ``song`` is given); ``mirrored``: its left-right reflection, as the track
+    ``<id>_mirror``."""
+    take, unit_scale = read_take(path, skeleton, unit_scale)
+    track_id = track_id or track_id_from_path(path)
+    if mirrored:
+        take, track_id = mirror_cmu(take), f"{track_id}_mirror"
     phrases = encode_take(
         take,
         fps=fps,
@@ -323,7 +339,7 @@ def encode_bvh(
     tempo = song.tempo if song is not None else float(np.median([e.span.tempo for e in phrases]))
     return write_track(
         out,
-        track_id or track_id_from_path(path),
+        track_id,
         records,
         tempo=tempo,
         audio_fps=audio.fps if song is not None else None,
