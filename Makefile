@@ -4,7 +4,7 @@
 VENV := .venv
 PY := $(VENV)/bin/python
 
-.PHONY: setup setup-dev demo test lint typecheck
+.PHONY: setup setup-dev demo test test-fast lint typecheck
 
 setup:
 	bash scripts/setup.sh
@@ -18,6 +18,11 @@ demo: setup
 # pytest exits 5 when it collects no test: that is a failure here, as is any other non-zero code.
 test: lint typecheck
 	$(PY) -m pytest -n 2 -q
+
+# The lane a developer runs between edits: every test not marked slow (no subprocess training,
+# torchrun, emulator or browser), no lint or type check. `make test` still runs everything.
+test-fast: setup-dev
+	$(PY) -m pytest -n 2 -q -m "not slow"
 
 lint: setup-dev
 	$(PY) -m ruff check src tests benchmarks
