@@ -6,7 +6,9 @@ For each phrase of CORPUS (the on-disk format), prepared as the model was traine
 ``data`` section: frames, floor frame) and normalised with its normaliser, the clean motion is
 noised at fixed steps t, and the model's x0 estimate (guidance off, the audio given) compared
 with it: the mean squared error per channel group in normalised units (1.0: no better than the
-channel's mean), printed per t. A diagnostic of what the model has learned, not a metric.
+channel's mean), printed per t; then how far the estimate's mean root x moves when the whole input
+phrase is moved along x by 1 m (1.0: the estimate follows where the dancer is; 0: it ignores it).
+A diagnostic of what the model has learned, not a metric.
 """
 
 from __future__ import annotations
@@ -54,6 +56,20 @@ def main() -> None:
         err = (pred - x0).square()
         row = [float(err[:, MotionDim.GROUPS[g]].mean()) for g in GROUPS]
         print(f"{step:<5d} " + " ".join(f"{v:16.3f}" for v in row))
+    std = float(loaded.normalizer.motion_std[0])
+    for step in STEPS[:3]:
+        t = torch.full((n,), step, dtype=torch.long)
+        noise = torch.randn(x0.shape, generator=gen)
+        means = []
+        for shift in (-0.5, 0.5):  # metres along x, the whole phrase
+            moved = x0.clone()
+            moved[:, 0] += shift / std
+            with torch.no_grad():
+                x_t = loaded.diffusion.q_sample(moved, t, noise)
+                out = loaded.denoiser(x_t, t, audio, None).float()
+                means.append(loaded.diffusion.predict_x0(out, x_t, t)[:, 0].mean() * std)
+        follow = float(means[1] - means[0])
+        print(f"t={step}: the x0 estimate's mean x moves {follow:.3f} m per metre the input moves")
 
 
 if __name__ == "__main__":

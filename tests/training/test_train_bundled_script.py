@@ -1,6 +1,7 @@
 """``scripts/train_bundled.sh``, the one command that trains the bundled model (issue 17), run
 for real on a tiny shared-data folder: one loop to train on, one held-out recording that must
-never enter the corpus, one CMU take, 2 synthesised tracks and 2 optimizer steps."""
+never enter the corpus, one CMU take of each mocap folder (subject 131; subject 05 on the CC_Base skeleton), 2
+synthesised tracks and 2 optimizer steps."""
 
 from __future__ import annotations
 
@@ -16,6 +17,7 @@ DATA = REPO / ".." / "shared" / "data"
 LOOP = DATA / "loops" / "loop_garzul.flac"
 HELD_OUT = DATA / "music" / "Kevin_MacLeod_-_Vibe_Ace.ogg"
 TAKE = DATA / "mocap" / "131_01.bvh"
+DANCE = DATA / "mocap-dance" / "cmu_05_03.bvh"
 
 
 def run_script(out: Path, shared: Path) -> subprocess.CompletedProcess[str]:
@@ -32,17 +34,24 @@ def run_script(out: Path, shared: Path) -> subprocess.CompletedProcess[str]:
 
 
 def test_the_script_builds_the_corpus_holds_out_and_trains(tmp_path: Path) -> None:
-    if not all(p.is_file() for p in (LOOP, HELD_OUT, TAKE)):
+    if not all(p.is_file() for p in (LOOP, HELD_OUT, TAKE, DANCE)):
         pytest.skip(f"the shared data is absent under {DATA}")
     shared = tmp_path / "shared"
-    for folder, file in (("loops", LOOP), ("music", HELD_OUT), ("mocap", TAKE)):
+    pairs = (("loops", LOOP), ("music", HELD_OUT), ("mocap", TAKE), ("mocap-dance", DANCE))
+    for folder, file in pairs:
         (shared / folder).mkdir(parents=True)
         (shared / folder / file.name).symlink_to(file.resolve())
     out = tmp_path / "out"
     done = run_script(out, shared)
     assert done.returncode == 0, done.stderr[-2000:]
     tracks = sorted(p.name for p in (out / "corpus").iterdir() if p.is_dir())
-    assert tracks == ["mocap-131_01-loop_garzul", "real-loop_garzul", "synth-0000", "synth-0001"]
+    assert tracks == [
+        "mocap-131_01-loop_garzul",
+        "mocap-cmu_05_03-loop_garzul",
+        "real-loop_garzul",
+        "synth-0000",
+        "synth-0001",
+    ]
     assert [p.name for p in (out / "heldout-music").iterdir()] == [HELD_OUT.name]
     assert [p.name for p in (out / "train-music").iterdir()] == [LOOP.name]
     model = out / "run" / "model"

@@ -316,11 +316,13 @@ def encode_bvh(
     track_id: str | None = None,
     skeleton: str = "auto",
     mirrored: bool = False,
+    read: tuple[BvhTake, float | None] | None = None,
 ) -> Path:
     """Encode one BVH file (any humanoid skeleton with a joint map) and write it as a track
     (with audio when ``song`` is given); ``mirrored``: its left-right reflection, as the track
-    ``<id>_mirror``."""
-    take, unit_scale = read_take(path, skeleton, unit_scale)
+    ``<id>_mirror``. ``read``: what :func:`read_take` gave for ``path`` (a take re-timed to many
+    songs is parsed and retargeted once)."""
+    take, unit_scale = read if read is not None else read_take(path, skeleton, unit_scale)
     track_id = track_id or track_id_from_path(path)
     if mirrored:
         take, track_id = mirror_cmu(take), f"{track_id}_mirror"

@@ -31,7 +31,8 @@ from cc_motiongen.data.features import (
     phrase_records,
     track_id_from_path,
 )
-from cc_motiongen.data.mocap import encode_bvh
+from cc_motiongen.data.bvh import BvhTake
+from cc_motiongen.data.mocap import encode_bvh, read_take
 from cc_motiongen.data.storage import open_filesystem
 from cc_motiongen.data.synth_motion import ACCENT_STYLES, synth_motion
 from cc_motiongen.data.writer import write_track
@@ -121,6 +122,7 @@ def synth_real_corpus(
         raise DataError("no BVH takes in the mocap folder", file=mocap, expected="*.bvh")
     folders: list[Path] = []
     skipped: list[tuple[str, str]] = []
+    read: dict[Path, tuple[BvhTake, float | None]] = {}  # each take parsed once
     with local_audio(source) as files:
         if not files:
             raise DataError("no audio files", file=source, expected=AUDIO_SUFFIXES)
@@ -133,7 +135,7 @@ def synth_real_corpus(
             name = track_id_from_path(path)
             track_seed = seed * 100003 + SEED_OFFSET + k
             folders.append(synth_real_track(analysis, root, f"real-{name}", track_seed, motion))
-            folders += _mocap_tracks(takes, analysis, root, name, audio, motion, skipped)
+            folders += _mocap_tracks(takes, analysis, root, name, audio, motion, skipped, read)
     return RealCorpus(folders, skipped)
 
 
@@ -145,15 +147,25 @@ def _mocap_tracks(
     audio: AudioConfig,
     motion: MotionConfig,
     skipped: list[tuple[str, str]],
+    read: dict[Path, tuple[BvhTake, float | None]],
 ) -> list[Path]:
-    """Every take encoded re-timed to the track's beats, ``mocap-<take>-<name>``."""
+    """Every take encoded re-timed to the track's beats, ``mocap-<take>-<name>`` (``read``:
+    the takes parsed so far, filled here)."""
     folders = []
     for take in takes:
         track_id = f"mocap-{track_id_from_path(take)}-{name}"
         try:
+            if take not in read:
+                read[take] = read_take(take)
             folders.append(
                 encode_bvh(
-                    take, root, audio=audio, fps=motion.fps, song=analysis, track_id=track_id
+                    take,
+                    root,
+                    audio=audio,
+                    fps=motion.fps,
+                    song=analysis,
+                    track_id=track_id,
+                    read=read[take],
                 )
             )
         except DataError as exc:  # a take longer than a short loop still encodes; shorter not
