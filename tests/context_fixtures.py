@@ -69,7 +69,7 @@ def write_context_corpus(root: Path, tracks: int = 3, phrases: int = 4) -> Path:
                 beat_times=beats, tempo=TEMPO, section=SECTIONS[j % len(SECTIONS)],
             ))  # fmt: skip
         write_track(root, f"track{k}", records, tempo=TEMPO, audio_fps=AUDIO_FPS,
-                    motion_fps=MOTION_FPS, style=("every_beat", "off_beat")[k % 2])  # fmt: skip
+                    motion_fps=MOTION_FPS, style=("every_beat", "double_time")[k % 2])  # fmt: skip
     return root
 
 

@@ -83,3 +83,27 @@ def test_sources_without_audio_are_refused(tmp_path: Path) -> None:
         synth_real_corpus(tmp_path, tmp_path / "out", AUDIO, MotionConfig(), progress=False)
     with pytest.raises(DataError, match="not found"):
         synth_real_corpus(tmp_path / "nope", tmp_path, AUDIO, MotionConfig(), progress=False)
+
+
+def test_capture_retimed_to_a_loops_beats_is_on_the_beat(clip: Path) -> None:
+    """Each CMU take played through the beat warp: its speed dips land on the loop's beats, at
+    least 0.1 above the chance level and above the take at its own timing; the knots are beats
+    and no stretch leaves the bounds (so the take's jerk stays a capture's)."""
+    from cc_motiongen.data.bvh import parse_bvh
+    from cc_motiongen.data.mocap import kinematic_beats, take_signals
+    from cc_motiongen.data.retime import STRETCH, beat_warp
+    from cc_motiongen.validation.body_beats import body_beats
+
+    song = analyze_audio(clip, AUDIO, progress=False)
+    for path in sorted(shared_data("mocap").glob("*.bvh")):
+        take = parse_bvh(path)
+        own = take_signals(take, 30.0)
+        warp = beat_warp(kinematic_beats(own), song.beat_times)
+        assert np.isin(warp.output, song.beat_times).all()
+        stretch = np.diff(warp.take) / np.diff(warp.output)
+        assert STRETCH[0] <= stretch.min() and stretch.max() <= STRETCH[1]
+        retimed = take_signals(take, 30.0, warp=warp)
+        before = body_beats(own.joints, 30.0, song.beat_times)
+        after = body_beats(retimed.joints, 30.0, song.beat_times)
+        assert after.music_to_motion >= after.chance + 0.1, (path.name, after)
+        assert after.music_to_motion > before.music_to_motion + 0.05, (path.name, before, after)

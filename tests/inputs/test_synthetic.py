@@ -108,26 +108,27 @@ def test_scalar_channels_stay_in_their_ranges(corpus) -> None:
 
 def accent_grid(p: Phrase, style: str) -> np.ndarray:
     beats = p.beats
-    if style == "off_beat":
-        return beats[:-1] + 0.5 * np.diff(beats)
-    if style == "every_other":
-        return beats[::2]  # full phrases start on a downbeat
-    return beats
+    if style == "double_time":
+        return np.sort(np.concatenate([beats, beats[:-1] + 0.5 * np.diff(beats)]))
+    return beats  # every style dips on every beat
 
 
-def test_momentum_peaks_fall_on_the_styles_accents(corpus) -> None:
+def test_momentum_dips_fall_on_the_beats_where_the_body_slows(corpus) -> None:
+    """Momentum is kinetic energy, so its dips are the body's speed dips: on the beats."""
     styles = set()
     for p in full_phrases(corpus):
         style = p.meta["style"]
         styles.add(style)
         momentum = p.motion[:, MotionDim.MOMENTUM].astype(np.float64)
-        peaks, _ = find_peaks(momentum, prominence=0.2 * momentum.std())
+        dips, _ = find_peaks(-momentum, prominence=0.1 * momentum.std())
         accents = accent_grid(p, style)
         period = 60.0 / p.entry["tempo"]
-        off = np.min(np.abs(peaks[:, None] / FPS - accents[None, :]), axis=1)
+        off = np.min(np.abs(dips[:, None] / FPS - accents[None, :]), axis=1)
         assert np.mean(off < 0.15 * period + 1.0 / FPS) >= 0.9, (p.track, style)
-        assert peaks.size >= 0.7 * accents.size - 1, (p.track, style)
-    assert styles == {"every_beat", "every_other", "off_beat"}
+        inner = p.beats[(p.beats > period) & (p.beats < p.motion.shape[0] / FPS - period)]
+        missed = np.min(np.abs(inner[:, None] - dips[None, :] / FPS), axis=1)
+        assert np.mean(missed < 0.15 * period + 1.0 / FPS) >= 0.9, (p.track, style)
+    assert styles == {"every_beat", "every_other", "double_time"}
 
 
 def test_speed_follows_rms_and_tension_follows_centroid(corpus) -> None:

@@ -4,8 +4,8 @@ The motion obeys the contract exactly: smooth position, velocity = time_derivati
 acceleration = time_derivative(velocity), a unit quaternion integrated from a smooth angular
 velocity, phase = beat phase (one cycle per beat). It is coupled to the music the way a dancer
 would be: speed follows the audio energy and dips on every beat (kinematic beats), momentum
-peaks on the beats, tension follows the spectral centroid, and the motion slows over its last
-beat before ending on a bar line.
+(kinetic energy) dips on the beats with it, tension follows the spectral centroid, and the
+motion slows over its last beat before ending on a bar line.
 """
 
 from __future__ import annotations
@@ -91,7 +91,7 @@ def build_motion(
     m[:, MotionDim.QUATERNION] = _quaternions(omega, fps)
     m[:, MotionDim.TENSION] = 0.5 + 0.4 * song.arc(t)
     bumps = np.exp(-0.5 * ((song.beat_phase(t + song.period / 2) - 0.5) * song.period / 0.06) ** 2)
-    m[:, MotionDim.MOMENTUM] = 0.2 + 0.8 * song.energy(t) * (0.4 + bumps)
+    m[:, MotionDim.MOMENTUM] = 0.2 + 0.8 * song.energy(t) * (1.4 - bumps)  # dips on beats
     m[:, MotionDim.CURVATURE] = 0.3 * np.sin(2 * np.pi * 0.25 * t[:, None] + np.arange(3))
     m[:, MotionDim.STABILITY] = 0.8 + 0.1 * np.cos(2 * np.pi * 0.1 * t)
     m[:, MotionDim.PHASE] = song.beat_phase(t)

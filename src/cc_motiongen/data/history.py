@@ -27,7 +27,7 @@ import numpy as np
 from cc_motiongen.errors import ShapeError
 
 POSITION_SCALE = 16  # phrase indices past this count as this one
-STYLES = ("every_beat", "every_other", "off_beat")  # data.synth_motion.ACCENT_STYLES
+STYLES = ("every_beat", "every_other", "double_time")  # data.synth_motion.ACCENT_STYLES
 SECTIONS = ("intro", "verse", "chorus", "break", "bridge", "outro")  # data.synthetic + common
 
 

@@ -48,6 +48,7 @@ from cc_motiongen.data.latents import (
     quat_normalize,
     sign_continuous,
 )
+from cc_motiongen.data.retime import BeatWarp, beat_warp
 from cc_motiongen.data.writer import PhraseRecord, write_track
 from cc_motiongen.errors import DataError
 from cc_motiongen.types import AudioFeatures, time_derivative
@@ -79,6 +80,7 @@ class TakeSignals:
     stability: np.ndarray  # (F,)
     mean_speed: np.ndarray  # (F,) mean joint speed, m/s (for kinematic beats)
     fps: float
+    joints: np.ndarray  # (F, J, 3) world joints and end sites, metres (after the low-pass)
 
 
 def _chain_lengths(take: BvhTake) -> np.ndarray:
@@ -110,14 +112,21 @@ def _stability(joints: np.ndarray, lower: np.ndarray) -> np.ndarray:
     return 1.0 / (1.0 + (d / STABILITY_SCALE_M) ** 2)
 
 
-def take_signals(take: BvhTake, fps: float, unit_scale: float | None = None) -> TakeSignals:
-    """Everything the latent needs, at ``fps``, from a parsed take."""
+def take_signals(
+    take: BvhTake, fps: float, unit_scale: float | None = None, warp: BeatWarp | None = None
+) -> TakeSignals:
+    """Everything the latent needs, at ``fps``, from a parsed take; with ``warp``, the take
+    played through it (frame time ``u`` shows the take at ``warp.take_time(u)``)."""
     scale = unit_scale or detect_unit_scale(take)
     joints, root_q = forward_kinematics(take, scale)
-    times = np.arange(int(np.floor(take.duration * fps - 1e-9)) + 1) / fps
-    times = times[times <= (take.frames.shape[0] - 1) * take.frame_time]
-    joints = _smooth_resample(joints, take.fps, times)
-    quat = quat_normalize(_smooth_resample(sign_continuous(root_q), take.fps, times))
+    last = (take.frames.shape[0] - 1) * take.frame_time
+    end = take.duration if warp is None else warp.output_time(last)
+    times = np.arange(int(np.floor(end * fps - 1e-9)) + 1) / fps
+    shown = times if warp is None else np.clip(warp.take_time(times), 0.0, last)
+    keep = shown <= last
+    times, shown = times[keep], shown[keep]
+    joints = _smooth_resample(joints, take.fps, shown)
+    quat = quat_normalize(_smooth_resample(sign_continuous(root_q), take.fps, shown))
     is_end = np.array([j.end_site for j in take.joints])
     chain = _chain_lengths(take) * scale
     reach = np.linalg.norm(joints - joints[:, :1], axis=2)  # (F, J)
@@ -136,6 +145,7 @@ def take_signals(take: BvhTake, fps: float, unit_scale: float | None = None) -> 
         stability=_stability(joints, lower),
         mean_speed=np.sqrt(speed2).mean(axis=1),
         fps=fps,
+        joints=joints,
     )
 
 
@@ -223,10 +233,16 @@ def encode_take(
     offset: float = 0.0,
     unit_scale: float | None = None,
     bars_per_phrase: int | None = None,
+    retime: bool = False,
 ) -> list[EncodedPhrase]:
     """Encode a take into phrases: kinematic bars, or the song's phrases when ``song`` is given
-    (take time t plays at song time ``t + offset``)."""
+    (take time t plays at song time ``t + offset``). ``retime`` (with a song) plays the take
+    through :func:`~cc_motiongen.data.retime.beat_warp` first, so its kinematic beats fall on
+    the song's beats; without it the take keeps its own timing (a recording it was danced to)."""
     signals = take_signals(take, fps, unit_scale)
+    if retime and song is not None:
+        warp = beat_warp(kinematic_beats(signals), song.beat_times - offset)
+        signals = take_signals(take, fps, unit_scale, warp)
     duration = signals.times[-1] + 1.0 / fps
     bars = bars_per_phrase or audio.bars_per_phrase
     if song is None:
@@ -305,6 +321,7 @@ def encode_bvh(
     unit_scale: float | None = None,
     bars_per_phrase: int | None = None,
     track_id: str | None = None,
+    retime: bool = False,
 ) -> Path:
     """Encode one BVH file and write it as a track (with audio when ``song`` is given)."""
     take = parse_bvh(path)
@@ -316,6 +333,7 @@ def encode_bvh(
         offset=offset,
         unit_scale=unit_scale,
         bars_per_phrase=bars_per_phrase,
+        retime=retime,
     )
     if not phrases:
         raise DataError("take is too short for one phrase", file=path, found=f"{take.duration} s")

@@ -5,8 +5,14 @@ a speed that follows the music's RMS energy with a small lag, dips on every beat
 beats, the minima of speed, fall on music beats), and slows to near rest at every phrase end,
 which is a bar line. The root bobs down on each beat. The body turns with the path and sways
 every two beats: its orientation is integrated from that angular velocity. Tension follows the
-spectral centroid with its own lag; momentum (the limbs' kinetic energy) peaks on the accents of
-the track's style; stability falls with acceleration; phase is the beat phase.
+spectral centroid with its own lag; momentum (kinetic energy per kilogram, as the capture encoder
+measures it: the root's translation plus the limbs') dips on the accents of the track's style,
+so the body's speed dips, its kinematic beats, fall on the beats (a hit, a stop, a change of
+direction); stability falls with acceleration; phase is the beat phase.
+
+Accent styles (every one of them dips on every beat; they differ in what else they stress):
+``every_beat`` (the same dip on each beat), ``every_other`` (deep dips on beats 1 and 3, half as
+deep on 2 and 4) and ``double_time`` (dips on the beats and shallower ones on the "and"s).
 
 Every track draws its own shape, speeds, lags, depths and accent style from its seed. The curves
 are built on a fine grid over the whole track, sampled at each phrase's own frame times, and the
@@ -29,7 +35,9 @@ from cc_motiongen.data.latents import (
 )
 from cc_motiongen.types import AudioFeatures
 
-ACCENT_STYLES = ("every_beat", "every_other", "off_beat")
+ACCENT_STYLES = ("every_beat", "every_other", "double_time")
+WEAK_ACCENT = {"every_beat": 1.0, "every_other": 0.5, "double_time": 1.0}  # depth on beats 2, 4
+HALF_BEAT_ACCENT = 0.6  # depth of double_time's dips on the "and"s, relative to the beat's
 FINE_FPS = 240.0  # curves are built at this rate, then sampled at the phrase frames
 ENVELOPE_SMOOTH_S = 0.25  # smoothing of RMS and centroid before they drive the motion
 STABILITY_ACCEL = 5.0  # m/s^2 at which stability is 1/2
@@ -55,9 +63,9 @@ class Dancer:
     energy_lag: float  # s
     tension_lag: float  # s
     tension: tuple[float, float]  # base and range
-    momentum: float  # m^2/s^2 scale
-    accent_width: float  # fraction of a beat
-    accent_gain: float
+    momentum: float  # m^2/s^2 scale of the limbs' kinetic energy
+    accent_width: float  # fraction of a beat (Gaussian sigma of a dip)
+    accent_depth: float  # fraction of the limbs' kinetic energy lost at an accent
     landing: float  # fraction of speed left at a phrase end
 
 
@@ -79,8 +87,8 @@ def draw_dancer(seed: int) -> Dancer:
         tension_lag=u(0.05, 0.3),
         tension=(u(0.1, 0.3), u(0.4, 0.65)),
         momentum=u(0.5, 2.0),
-        accent_width=u(0.08, 0.14),
-        accent_gain=u(1.5, 3.0),
+        accent_width=u(0.1, 0.16),
+        accent_depth=u(0.6, 0.9),
         landing=u(0.05, 0.2),
     )
 
@@ -109,12 +117,33 @@ def beat_count(times: np.ndarray, beats: np.ndarray) -> np.ndarray:
     return k + (times - beats[k]) / (beats[k + 1] - beats[k])
 
 
-def accent_times(beats: np.ndarray, pick: int, per_bar: int, style: str) -> np.ndarray:
-    if style == "every_beat":
-        return beats
-    if style == "every_other":
-        return beats[(np.arange(beats.size) - pick) % 2 == 0]
-    return beats[:-1] + 0.5 * np.diff(beats)  # off_beat
+def accent_times(
+    beats: np.ndarray, pick: int, per_bar: int, style: str
+) -> tuple[np.ndarray, np.ndarray]:
+    """Accent times (seconds) and their relative depths in (0, 1] for a style.
+
+    Every style has an accent on every beat; ``pick`` is the index of the first downbeat.
+    """
+    weak = ((np.arange(beats.size) - pick) % per_bar) % 2 == 1  # beats 2 and 4 of a 4/4 bar
+    depth = np.where(weak, WEAK_ACCENT[style], 1.0)
+    if style != "double_time":
+        return beats, depth
+    halves = beats[:-1] + 0.5 * np.diff(beats)
+    times = np.concatenate([beats, halves])
+    depths = np.concatenate([depth, np.full(halves.size, HALF_BEAT_ACCENT)])
+    order = np.argsort(times, kind="stable")
+    return times[order], depths[order]
+
+
+def accent_dips(
+    times: np.ndarray, accents: np.ndarray, depths: np.ndarray, width_s: float
+) -> np.ndarray:
+    """``(T,)`` in [0, 1]: the deeper Gaussian dip of the two accents either side of each time."""
+    right = np.clip(np.searchsorted(accents, times), 0, accents.size - 1)
+    left = np.clip(right - 1, 0, accents.size - 1)
+    pair = np.stack([left, right])  # (2, T)
+    profile = depths[pair] * np.exp(-0.5 * ((times - accents[pair]) / width_s) ** 2)
+    return profile.max(axis=0)
 
 
 def lissajous(d: Dancer, u: np.ndarray) -> np.ndarray:
@@ -182,10 +211,11 @@ def synth_motion(
     position, quat = root_curves(d, fine, beats, energy, edges)
     period = float(np.median(np.diff(beats)))
     landing = landing_envelope(fine, edges, period, d.landing)
-    accents = accent_times(beats, pick, beats_per_bar, style)
-    near = np.min(np.abs(fine[:, None] - accents[None, :]), axis=1) / (d.accent_width * period)
-    pulses = d.accent_gain * np.exp(-0.5 * near**2)
-    momentum = d.momentum * (0.3 + 0.7 * energy) * landing * (0.2 + pulses)
+    accents, depths = accent_times(beats, pick, beats_per_bar, style)
+    dips = accent_dips(fine, accents, depths, d.accent_width * period)
+    limbs = d.momentum * (0.3 + 0.7 * energy) * landing * (1.0 - d.accent_depth * dips)
+    root_speed = np.linalg.norm(np.gradient(position, fine, axis=0), axis=1)
+    momentum = limbs + 0.5 * root_speed**2  # translation's share: it dips on the beats too
     tension = np.clip(d.tension[0] + d.tension[1] * bright, 0.0, 1.0)
     accel = np.linalg.norm(np.gradient(np.gradient(position, fine, axis=0), fine, axis=0), axis=1)
     stability = 1.0 / (1.0 + accel / STABILITY_ACCEL)

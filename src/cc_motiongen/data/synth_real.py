@@ -9,9 +9,10 @@ synthesised music. The track is written in the on-disk format (``writer.write_tr
 ``real-<name>``, beside synthesised tracks in the same corpus folder.
 
 With ``mocap`` (a folder of BVH takes), every take is also encoded re-timed to each track's
-tracked beats (``mocap.encode_bvh`` with the song, as the calibration pairs them) and written as
-``mocap-<take>-<name>``: further ground truth on real music. Files too short or silent for the
-front end are skipped, each with the reason.
+tracked beats (``mocap.encode_bvh`` with the song and ``retime``: the take played through a time
+warp that puts its kinematic beats, the dips of its speed, on the track's beats, ``data.retime``)
+and written as ``mocap-<take>-<name>``: further ground truth on real music. Files too short or
+silent for the front end are skipped, each with the reason.
 """
 
 from __future__ import annotations
@@ -153,7 +154,13 @@ def _mocap_tracks(
         try:
             folders.append(
                 encode_bvh(
-                    take, root, audio=audio, fps=motion.fps, song=analysis, track_id=track_id
+                    take,
+                    root,
+                    audio=audio,
+                    fps=motion.fps,
+                    song=analysis,
+                    track_id=track_id,
+                    retime=True,
                 )
             )
         except DataError as exc:  # a take longer than a short loop still encodes; shorter not

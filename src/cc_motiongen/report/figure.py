@@ -2,7 +2,7 @@
 
 One picture a person would rather look at than read: the audio's RMS and onset strength with
 beat and bar lines, above the best candidate's momentum and speed with its accents (momentum
-peaks) and kinematic beats (speed minima) marked on the same time axis; the root path seen from
+dips) and kinematic beats (speed minima) marked on the same time axis; the root path seen from
 above; where the time went (and, for a song, how many phrases were refined); and a table of
 every candidate with pass/fail per check and its score components. Drawn from the files of a
 generation folder (output/folder.py) only.
@@ -20,7 +20,7 @@ from cc_motiongen.config import MusicalityConfig
 from cc_motiongen.output.folder import ReportData
 from cc_motiongen.report.summary import fmt, headline, raw_passed, refinement_summary, score_columns
 from cc_motiongen.types import MotionDim
-from cc_motiongen.validation.beats import kinematic_beats, local_maxima
+from cc_motiongen.validation.beats import kinematic_beats, momentum_accents
 from cc_motiongen.validation.musicality import DEFAULT_BEAT_PERIOD_S, accent_half_window
 
 MAX_TABLE_ROWS = 24  # rows drawn in the PNG; the HTML lists every candidate
@@ -85,7 +85,7 @@ def _accents(data: ReportData, momentum: np.ndarray) -> np.ndarray:
     else:
         period = float(np.median(np.diff(beats))) if beats.size > 1 else DEFAULT_BEAT_PERIOD_S
     half = accent_half_window(config.accent_window, period, data.fps)
-    return np.flatnonzero(local_maxima(momentum[None], half, config.accent_prominence)[0])
+    return np.flatnonzero(momentum_accents(momentum[None], half, config.accent_prominence)[0])
 
 
 def _plot_motion(ax: Any, data: ReportData) -> None:
@@ -94,8 +94,8 @@ def _plot_motion(ax: Any, data: ReportData) -> None:
     momentum = best[:, MotionDim.MOMENTUM]
     speed = np.linalg.norm(best[:, MotionDim.VELOCITY], axis=1)
     ax.plot(t, momentum, color="#6a1b9a", lw=1.2, label="momentum")
-    peaks = _accents(data, momentum)
-    ax.plot(t[peaks], momentum[peaks], "v", color="#6a1b9a", ms=7, label="accents")
+    dips = _accents(data, momentum)
+    ax.plot(t[dips], momentum[dips], "^", color="#6a1b9a", ms=7, label="accents")
     ax.set_ylabel("momentum")
     twin = ax.twinx()
     twin.plot(t, speed, color="#2e7d32", lw=1.0, alpha=0.8, label="speed")

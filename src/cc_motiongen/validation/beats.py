@@ -90,6 +90,17 @@ def local_maxima(x: np.ndarray, half_window: int, prominence: float) -> np.ndarr
     return peak
 
 
+def momentum_accents(momentum: np.ndarray, half_window: int, prominence: float) -> np.ndarray:
+    """``(N, F)`` accents of the momentum channel: its prominent dips (window minima that lie
+    ``prominence`` x std below the window's maximum, as :func:`local_maxima` of ``-momentum``).
+
+    Momentum is the body's kinetic energy per kilogram (the capture encoder's mean over joints of
+    ``|v|^2 / 2``), so its dips are where the body's speed dips: the kinematic beats, where a
+    viewer sees the beat (a hit, a stop, a change of direction; Kim et al., 2003; AIST++).
+    """
+    return local_maxima(-np.asarray(momentum), half_window, prominence)
+
+
 def local_minima(x: np.ndarray) -> np.ndarray:
     """Strict local minima of ``(N, F)`` (``scipy.signal.argrelextrema(x, np.less)``)."""
     low = np.zeros(x.shape, dtype=bool)

@@ -6,9 +6,11 @@ times, onsets, beats, bars, confidence) is computed once per batch; the motion s
 the whole batch. Times are seconds on both sides: motion frame ``i`` is at ``i / fps``, audio
 frame ``j`` at ``j / condition.fps``, beats and bars as given. Every component lies in [0, 1]:
 
-* ``beat_alignment``: motion accents (peaks of the momentum channel) against the beat times, an
-  F-measure of Gaussian matches: precision (each accent to its nearest beat) and recall (each
-  beat to its nearest accent), sigma = ``beat_tolerance`` x beat period;
+* ``beat_alignment``: motion accents (prominent dips of the momentum channel, the body's
+  kinetic energy: where its speed dips, as a viewer and the kinematic beats of the Beat Alignment
+  Score see the beat; ``beats.momentum_accents``) against the beat times, an F-measure of
+  Gaussian matches: precision (each accent to its nearest beat) and recall (each beat to its
+  nearest accent), sigma = ``beat_tolerance`` x beat period;
 * ``onset_alignment``: the same F-measure of the motion accents against the peaks of the audio
   onset strength;
 * ``energy_match``: the best Pearson correlation of audio RMS with speed (|velocity channel|)
@@ -55,6 +57,7 @@ from cc_motiongen.validation.beats import (
     gaussian_match,
     local_maxima,
     masked_mean,
+    momentum_accents,
     nearest_distance,
 )
 
@@ -344,7 +347,7 @@ class MusicalityScorer:
         momentum = np.ascontiguousarray(motion[..., MotionDim.MOMENTUM])
         tension_curve = np.ascontiguousarray(motion[..., MotionDim.TENSION])
         half = accent_half_window(c.accent_window, music.period, fps)
-        accents = local_maxima(momentum, half, c.accent_prominence)
+        accents = momentum_accents(momentum, half, c.accent_prominence)
         sigma = c.beat_tolerance * music.period
         beat = max(round(music.period * fps), 1)  # envelopes: one-beat moving averages
         energy, energy_lag = best_lagged_correlation(

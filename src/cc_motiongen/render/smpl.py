@@ -1,0 +1,75 @@
+"""The CMU skeleton's joints as SMPL's 24, for measures stated on SMPL (AIST++, EDGE, Lodge).
+
+SMPL (Loper et al., 2015) has 24 joints; the AIST++ features (Li et al., 2021), EDGE's PFC
+(Tseng et al., 2023) and Lodge's foot test (Li et al., 2024) are defined on them. The CMU
+skeleton of the subject-131 takes (Hahne's BVH release; a joint's position is where it
+rotates) maps onto them one to one, by the joint at the same place in the body:
+
+====  ===========  ===========  ====  ===========  ===========
+SMPL  name         CMU          SMPL  name         CMU
+====  ===========  ===========  ====  ===========  ===========
+0     pelvis       Hips         12    neck         lowerneck
+1     left_hip     LeftHip      13    left_collar  LeftCollar
+2     right_hip    RightHip     14    right_collar RightCollar
+3     spine1       lowerback    15    head         Head
+4     left_knee    LeftKnee     16    left_should. LeftShoulder
+5     right_knee   RightKnee    17    right_should RightShoulder
+6     spine2       Chest        18    left_elbow   LeftElbow
+7     left_ankle   LeftAnkle    19    right_elbow  RightElbow
+8     right_ankle  RightAnkle   20    left_wrist   LeftWrist
+9     spine3       Chest2       21    right_wrist  RightWrist
+10    left_foot    LeftToe      22    left_hand    LFingers
+11    right_foot   RightToe     23    right_hand   RFingers
+====  ===========  ===========  ====  ===========  ===========
+
+SMPL's ``*_foot`` joints sit at the ball of the foot, as CMU's ``*Toe`` joints do; SMPL's
+``neck`` at the base of the neck (CMU ``lowerneck``), its ``head`` at the top of the neck (CMU
+``Head``); SMPL's ``*_hand`` sits past the wrist in the palm, and CMU's ``*Fingers`` (3.7 cm
+past the wrist) is the nearest joint there (CMU's ``lhand``/``rhand`` coincide with the
+wrist). Joint rest positions differ by centimetres from a fitted SMPL body, so features on this
+map are comparable between motions on this skeleton, not with figures published on SMPL fits.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from cc_motiongen.errors import DataError
+from cc_motiongen.render.skeleton import Skeleton
+
+SMPL24_NAMES = (
+    "pelvis", "left_hip", "right_hip", "spine1", "left_knee", "right_knee", "spine2",
+    "left_ankle", "right_ankle", "spine3", "left_foot", "right_foot", "neck", "left_collar",
+    "right_collar", "head", "left_shoulder", "right_shoulder", "left_elbow", "right_elbow",
+    "left_wrist", "right_wrist", "left_hand", "right_hand",
+)  # fmt: skip
+CMU_FOR_SMPL24 = (
+    "Hips", "LeftHip", "RightHip", "lowerback", "LeftKnee", "RightKnee", "Chest",
+    "LeftAnkle", "RightAnkle", "Chest2", "LeftToe", "RightToe", "lowerneck", "LeftCollar",
+    "RightCollar", "Head", "LeftShoulder", "RightShoulder", "LeftElbow", "RightElbow",
+    "LeftWrist", "RightWrist", "LFingers", "RFingers",
+)  # fmt: skip
+ROOT = 0
+ANKLES = (7, 8)  # (left, right) in SMPL order
+TOES = (10, 11)
+HEAD, NECK = 15, 12
+
+
+def smpl24_indices(skeleton: Skeleton) -> np.ndarray:
+    """``(24,)`` indices into the skeleton's joints of SMPL's 24, or a DataError naming those
+    missing."""
+    index = {name: j for j, name in enumerate(skeleton.names)}
+    missing = [name for name in CMU_FOR_SMPL24 if name not in index]
+    if missing:
+        raise DataError(
+            "the skeleton lacks joints of the SMPL-24 map",
+            key="skeleton",
+            expected=list(CMU_FOR_SMPL24),
+            found=f"missing {missing}",
+        )
+    return np.array([index[name] for name in CMU_FOR_SMPL24])
+
+
+def smpl24_joints(joints: np.ndarray, skeleton: Skeleton) -> np.ndarray:
+    """``(F, J, 3)`` world joints of the CMU skeleton -> ``(F, 24, 3)`` in SMPL's order."""
+    return np.asarray(joints)[:, smpl24_indices(skeleton)]
