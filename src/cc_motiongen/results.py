@@ -73,6 +73,19 @@ class GenerationMetrics:
 
 
 @dataclass(frozen=True)
+class BodyBeat:
+    """Is the decoded body on the beat? The Beat Alignment Score of its kinematic beats (the
+    minima of its mean joint speed, SMPL-24 joints) against the music's beats, with the chance
+    level of the same beats shifted at random (``validation.body_beats``)."""
+
+    music_to_motion: float  # Bailando's direction: over the music's beats
+    motion_to_music: float  # AIST++'s BeatAlign: over the kinematic beats
+    chance: float  # the random-shift level of music_to_motion
+    beats_per_s: float  # kinematic beats per second
+    sigma_s: float
+
+
+@dataclass(frozen=True)
 class SongPhrase:
     """One generated phrase of a song: where it sits, its own generation, and whether the
     song's returned motion over its frames was refined (by its own refinement or the song's)."""
@@ -105,6 +118,7 @@ class GenerationResult:
     phrases: tuple[SongPhrase, ...] = ()
     beat: BeatConfidence | None = None  # of the audio file analysed; None for stored phrases
     schedule: str | None = None  # a song's phrase schedule that ran (two_pass, in_order)
+    body_beat: BodyBeat | None = None  # of the decoded returned motion; None when not decoded
 
     @property
     def refined(self) -> bool:

@@ -21,6 +21,8 @@ import soundfile as sf
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "inference"))
 from cli_runner import cli
 
+from cc_motiongen.evaluation.body import BODY_PHRASE_KEYS
+
 LOOPS = Path(__file__).resolve().parents[3] / "shared" / "data" / "loops"
 CONTRACT = (
     "raw_pass_rate",
@@ -82,8 +84,29 @@ def test_quick_evaluation_end_to_end(tmp_path: Path, music: Path) -> None:
         assert any(k.startswith("raw_pass_rate.jerk") for k in cell["metrics"])
         m = cell["metrics"]["musicality"]
         assert m["low"] <= m["value"] <= m["high"] and m["n"] == record["n_phrases"]
+        single = record["n_phrases"] == 1  # no other phrase to mismatch with
+        for name in BODY_PHRASE_KEYS:  # the decoded body, per phrase
+            if single and name == "bas_body_mismatched":
+                continue
+            metric = cell["metrics"][name]
+            assert metric["n"] == record["n_phrases"] and metric["value"] is not None, name
+            assert metric["low"] <= metric["value"] <= metric["high"], name
+        for name in ("fid_k_body", "fid_g_body", "kid_k_body", "kid_g_body"):
+            assert set(cell["metrics"][name]) == {"value", "low", "high", "n"}, name
+        assert cell["metrics"]["fid_k_body"]["value"] is None  # 3 phrases: far below 2 x 72
+        assert cell["metrics"]["kid_k_body"]["value"] is not None
+        proxy = record["proxy_validation"]
+        for name in ("musicality_vs_body_bas", "jerk_vs_body_jitter", "sanity_vs_body"):
+            assert set(proxy[name]) == {"value", "low", "high", "n"}, name
+        assert proxy["candidates"] == 4 and len(proxy["points"]) == record["n_phrases"]
+        assert all(len(p["body_bas"]) == 4 for p in proxy["points"])
+        assert set(proxy["body_bounds"]) == {"foot_skate_ratio", "head_angle_p95",
+                                             "floor_penetration"}  # fmt: skip
     html = (out / "evaluation.html").read_text()
     assert "audio_dir" in html and "broken.ogg" in html
+    assert "Proxy validation" in html and "latent proxies against the body" in html
+    truth = data["ground_truth"]
+    assert truth["bas_body_music_to_motion"]["value"] > truth["bas_body_chance"]["value"] + 0.1
     assert "wrote" in run.stdout and "musicality" in run.stdout
 
 

@@ -2,7 +2,8 @@
 
 Independent of the other test folders on purpose: these tests pin the inference layer only.
 The motion dances to a 120 bpm piece: speed follows the audio energy and dips on the beats,
-momentum peaks on the beats, tension follows the spectral centroid, phase is the beat phase.
+momentum (kinetic energy) dips on the beats, tension follows the spectral centroid, phase is
+the beat phase.
 """
 
 from __future__ import annotations
@@ -50,7 +51,7 @@ def good_motion(frames: int = 120, seed: int = 0) -> np.ndarray:
     m[:, MotionDim.TENSION] = 0.5 + 0.4 * np.sin(2 * np.pi * 0.1 * t)
     beat_phase = np.mod(t / PERIOD, 1.0)
     bumps = np.exp(-0.5 * (np.minimum(beat_phase, 1 - beat_phase) * PERIOD / 0.06) ** 2)
-    m[:, MotionDim.MOMENTUM] = 0.2 + 0.8 * energy(t) * (0.4 + bumps)
+    m[:, MotionDim.MOMENTUM] = 0.2 + 0.8 * energy(t) * (1.4 - bumps)  # dips on the beats
     m[:, MotionDim.STABILITY] = 0.8
     m[:, MotionDim.PHASE] = beat_phase
     return m.astype(np.float32)

@@ -32,7 +32,7 @@ FRAMES = 120
 
 
 def shifted_accents(frames: int, seed: int) -> np.ndarray:
-    """Passes every check; momentum peaks ``frames`` late, so the score falls as it grows."""
+    """Passes every check; momentum dips ``frames`` late, so the score falls as it grows."""
     m = good_motion(FRAMES, seed)
     m[:, MotionDim.MOMENTUM] = np.roll(m[:, MotionDim.MOMENTUM], frames)
     return m

@@ -66,6 +66,11 @@ def test_generate_writes_every_file_and_metric(outs: dict[str, Path], tiny_run: 
         assert len(cand["checks"]) >= 10
         assert set(cand["beat_alignment"]) >= {"music_to_motion", "motion_to_music"}
         assert cand["score"] is None or "components" in cand["score"]
+    beat = result["body_beat"]  # the decoded body against the music, beside its chance level
+    assert set(beat) == {"music_to_motion", "motion_to_music", "chance", "beats_per_s", "sigma_s"}
+    assert 0.0 <= beat["music_to_motion"] <= 1.0 and 0.0 < beat["chance"] < 1.0
+    html = (out / "report.html").read_text()
+    assert f"On the beat: {beat['music_to_motion']:.2f}, chance {beat['chance']:.2f}" in html
     with np.load(out / "candidates.npz") as npz:
         assert npz["motion"].shape == (1, *best.shape)  # no --all: only the best
         np.testing.assert_array_equal(npz["motion"][0], best)
@@ -138,3 +143,10 @@ def test_generate_from_an_audio_file(tiny_run: TinyRun, tmp_path: Path) -> None:
     assert result["condition"]["duration_s"] == pytest.approx(8.0, abs=0.05)
     assert result["frames"] == round(result["condition"]["duration_s"] * 30)
     assert result["condition"]["num_beats"] >= 12 and result["input"]["audio"] == str(loop)
+    song = result["body_beat"]
+    assert f"on the beat: {song['music_to_motion']:.2f}, chance {song['chance']:.2f}" in done.stdout
+    for phrase in result.get(
+        "phrases", []
+    ):  # each phrase's own figure, on its own frames and beats
+        record = phrase["body_beat"]
+        assert 0.0 <= record["music_to_motion"] <= 1.0 and 0.0 < record["chance"] < 1.0

@@ -104,3 +104,46 @@ def test_refined_fraction_is_the_share_of_refined_phrases(tmp_path: Path) -> Non
     assert doc["metrics"]["refined_fraction"] == 0.0 and doc["selected"]["refined"] is False
     assert doc["refinement"] is None and doc["metrics"]["refinement_time_s"] == 0.0
     assert doc["status"] == "song_failed_sanity"
+
+
+def test_body_beats_are_recorded_for_the_song_and_each_phrase_on_its_own_beats(
+    song: tuple[SongResult, Path], tmp_path: Path
+) -> None:
+    """A decoded body whose speed dips on the song's beats in its first phrase and half a beat
+    off in its second: the song's record sits between, each phrase's says which it is, and the
+    written result.json and report carry them."""
+    from cc_motiongen.inference.on_beat import with_body_beats
+    from cc_motiongen.render.decode import DecodedMotion
+    from cc_motiongen.render.skeleton import load_prior
+
+    result, condition = song[0].result, song[0].condition
+    fps = result.fps
+    frames = result.best.motion.shape[0]
+    t = np.arange(frames) / fps
+    period = float(np.median(np.diff(condition.beat_times)))
+    offset = np.where(t < FRAMES / fps, 0.0, period / 2)  # the second phrase dips off the beat
+    first_beat = float(condition.beat_times[0])
+    x = 0.6 * t - 0.8 * period * np.sin(2 * np.pi * (t - first_beat - offset) / period) / (
+        4 * np.pi
+    )
+    sk = load_prior().skeleton
+    joints = np.zeros((frames, len(sk.names), 3))
+    joints[..., 0] = x[:, None] + np.arange(len(sk.names))[None, :] * 0.01
+    decoded = DecodedMotion(sk, fps, joints[:, 0], np.tile([1.0, 0, 0, 0], (frames, 1)),
+                            np.zeros((frames, sk.rotating.size, 3)), joints)  # fmt: skip
+    recorded = with_body_beats(result, decoded, condition)
+    on, off = (p.result.body_beat for p in recorded.phrases)
+    assert on is not None and off is not None and recorded.body_beat is not None
+    # every beat of the first phrase but the one on frame 0 (an end frame is never a minimum)
+    assert on.music_to_motion >= 7 / 8 - 1e-9 and on.motion_to_music > 0.95
+    assert off.music_to_motion < 0.2
+    assert off.music_to_motion < recorded.body_beat.music_to_motion < on.music_to_motion
+    assert 0.0 < on.chance < 0.6
+    out = write_generation(tmp_path / "g", recorded, condition)
+    render_report(out)
+    doc = json.loads((out / "result.json").read_text())
+    assert doc["body_beat"]["music_to_motion"] == recorded.body_beat.music_to_motion
+    assert [p["body_beat"]["chance"] for p in doc["phrases"]] == [on.chance, off.chance]
+    html = (out / "report.html").read_text()
+    assert f"{on.music_to_motion:.2f}, chance {on.chance:.2f}" in html  # the phrase table
+    assert "On the beat: " in html

@@ -20,8 +20,9 @@ from cc_motiongen.checkpoint.exported import LoadedModel, load_model
 from cc_motiongen.config import Settings
 from cc_motiongen.device import capabilities, resolve_device
 from cc_motiongen.errors import ConfigError
+from cc_motiongen.evaluation.body import BodyContext, build_body_context
 from cc_motiongen.evaluation.cells import ABLATIONS, Cell, Selectors
-from cc_motiongen.evaluation.reference import build_reference
+from cc_motiongen.evaluation.reference import build_reference, mocap_at
 from cc_motiongen.evaluation.runner import SetContext, evaluate_set
 from cc_motiongen.evaluation.sets import (
     HELD_OUT_SEED,
@@ -102,6 +103,7 @@ class EvaluateOptions:
     progress: bool = True
     command: str = "cc-motiongen evaluate"
     tracks: tuple[str, ...] | None = None  # restrict --data to these tracks (a CV fold)
+    body: bool = True  # decode and measure the body (evaluation/body.py, evaluation/proxy.py)
 
 
 def base_cell(grid: Grid, settings: Settings) -> Cell:
@@ -150,6 +152,7 @@ def context_for(
     opts: EvaluateOptions,
     scale: FeatureScale,
     reference: dict[str, Any],
+    body: BodyContext | None = None,
 ) -> SetContext:
     return SetContext(
         Selectors(loaded, settings),
@@ -159,6 +162,7 @@ def context_for(
         reference,
         opts.phrase_batch,
         opts.progress,
+        body,
     )
 
 
@@ -174,11 +178,13 @@ def run_evaluation(opts: EvaluateOptions, settings: Settings) -> dict[str, Any]:
     reference = scale.z(ref.motions, ref.fps)
     base = base_cell(opts.grid, settings)
     cells = all_cells(opts.grid, opts.ablations, base)
-    ctx = context_for(loaded, settings, opts, scale, reference)
+    fps = loaded.settings.motion.fps
+    body = build_body_context(fps, mocap_at(fps)) if opts.body else None
+    ctx = context_for(loaded, settings, opts, scale, reference, body)
     records = {eset.name: evaluate_set(ctx, eset, cells, base) for eset in sets}
     for name, folder in opts.compare:
         other = load_model(resolve_model(folder), device=device)
-        octx = context_for(other, settings, opts, scale, reference)
+        octx = context_for(other, settings, opts, scale, reference, body)
         for eset in sets:
             record = evaluate_set(octx, eset, [base], base)["cells"][0]
             records[eset.name]["cells"].append(record | {"ablation": f"model:{name}"})
@@ -204,6 +210,7 @@ def run_evaluation(opts: EvaluateOptions, settings: Settings) -> dict[str, Any]:
         "seeds": list(opts.seeds),
         "bas": {"sigma_s": sampler.bas_sigma, "fps": sampler.fps},
         "reference": {"description": ref.description, "n_phrases": len(ref.motions)},
+        "body_reference": None if body is None else body.reference.description,
         "sets": records,
         "wall_s": round(time.perf_counter() - start, 1),
     }

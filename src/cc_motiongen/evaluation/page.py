@@ -19,6 +19,12 @@ The document (the one contract between the grid that writes it and this page)::
          "source": "<folder>", "n_phrases": 12, "music_s": 96.0, "has_ground_truth": true,
          "skipped": [{"file": "...", "reason": "..."}],
          "ground_truth": {"<metric>": METRIC, ...} | null,
+         "proxy_validation": {"musicality_vs_body_bas": METRIC, "jerk_vs_body_jitter": METRIC,
+                              "sanity_vs_body": METRIC, "candidates": int,
+                              "body_bounds": {"<measure>": float},
+                              "points": [{"musicality": [float], "body_bas": [float],
+                                          "jerk": [float], "body_jitter": [float],
+                                          "sanity_pass": [bool], "body_pass": [bool]}]} | null,
          "measures": {"thresholds": {"<check>": float},
                       "cell": {"candidates": 16, "steps": 50, "guidance": 2.5},
                       "generated": {"<check>": [float | null]},
@@ -35,9 +41,11 @@ The document (the one contract between the grid that writes it and this page)::
 Metric names: ``raw_pass_rate``, ``selected_pass_rate``, ``refined_fraction``, ``musicality``,
 ``musicality_single``, ``musicality_unconditional``, ``musicality_mismatched``,
 ``bas_music_to_motion``, ``bas_motion_to_music``, ``fid_k``, ``fid_g``, ``div_k``, ``div_g``,
-``div_k_candidates``, and dotted ones (``raw_pass_rate.<check>``, ``musicality.<component>``),
-each family tabled apart. An ablation cell is compared with the cell of the same candidates,
-steps and guidance whose ablation is null. Measures are keyed by sanity check name.
+``div_k_candidates``, the body's (``bas_body_*``, ``kinematic_beats_per_s``, ``pfc``,
+``foot_skate_ratio``, ``fid_k_body``/``kid_k_body``, ``fid_g_body``/``kid_g_body``), and
+dotted ones (``raw_pass_rate.<check>``, ``musicality.<component>``), each family tabled apart.
+An ablation cell is compared with the cell of the same candidates, steps and guidance whose
+ablation is null. Measures are keyed by sanity check name.
 """
 
 from __future__ import annotations
@@ -50,10 +58,24 @@ from typing import Any
 from cc_motiongen.atomic import write_atomic
 from cc_motiongen.errors import DataError
 from cc_motiongen.evaluation import plots
+from cc_motiongen.evaluation.proxy_plots import proxy_png
 from cc_motiongen.report.page import STYLE, _cell, _html_table, _key_values
 from cc_motiongen.report.summary import fmt
 
 SCHEMA_VERSION = 1
+BODY_METRICS = (
+    "bas_body_music_to_motion",
+    "bas_body_motion_to_music",
+    "bas_body_chance",
+    "bas_body_mismatched",
+    "kinematic_beats_per_s",
+    "pfc",
+    "foot_skate_ratio",
+    "fid_k_body",
+    "kid_k_body",
+    "fid_g_body",
+    "kid_g_body",
+)
 MAIN_METRICS = (
     "raw_pass_rate",
     "selected_pass_rate",
@@ -69,7 +91,9 @@ MAIN_METRICS = (
     "div_k",
     "div_g",
     "div_k_candidates",
+    *BODY_METRICS,
 )
+PROXY_KEYS = ("musicality_vs_body_bas", "jerk_vs_body_jitter", "sanity_vs_body")
 HEADER_KEYS = (
     "model",
     "device",
@@ -81,6 +105,7 @@ HEADER_KEYS = (
     "seeds",
     "bas",
     "reference",
+    "body_reference",
 )
 CELL_COLUMNS = ("candidates", "steps", "guidance", "ablation", "wall_s", "seconds_per_minute")
 EXTRA_STYLE = "td.name,th.name{text-align:left} figure{margin:1em 0} nav a{margin-right:1em}"
@@ -171,6 +196,16 @@ def _ground_truth_html(set_doc: dict[str, Any]) -> str:
     return _html_table([html.escape(n) for n in names], rows)
 
 
+def _proxy_html(set_doc: dict[str, Any]) -> str:
+    proxy = set_doc.get("proxy_validation")
+    if not proxy:
+        return "<p>no proxy validation (the body was not decoded)</p>"
+    header = ["proxy", "value [low, high] (n)"]
+    rows = [[_cell(k, "name"), _cell(interval_text(proxy.get(k)))] for k in PROXY_KEYS]
+    bounds = proxy.get("body_bounds") or {}
+    return _html_table(header, rows) + _key_values({f"bound {k}": v for k, v in bounds.items()})
+
+
 def _skipped_html(set_doc: dict[str, Any]) -> str:
     skipped = set_doc.get("skipped") or []
     if not skipped:
@@ -198,6 +233,9 @@ def set_figures(name: str, set_doc: dict[str, Any]) -> list[tuple[str, bytes]]:
     measures = set_doc.get("measures")
     measures = _mapping(measures, f"{name}.measures") if measures is not None else None
     figures.append(("constraint measures", plots.measures_png(measures, name)))
+    proxy = set_doc.get("proxy_validation")
+    proxy = _mapping(proxy, f"{name}.proxy_validation") if proxy is not None else None
+    figures.append(("latent proxies against the body", proxy_png(proxy, name)))
     return [(caption, png) for caption, png in figures if png is not None]
 
 
@@ -225,6 +263,8 @@ def _set_html(name: str, set_doc: dict[str, Any]) -> str:
         _cell_tables(cells),
         "<h3>Ground truth</h3>",
         _ground_truth_html(set_doc),
+        "<h3>Proxy validation</h3>",
+        _proxy_html(set_doc),
         "<h3>Skipped files</h3>",
         _skipped_html(set_doc),
         "</section>",

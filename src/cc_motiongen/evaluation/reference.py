@@ -44,22 +44,27 @@ def mocap_reference(path: Path = MOCAP_REFERENCE) -> tuple[list[np.ndarray], flo
     return motions, fps
 
 
+def mocap_at(fps: float) -> list[np.ndarray]:
+    """The shipped CMU phrases at ``fps`` (resampled when it is not theirs)."""
+    mocap, mocap_fps = mocap_reference()
+    if abs(mocap_fps - fps) > 1e-6:  # a model at another frame rate: the same takes, resampled
+        mocap = [
+            resample_motion(m, mocap_fps, np.arange(round(len(m) * fps / mocap_fps)) / fps)
+            for m in mocap
+        ]
+    return mocap
+
+
 def build_reference(folder: Path, settings: Settings) -> Reference:
     """The reference set: the built-in corpus at the reference seed (written under ``folder``
     once) and the shipped CMU phrases (30 fps, resampled to ``motion.fps`` when it differs)."""
     corpus = held_out_corpus(folder, settings, REFERENCE_TRACKS, REFERENCE_SEED)
     loader = PhraseLoader(str(corpus), settings.audio, settings.data, settings.motion)
     motions = [m for i in range(len(loader)) if (m := loader.load(i).motion) is not None]
-    mocap, mocap_fps = mocap_reference()
-    fps = settings.motion.fps
-    if abs(mocap_fps - fps) > 1e-6:  # a model at another frame rate: the same takes, resampled
-        mocap = [
-            resample_motion(m, mocap_fps, np.arange(round(len(m) * fps / mocap_fps)) / fps)
-            for m in mocap
-        ]
+    mocap = mocap_at(settings.motion.fps)
     description = (
         f"built-in corpus, {REFERENCE_TRACKS} tracks at seed {REFERENCE_SEED} "
         f"({len(motions)} phrases), plus {len(mocap)} phrases of encoded CMU motion capture "
         f"(subject 131, shipped in the package)"
     )
-    return Reference(tuple([*motions, *mocap]), fps, description)
+    return Reference(tuple([*motions, *mocap]), settings.motion.fps, description)

@@ -17,8 +17,10 @@ import numpy as np
 from tqdm import tqdm
 
 from cc_motiongen.config import SamplingConfig
+from cc_motiongen.evaluation.body import BodyContext
 from cc_motiongen.evaluation.cells import Cell, Outcome, Selectors
 from cc_motiongen.evaluation.draws import PhraseDraws, draw_phrases
+from cc_motiongen.evaluation.proxy import proxy_record
 from cc_motiongen.evaluation.sets import EvalPhrase, EvalSet
 from cc_motiongen.evaluation.summary import (
     FeatureScale,
@@ -48,6 +50,7 @@ class SetContext:
     reference: dict[str, np.ndarray]  # z-scored reference features per space
     phrase_batch: int
     progress: bool
+    body: BodyContext | None = None  # body-space metrics of the decoded motion (None: off)
 
     @property
     def scoring(self) -> Scoring:
@@ -115,8 +118,28 @@ def evaluate_set(ctx: SetContext, eset: EvalSet, cells: Sequence[Cell], base: Ce
         "skipped": [{"file": s.file, "reason": s.reason} for s in eset.skipped],
         "ground_truth": ground_truth_record(ctx, eset) if eset.has_ground_truth else None,
         "measures": measures_record(ctx, eset, draws[ctx.seeds[0], base.draw_key], base),
+        "proxy_validation": proxy_validation(ctx, eset, draws[ctx.seeds[0], base.draw_key], base),
         "cells": records,
     }
+
+
+def proxy_validation(
+    ctx: SetContext, eset: EvalSet, draws: list[PhraseDraws], base: Cell
+) -> dict[str, Any] | None:
+    """Do the latent proxies follow the decoded body (evaluation/proxy.py)? None without body."""
+    if ctx.body is None:
+        return None
+    sampler = ctx.selectors.shipped
+    return proxy_record(
+        ctx.body.decoder,
+        sampler.scorer,
+        sampler.checker,
+        ctx.body.bounds,
+        eset.phrases,
+        draws,
+        base.candidates,
+        BOOTSTRAP_SEED,
+    )
 
 
 def cell_record(
@@ -154,6 +177,8 @@ def cell_record(
         fps,
         BOOTSTRAP_SEED,  # type: ignore[arg-type]
     )
+    if ctx.body is not None:
+        metrics |= ctx.body.set_estimates(returned, BOOTSTRAP_SEED)
     minutes = eset.music_s(fps) / SECONDS_PER_MINUTE
     return {
         "candidates": cell.candidates,
@@ -182,9 +207,11 @@ def phrase_row(
     row |= scoring.musicality(out.motion, phrase.condition)
     row |= scoring.bas(out.motion, phrase.condition)
     row["musicality_single"] = scoring.musicality(raw[0], phrase.condition)["musicality"]
-    if other is not None:
-        mismatch = eset.phrases[other].condition
+    mismatch = None if other is None else eset.phrases[other].condition
+    if mismatch is not None:
         row["musicality_mismatched"] = scoring.musicality(out.motion, mismatch)["musicality"]
+    if ctx.body is not None:
+        row |= ctx.body.row(out.motion, phrase.condition, mismatch)
     row["div_k_candidates"] = candidate_diversity(raw, ctx.scale, scoring.fps)
     return row
 
@@ -193,7 +220,7 @@ def ground_truth_record(ctx: SetContext, eset: EvalSet) -> dict[str, Any]:
     """The set's ground truth measured like a cell's returned motion."""
     scoring, checker = ctx.scoring, ctx.selectors.shipped.checker
     rows = []
-    for phrase in eset.phrases:
+    for i, phrase in zip(mismatched(eset.phrases), eset.phrases, strict=True):
         assert phrase.truth is not None
         report = checker.check_batch(phrase.truth[None], scoring.fps, phrase.condition.tempo)
         rows.append(
@@ -201,9 +228,14 @@ def ground_truth_record(ctx: SetContext, eset: EvalSet) -> dict[str, Any]:
             | scoring.musicality(phrase.truth, phrase.condition)
             | scoring.bas(phrase.truth, phrase.condition)
         )
+        if ctx.body is not None:
+            other = None if i is None else eset.phrases[i].condition
+            rows[-1] |= ctx.body.row(phrase.truth, phrase.condition, other)
     metrics = phrase_estimates(rows, BOOTSTRAP_SEED)
     truth = [[p.truth] for p in eset.phrases if p.truth is not None]
     metrics |= set_estimates(truth, None, ctx.reference, ctx.scale, scoring.fps, BOOTSTRAP_SEED)
+    if ctx.body is not None:
+        metrics |= ctx.body.set_estimates(truth, BOOTSTRAP_SEED)
     return to_json(metrics)
 
 

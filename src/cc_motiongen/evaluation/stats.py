@@ -8,6 +8,8 @@ All NumPy (float64), features as ``(n, d)`` rows (one row per phrase or candidat
   symmetric ``S_a^{1/2} S_b S_a^{1/2}``, which has the same spectrum as ``S_a S_b``: no complex
   residue can arise, tiny negative eigenvalues from rounding are clipped to 0, and, as in the
   reference code, ``eps * I`` is added to both covariances when the result is not finite.
+* :func:`kernel_distance`: KID, the unbiased squared MMD under a cubic polynomial kernel, for
+  sets too small for a Fréchet distance;
 * :func:`normalize_to_reference`: both sets z-scored by the reference's mean and standard
   deviation, the deviation floored at ``std_floor`` (Bailando's metrics do this before FID and
   diversity, with ``std + 1e-10``; a floor keeps a feature the reference holds constant finite).
@@ -158,6 +160,23 @@ def frechet_distance(a: np.ndarray, b: np.ndarray) -> float:
         return math.nan
     whole = (np.arange(a.shape[0])[None], np.arange(b.shape[0])[None])
     return float(frechet_distance_batch(a, b, *whole)[0])
+
+
+def kernel_distance(a: np.ndarray, b: np.ndarray) -> float:
+    """KID (Bińkowski et al., "Demystifying MMD GANs", ICLR 2018): the unbiased squared MMD of
+    ``a`` ``(n, d)`` and ``b`` ``(m, d)`` under the kernel ``(x . y / d + 1)^3``.
+
+    Unbiased at any n (it can fall below 0 when the sets agree), so it serves where a Fréchet
+    distance cannot be estimated (fewer rows than about twice ``d``). NaN below two rows.
+    """
+    a, b = _checked_pair(a, b)
+    n, m, d = a.shape[0], b.shape[0], a.shape[1]
+    if n < 2 or m < 2:
+        return math.nan
+    k_aa, k_bb, k_ab = ((x @ y.T / d + 1.0) ** 3 for x, y in ((a, a), (b, b), (a, b)))
+    within_a = (k_aa.sum() - np.trace(k_aa)) / (n * (n - 1))
+    within_b = (k_bb.sum() - np.trace(k_bb)) / (m * (m - 1))
+    return float(within_a + within_b - 2.0 * k_ab.mean())
 
 
 # ---------------------------------------------------------------- normalisation and diversity

@@ -11,11 +11,15 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 import soundfile as sf
 
 from cc_motiongen.config import Settings
+
+if TYPE_CHECKING:
+    from cc_motiongen.render.decode import DecodedMotion
 
 DEMO_SEED = 7
 DEMO_TEMPO = 118.0
@@ -55,12 +59,12 @@ def run_demo(
     steps: int = DEMO_STEPS,
 ) -> DemoResult:
     """Make the music, generate with the bundled (or given) model, write the report."""
-    from cc_motiongen.inference.generation import generate_to_folder
+    from cc_motiongen.inference.generation import generate_and_decode
 
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     music = write_demo_music(out, settings.audio.sample_rate)
-    result = generate_to_folder(
+    result, decoded = generate_and_decode(
         out,
         settings,
         model=model,
@@ -69,7 +73,7 @@ def run_demo(
         steps=steps,
         report=False,
     )
-    bvh, mp4 = see_the_dance(out, music)
+    bvh, mp4 = see_the_dance(out, music, decoded)
     return DemoResult(
         out=out,
         bvh=bvh,
@@ -82,15 +86,13 @@ def run_demo(
     )
 
 
-def see_the_dance(out: Path, music: Path) -> tuple[Path, Path]:
-    """Decode the returned motion once; write ``dance.bvh``, ``dance.mp4`` and the report
-    whose player shows that same decoding (issue 18)."""
+def see_the_dance(out: Path, music: Path, motion: DecodedMotion) -> tuple[Path, Path]:
+    """The returned motion decoded once (by ``generate_and_decode``): ``dance.bvh``,
+    ``dance.mp4`` and the report whose player shows that same decoding."""
     from cc_motiongen.render.bvh_out import write_bvh
-    from cc_motiongen.render.commands import decode_generation
     from cc_motiongen.render.video import write_mp4
     from cc_motiongen.report.render import render_report
 
-    motion, _ = decode_generation(out)
     bvh, mp4 = write_bvh(out / "dance.bvh", motion), write_mp4(out / "dance.mp4", motion, music)
     render_report(out, decoded=motion)
     return bvh, mp4

@@ -27,6 +27,7 @@ if TYPE_CHECKING:  # torch-heavy: imported when generating, so a usage error ans
     from cc_motiongen.checkpoint.exported import LoadedModel
     from cc_motiongen.inference.edit import EditRequest
     from cc_motiongen.inference.sampler import SpeculativeSampler
+    from cc_motiongen.render.decode import DecodedMotion
 
 BUNDLED_MODEL = Path(__file__).resolve().parents[1] / "assets" / "model"
 MIN_FRAMES = 16  # the shortest phrase generated (as inference.sampler.MIN_FRAMES)
@@ -106,6 +107,38 @@ def generate_to_folder(
     generation folder and its report. ``overrides`` are SamplingConfig fields (None = config);
     ``refine`` overrides ``refine.enabled``. ``loaded``: ``model`` already loaded (by
     :func:`load_generation_model`; the catalogue loads it once per rank), used as it is."""
+    result, _ = generate_and_decode(
+        out,
+        settings,
+        model=model,
+        features=features,
+        audio=audio,
+        store_all=store_all,
+        refine=refine,
+        report=report,
+        edit=edit,
+        loaded=loaded,
+        **overrides,
+    )
+    return result
+
+
+def generate_and_decode(
+    out: str | Path,
+    settings: Settings,
+    *,
+    model: str | Path | None,
+    features: str | Path | None = None,
+    audio: str | Path | None = None,
+    store_all: bool = False,
+    refine: bool | None = None,
+    report: bool = True,
+    edit: EditRequest | None = None,
+    loaded: LoadedModel | None = None,
+    **overrides: Any,
+) -> tuple[GenerationResult, DecodedMotion]:
+    """:func:`generate_to_folder`, also returning the returned motion decoded (once: the body's
+    BAS in result.json, the report's player and, for the demo, the BVH and MP4 all use it)."""
     if (features is None) == (audio is None):
         raise ConfigError("give exactly one of --features PHRASE.audio.npz or --audio FILE")
     if edit is not None:
@@ -138,10 +171,16 @@ def generate_to_folder(
         **{name: getattr(settings, name).model_dump() for name in RECORDED_SECTIONS},
         **extra,
     }
+    from cc_motiongen.inference.on_beat import with_body_beats
+    from cc_motiongen.render.decode import decode_motion
+
+    best = result.best.motion.astype("float32")  # as best.npy holds it (export decodes that)
+    decoded = decode_motion(best, sampler.fps, source=str(out))
+    result = with_body_beats(result, decoded, condition)
     write_generation(out, result, condition, store_all=store_all, info=info)
-    if report:  # the demo renders it after decoding, so the player reuses that decoding
-        render_report(out)
-    return result
+    if report:  # the demo renders it after writing BVH and MP4 from the same decoding
+        render_report(out, decoded=decoded)
+    return result, decoded
 
 
 def _generate_phrase(
@@ -222,8 +261,15 @@ def summary_lines(result: GenerationResult, out: str | Path) -> list[str]:
     if result.phrases:
         refined = f", {sum(p.refined for p in result.phrases)} of {len(result.phrases)} phrases"
         refined += " refined"
+    beat = result.body_beat
+    on_beat = (
+        []
+        if beat is None
+        else [f"on the beat: {beat.music_to_motion:.2f}, chance {beat.chance:.2f} (decoded body)"]
+    )
     return [
         result.verdict.message,
+        *on_beat,
         f"{m.num_samples} candidates, pass rate {m.sanity_pass_rate:.0%}{refined}, best score "
         f"{m.best_score:.3f}; time {m.total_time_s:.2f} s (diffusion {m.diffusion_time_s:.2f}, "
         f"validation {m.validation_time_s:.2f}, refinement {m.refinement_time_s:.2f})",

@@ -14,6 +14,8 @@ A generation folder ``OUT/`` holds:
   sampling settings, per candidate its seed, checks, score components and both Beat Alignment
   Score directions, and for a song ``phrases``: per phrase what was drawn, what passed before
   refinement, whether it was refined, and its own metrics (:func:`phrase_records`);
+  ``body_beat`` (for the song and each phrase): the decoded body's Beat Alignment Score with
+  its chance level (``results.BodyBeat``; null when the motion was not decoded);
 * ``report.png`` / ``report.html``: the picture and a self-contained page (cc_motiongen.report).
 
 ``best.npy``, ``candidates.npz`` and ``result.json`` (but for its ``*_time_s`` values) are
@@ -140,6 +142,7 @@ def phrase_record(phrase: SongPhrase) -> dict[str, Any]:
         "refined": phrase.refined,
         "refinement": None if refinement is None else asdict(refinement),
         "metrics": metrics_record(metrics),
+        "body_beat": None if result.body_beat is None else asdict(result.body_beat),
     }
 
 
@@ -183,6 +186,7 @@ def result_record(
         "refinement": None if result.refinement is None else asdict(result.refinement),
         "details": {"song_score": song_score, "song_schedule": result.schedule} if song else {},
         "beat": beat_record(result),
+        "body_beat": None if result.body_beat is None else asdict(result.body_beat),
         "condition": {
             "audio_fps": condition.fps,
             "duration_s": condition.duration,

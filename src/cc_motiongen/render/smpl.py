@@ -5,29 +5,33 @@ SMPL (Loper et al., 2015) has 24 joints; the AIST++ features (Li et al., 2021), 
 skeleton of the subject-131 takes (Hahne's BVH release; a joint's position is where it
 rotates) maps onto them one to one, by the joint at the same place in the body:
 
-====  ===========  ===========  ====  ===========  ===========
-SMPL  name         CMU          SMPL  name         CMU
-====  ===========  ===========  ====  ===========  ===========
-0     pelvis       Hips         12    neck         lowerneck
-1     left_hip     LeftHip      13    left_collar  LeftCollar
-2     right_hip    RightHip     14    right_collar RightCollar
-3     spine1       lowerback    15    head         Head
-4     left_knee    LeftKnee     16    left_should. LeftShoulder
-5     right_knee   RightKnee    17    right_should RightShoulder
-6     spine2       Chest        18    left_elbow   LeftElbow
-7     left_ankle   LeftAnkle    19    right_elbow  RightElbow
-8     right_ankle  RightAnkle   20    left_wrist   LeftWrist
-9     spine3       Chest2       21    right_wrist  RightWrist
-10    left_foot    LeftToe      22    left_hand    LFingers
-11    right_foot   RightToe     23    right_hand   RFingers
-====  ===========  ===========  ====  ===========  ===========
+====  ============== =============  ====  ============== =============
+SMPL  name           CMU            SMPL  name           CMU
+====  ============== =============  ====  ============== =============
+0     pelvis         Hips           12    neck           Neck
+1     left_hip       LeftHip        13    left_collar    LeftCollar
+2     right_hip      RightHip       14    right_collar   RightCollar
+3     spine1         Chest          15    head           Head
+4     left_knee      LeftKnee       16    left_shoulder  LeftShoulder
+5     right_knee     RightKnee      17    right_shoulder RightShoulder
+6     spine2         Chest2         18    left_elbow     LeftElbow
+7     left_ankle     LeftAnkle      19    right_elbow    RightElbow
+8     right_ankle    RightAnkle     20    left_wrist     LeftWrist
+9     spine3         lowerneck      21    right_wrist    RightWrist
+10    left_foot      LeftToe        22    left_hand      LFingers
+11    right_foot     RightToe       23    right_hand     RFingers
+====  ============== =============  ====  ============== =============
 
-SMPL's ``*_foot`` joints sit at the ball of the foot, as CMU's ``*Toe`` joints do; SMPL's
-``neck`` at the base of the neck (CMU ``lowerneck``), its ``head`` at the top of the neck (CMU
-``Head``); SMPL's ``*_hand`` sits past the wrist in the palm, and CMU's ``*Fingers`` (3.7 cm
-past the wrist) is the nearest joint there (CMU's ``lhand``/``rhand`` coincide with the
-wrist). Joint rest positions differ by centimetres from a fitted SMPL body, so features on this
-map are comparable between motions on this skeleton, not with figures published on SMPL fits.
+The spine is the one place where the two differ in kind: CMU's ``lowerback`` sits on the hips
+(a zero offset), so SMPL's three spine joints, about 0.11, 0.25 and 0.31 m above the pelvis,
+take CMU's ``Chest`` (0.11 m), ``Chest2`` and ``lowerneck`` (both 0.22 m: the base of the neck,
+where the collars also start); SMPL's ``neck`` (0.53 m) and ``head`` take ``Neck`` (0.31 m)
+and ``Head`` (0.41 m, the top of the neck; its end site is the crown). SMPL's ``*_foot``
+joints sit at the ball of the foot, as CMU's ``*Toe`` joints do; SMPL's ``*_hand`` sits past
+the wrist in the palm, and CMU's ``*Fingers`` (3.7 cm past the wrist) is the nearest joint
+there (CMU's ``lhand``/``rhand`` coincide with the wrist). Joint rest positions differ by
+centimetres from a fitted SMPL body, so features on this map are comparable between motions on
+this skeleton, not with figures published on SMPL fits.
 """
 
 from __future__ import annotations
@@ -44,8 +48,8 @@ SMPL24_NAMES = (
     "left_wrist", "right_wrist", "left_hand", "right_hand",
 )  # fmt: skip
 CMU_FOR_SMPL24 = (
-    "Hips", "LeftHip", "RightHip", "lowerback", "LeftKnee", "RightKnee", "Chest",
-    "LeftAnkle", "RightAnkle", "Chest2", "LeftToe", "RightToe", "lowerneck", "LeftCollar",
+    "Hips", "LeftHip", "RightHip", "Chest", "LeftKnee", "RightKnee", "Chest2",
+    "LeftAnkle", "RightAnkle", "lowerneck", "LeftToe", "RightToe", "Neck", "LeftCollar",
     "RightCollar", "Head", "LeftShoulder", "RightShoulder", "LeftElbow", "RightElbow",
     "LeftWrist", "RightWrist", "LFingers", "RFingers",
 )  # fmt: skip

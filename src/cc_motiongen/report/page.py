@@ -20,6 +20,7 @@ from cc_motiongen.output.folder import METRIC_NAMES, ReportData
 from cc_motiongen.report.player import PLAYER_CSS
 from cc_motiongen.report.summary import (
     PHRASE_HEADER,
+    body_beat_summary,
     fmt,
     phrase_rows,
     refinement_summary,
@@ -136,6 +137,7 @@ def render_html(data: ReportData, png: bytes, player: str = "") -> str:
         f'<p class="status {"pass" if ok else "fail"}">'
         f"{html.escape(result.get('message') or result.get('status', ''))}</p>",
         f'<p class="summary">{html.escape(refinement_summary(result))}</p>',
+        _on_beat_html(result),
         player,
         f'<img alt="generation report" src="data:image/png;base64,{image}">',
         "<h2>Metrics</h2>" + _wrap(_key_values(metrics)),
@@ -148,3 +150,8 @@ def render_html(data: ReportData, png: bytes, player: str = "") -> str:
         "</body></html>",
     ]
     return "\n".join(parts) + "\n"
+
+
+def _on_beat_html(result: dict[str, Any]) -> str:
+    text = body_beat_summary(result)
+    return "" if text is None else f'<p class="summary">{html.escape(text)}</p>'

@@ -28,6 +28,7 @@ PHRASE_HEADER = (
     "refined",
     "refinement",
     "score",
+    "on the beat",
     "refinement s",
     "total s",
 )
@@ -52,10 +53,11 @@ def raw_passed(metrics: dict[str, Any]) -> int:
 
 def headline(result: dict[str, Any]) -> str:
     """One line: the verdict, what was selected, how many passed as drawn, the score, and the
-    input's beat confidence when it was measured (:func:`beat_summary`)."""
-    beat = beat_summary(result)
+    input's beat confidence when it was measured (:func:`beat_summary`) and whether the decoded
+    body is on the beat (:func:`body_beat_summary`)."""
     text = _song_headline(result) if result.get("phrases") else _phrase_headline(result)
-    return text if beat is None else f"{text}. {beat}"
+    extra = [t for t in (body_beat_summary(result), beat_summary(result)) if t is not None]
+    return ". ".join([text, *extra])
 
 
 def _phrase_headline(result: dict[str, Any]) -> str:
@@ -129,9 +131,29 @@ def _phrase_row(phrase: dict[str, Any]) -> list[str]:
         "yes" if refined else "no",
         how,
         fmt(m["best_score"]),
+        on_the_beat(phrase.get("body_beat")),
         f"{float(m['refinement_time_s'] or 0.0):.2f}",
         f"{float(m['total_time_s'] or 0.0):.2f}",
     ]
+
+
+def on_the_beat(record: dict[str, Any] | None) -> str:
+    """'0.31, chance 0.22': the decoded body's BAS (music to motion) and its chance level."""
+    if not record:
+        return "–"
+    return f"{record['music_to_motion']:.2f}, chance {record['chance']:.2f}"
+
+
+def body_beat_summary(result: dict[str, Any]) -> str | None:
+    """Whether the decoded body's speed dips fall on the music's beats, beside the chance level
+    (None when result.json has no decoded body)."""
+    record = result.get("body_beat")
+    if not record:
+        return None
+    return (
+        f"On the beat: {on_the_beat(record)} (the decoded body's speed dips against the music's "
+        f"beats, BAS sigma {record['sigma_s']:.2f} s)"
+    )
 
 
 def beat_summary(result: dict[str, Any]) -> str | None:

@@ -25,6 +25,10 @@ skeleton). Times are seconds: frame ``i`` is at ``i / fps``.
   frames where its ankle is within ``CONTACT_ANKLE_M`` and its toe within ``CONTACT_TOE_M`` of the
   floor; a contact frame slides when the toe moves more than ``SKATE_STEP_M`` horizontally to the
   next frame at 30 fps. The ratio is sliding contact frames over contact frames (both feet).
+* **Jitter**: the mean second difference (m/s^2 at 30 fps) of what a Gaussian of 2 frames
+  leaves of the joint paths, the high-frequency shake a viewer sees; **segment angles** (the
+  head against the upper torso) and **floor penetration** (how far the lowest joint sinks
+  below y = 0).
 """
 
 from __future__ import annotations
@@ -56,6 +60,7 @@ CONTACT_TOE_M = 0.05
 SKATE_STEP_M = 0.01
 UP = 1
 HORIZONTAL = (0, 2)
+JITTER_SMOOTH_FRAMES = 2.0
 
 
 @dataclass(frozen=True)
@@ -202,3 +207,31 @@ def foot_skate(
         contact += int(down.sum())
         sliding += int((down & (step > SKATE_STEP_M)).sum())
     return FootSkate(contact, sliding)
+
+
+# ---------------------------------------------------------------- pose and smoothness
+
+
+def jitter(joints: np.ndarray, fps: float, smooth_frames: float = JITTER_SMOOTH_FRAMES) -> float:
+    """High-frequency jitter, m/s^2 at 30 fps: the mean over joints and frames of the second
+    difference of what a Gaussian of ``smooth_frames`` leaves (``p - G * p``), times fps^2."""
+    p = at_foot_rate(joints, fps)
+    residual = p - gaussian_filter1d(p, smooth_frames, axis=0, mode="nearest")
+    second = np.diff(residual, n=2, axis=0) * FOOT_FPS**2
+    return float(np.linalg.norm(second, axis=-1).mean())
+
+
+def segment_angles(joints: np.ndarray, a: tuple[int, int], b: tuple[int, int]) -> np.ndarray:
+    """``(F,)`` degrees between segment ``a`` (from, to) and segment ``b`` at every frame (e.g.
+    the head, Head -> its end site, against the upper torso, Chest -> Neck)."""
+    p = check_joints(joints, 1)
+    u, v = p[:, a[1]] - p[:, a[0]], p[:, b[1]] - p[:, b[0]]
+    cos = np.sum(u * v, axis=1) / np.maximum(
+        np.linalg.norm(u, axis=1) * np.linalg.norm(v, axis=1), 1e-12
+    )
+    return np.degrees(np.arccos(np.clip(cos, -1.0, 1.0)))
+
+
+def floor_penetration(joints: np.ndarray) -> float:
+    """Metres the lowest joint goes below the floor (y = 0) at worst; 0 when never."""
+    return float(max(0.0, -check_joints(joints, 1)[..., UP].min()))
