@@ -1,4 +1,4 @@
-"""The one atomic file write of the package (DESIGN 6: "written to a temporary name ... renamed").
+"""The one atomic file write of the package: written to a temporary name, then renamed.
 
 A reader sees either the old file or the complete new one, never a half-written file: the bytes
 go to a temporary name in the same folder (so the rename stays on one file system), are

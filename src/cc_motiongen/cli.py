@@ -1,4 +1,4 @@
-"""Command-line interface (typer): one command per verb (DESIGN section 2).
+"""Command-line interface (typer): one command per verb.
 
 Every command takes ``--config FILE``. Package errors are printed as one line and exit with
 status 2; ``--debug`` shows the traceback instead.
@@ -112,7 +112,7 @@ def main() -> None:
 # ---------------------------------------------------------------- commands
 # Each command below is thin: it parses options, resolves settings and calls the module that
 # does the work (imported inside the command so that --help stays fast).
-# score (issue 6), generate and report (issue 9), demo (issue 10): option types in cli_options.
+# score, generate, report and demo: option types in cli_options.
 
 
 @app.command("score")
@@ -169,7 +169,7 @@ def generate_command(
                                    num_candidates=candidates, steps=steps, guidance_scale=guidance,
                                    eta=eta, seed=seed, min_passing=min_passing,
                                    max_candidates=max_candidates)  # fmt: skip
-    if audio_dir is not None:  # issue 20: inference/catalogue.py
+    if audio_dir is not None:  # a catalogue of songs: inference/catalogue.py
         raise typer.Exit(_catalogue(audio_dir, out, settings_for(config), (features, audio, edit),
                                     options))  # fmt: skip
     request = edit_request(edit, start, end, keep_channels, path)
@@ -208,7 +208,7 @@ def report_command(
     typer.echo(f"wrote {png} and {html_page}")
 
 
-# ---------------------------------------------------------------- train (issue 7)
+# ---------------------------------------------------------------- train
 
 
 class _ResumeCommand(typer.core.TyperCommand):
@@ -385,10 +385,10 @@ def encode_bvh_command(
         )
 
 
-app.command("export")(export_command)  # issue 18: bodies in render/commands.py
+app.command("export")(export_command)  # bodies in render/commands.py
 app.command("render")(render_command)
 
-# ---------------------------------------------------------------- demo (issue 10)
+# ---------------------------------------------------------------- demo
 
 
 app.command("evaluate")(evaluate_command)

@@ -65,7 +65,7 @@ MaxCandidatesOption = Annotated[
 DEMO_OUT = Path("demo-out")
 DemoOutOption = Annotated[Path, typer.Option("--out", help="Folder for the music and the report.")]
 
-# ---------------------------------------------------------------- generate --edit (issue 19)
+# ---------------------------------------------------------------- generate --edit
 EditOption = Annotated[
     Path | None,
     typer.Option(
@@ -92,7 +92,7 @@ PathOption = Annotated[
     typer.Option("--path", help="A root path (F, 3) .npy the stretch follows (with --edit)."),
 ]
 
-# ---------------------------------------------------------------- generate --audio-dir (issue 20)
+# ---------------------------------------------------------------- generate --audio-dir
 GenerateOutOption = Annotated[
     str,
     typer.Option(
@@ -110,7 +110,7 @@ AudioDirOption = Annotated[
     ),
 ]
 
-# ---------------------------------------------------------------- train (issue 7)
+# ---------------------------------------------------------------- train
 TrainOutOption = Annotated[
     str,
     typer.Option(

@@ -1,4 +1,4 @@
-"""Typed errors of the package (paper 13; DESIGN section 8: errors that teach).
+"""Typed errors of the package: errors that teach.
 
 Every error derives from :class:`CCMGError` and can carry the file, the key, what was expected and
 what was found. The CLI prints ``str(error)`` as one line and exits non-zero.

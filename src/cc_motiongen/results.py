@@ -1,4 +1,4 @@
-"""The record of a generation (paper 11.6, 14.3; STYLE point 10): metrics, verdict, refinement,
+"""The record of a generation, a small typed record: metrics, verdict, refinement,
 and for a song its phrases.
 
 :class:`GenerationResult` is what ``SpeculativeSampler.generate`` returns for one phrase and

@@ -1,4 +1,4 @@
-"""Core types (paper 4.3, 4.4, 7, 11.2; DESIGN section 4).
+"""Core types: audio features, phrases, motion, the condition, results (docs/data.md).
 
 Arrays here are time-major ``(T, C)``. The model works channel-first ``(B, C, T)``; the data
 layer and the sampler convert, nowhere else.
@@ -108,7 +108,7 @@ FLOAT_DTYPES = (np.float16, np.float32, np.float64)
 
 @dataclass(frozen=True)
 class AudioFeatures:
-    """Per-frame audio features (paper 4.3); ``stack()`` gives the ``(T, 163)`` condition."""
+    """Per-frame audio features; ``stack()`` gives the ``(T, 163)`` condition."""
 
     mel: np.ndarray  # (T, 128) log power
     chroma: np.ndarray  # (T, 12)
@@ -306,7 +306,7 @@ class MotionTrajectory:
 
 @dataclass(frozen=True)
 class AudioCondition:
-    """What inference is conditioned on (paper 11.2): stacked features plus musical timing."""
+    """What inference is conditioned on: stacked features plus musical timing."""
 
     features: np.ndarray  # (T, D) time-major, stacked AudioFeatures
     fps: float  # audio feature frame rate
@@ -325,7 +325,7 @@ class AudioCondition:
         return AudioFeatures.from_stacked(self.features, self.fps)
 
 
-# ---------------------------------------------------------------- results (STYLE point 10)
+# ---------------------------------------------------------------- results: small typed records
 # The checks' and the scorer's results; a generation's record is in cc_motiongen/results.py.
 
 

@@ -1,4 +1,4 @@
-"""Checkpoints and exported models: one folder format, never unpickled (paper 10.4; DESIGN 6).
+"""Checkpoints and exported models: one folder format, never unpickled.
 
 Used by training and inference alike, so inference never imports the trainer. The modules, each
 above the one before it:

@@ -1,4 +1,4 @@
-"""Exported models: writing ``RUN/model`` and loading a denoiser for inference (DESIGN 6).
+"""Exported models: writing ``RUN/model`` and loading a denoiser for inference.
 
 An exported model is a folder in the format of :mod:`cc_motiongen.checkpoint.folder` holding
 ``model.safetensors`` (the EMA weights), ``config.json``, ``normalizer.json`` and

@@ -1,4 +1,4 @@
-"""Training checkpoints: what a run needs to continue bit-identically (paper 10.4; DESIGN 6).
+"""Training checkpoints: what a run needs to continue bit-identically.
 
 A training checkpoint is a folder ``RUN/checkpoints/step-XXXXXXXX/`` in the format of
 :mod:`cc_motiongen.checkpoint.folder`::

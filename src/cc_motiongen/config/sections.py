@@ -1,4 +1,4 @@
-"""The configuration sections (paper 12.1; STYLE point 7): one frozen model per subsystem.
+"""The configuration sections: one frozen model per subsystem, handed down by section.
 
 Every section is a frozen pydantic model with ``extra="forbid"``, so a typo at any depth is an
 error. A component receives its own section, never the whole settings object. Widths default to
@@ -16,7 +16,7 @@ from cc_motiongen.types import AudioFeatures, MotionDim
 MEL_BANDS = 128
 CHROMA_BANDS = 12
 MFCC_COEFFS = 20
-BASE_SCALAR_SERIES = 3  # rms, spectral centroid, onset strength (paper 4.3)
+BASE_SCALAR_SERIES = 3  # rms, spectral centroid, onset strength
 
 Device = Literal["auto", "cpu", "cuda", "mps"]
 # One vocabulary for training and sampling; cc_motiongen.device says what each means on a device.
@@ -200,7 +200,7 @@ class UNetConfig(Section):
 
 
 class SanityConfig(Section):
-    """Thresholds of the plausibility checks (paper 11.4), calibrated on ground truth.
+    """Thresholds of the plausibility checks, calibrated on ground truth.
 
     Built-in corpus (667 phrases at 24/30/60 fps) and encoded CMU mocap (24/30/60/120 fps, and
     paired with real music): the largest ground-truth value times 1.5, rounded up to two digits;

@@ -1,4 +1,4 @@
-"""The settings root and how it is read (paper 12.1; DESIGN section 2; STYLE point 7).
+"""The settings root and how it is read: typed, validated once at the edge.
 
 :class:`Settings` reads, in increasing priority: defaults, a YAML/JSON file (``CCMG_CONFIG_FILE``
 or ``--config``), environment variables (``CCMG_`` prefix, ``__`` between levels, e.g.
@@ -155,7 +155,7 @@ class Settings(BaseSettings):
         if clip is not None and clip > self.sanity.max_abs:
             raise ValueError(
                 f"diffusion.clip_value ({clip}) exceeds sanity.max_abs ({self.sanity.max_abs}); "
-                "the sampler's clamp must lie inside the sanity bound (paper 9.5)"
+                "the sampler's clamp must lie inside the sanity bound"
             )
         return self
 

@@ -1,4 +1,4 @@
-"""The physical x0 clamp of the sampler (paper 9.5): one concept, built in one place.
+"""The physical x0 clamp of the sampler: one concept, built in one place.
 
 At every reverse step the x0 estimate is clamped to what the sanity checker accepts, in physical
 units: :func:`sanity_bounds` gives the per-channel bounds, :class:`PhysicalClip` applies them to
@@ -41,7 +41,7 @@ def x0_clamp(
     clip_value = diffusion.clip_value
     if clip_value is not None and clip_value > sanity.max_abs:
         raise ConfigError(
-            "the x0 clamp must lie inside the sanity bound (paper 9.5)",
+            "the x0 clamp must lie inside the sanity bound",
             key="diffusion.clip_value",
             expected=f"<= sanity.max_abs ({sanity.max_abs})",
             found=clip_value,
@@ -72,7 +72,7 @@ def sanity_bounds(
 
 
 class PhysicalClip:
-    """x0 clipping in physical units (paper 9.5) for normalised ``(B, 25, T)`` estimates.
+    """x0 clipping in physical units for normalised ``(B, 25, T)`` estimates.
 
     The estimate is de-normalised with the data's statistics, clamped per channel to
     ``[low, high]`` and normalised again. Because normalisation is affine and increasing per

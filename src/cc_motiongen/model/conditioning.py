@@ -1,13 +1,14 @@
-"""Conditioning modules: audio alignment, the learned audio encoder, global context (paper 6.2-6.4).
+"""Conditioning modules: audio alignment, the learned audio encoder, global context
+(docs/model.md, docs/context.md).
 
-* :class:`AudioMotionAligner` (6.2): audio features time-major ``(T, D)`` or channel-first
+* :class:`AudioMotionAligner`: audio features time-major ``(T, D)`` or channel-first
   ``(D, T)`` (batched or not) in, decided from the known feature width ``D``; channel-first
   ``(B, D, frames)`` out, linearly resampled to the motion's frame count (ends aligned, like
   :func:`cc_motiongen.types.resample_time`).
-* :class:`AudioConditioner` (6.3): a convolutional encoder over time that keeps the length and
+* :class:`AudioConditioner`: a convolutional encoder over time that keeps the length and
   checks its input width; selected with ``unet.conditioner = "conv"`` instead of raw concatenation,
   and wired in front of the U-Net by ``model/denoiser.py``.
-* :class:`ContextTransformer` (6.4): phrase-embedding history, pooled audio, optional style and
+* :class:`ContextTransformer`: phrase-embedding history, pooled audio, optional style and
   section ids and an optional bar phase -> one ``(B, context_dim)`` embedding, which the U-Net uses
   for FiLM in every residual block (``context`` argument of its forward).
   :meth:`ContextTransformer.embed` takes a batch of phrase histories (:class:`ContextInputs`,
@@ -163,7 +164,7 @@ class ContextInputs:
 
 
 class ContextTransformer(nn.Module):
-    """History, pooled audio, style/section ids and bar phase -> ``(B, context_dim)`` (paper 6.4).
+    """History, pooled audio, style/section ids and bar phase -> ``(B, context_dim)``.
 
     Every present input becomes one token (history: one per phrase, with a learned position),
     tagged with a learned kind embedding; a pre-norm Transformer encoder runs over them and a

@@ -1,6 +1,6 @@
-"""The latent contract as a projection, in the sampling loop and in refinement (issue 17).
+"""The latent contract as a projection, in the sampling loop and in refinement.
 
-The x0 clamp (``clamp.py``, paper 9.5) bounds every channel; :class:`ContractProjection` goes
+The x0 clamp (``clamp.py``) bounds every channel; :class:`ContractProjection` goes
 further and moves an x0 estimate onto the latent contract (``types.py``), batched over
 candidates, on the estimate's device, channel-first ``(B, 25, T)``:
 
@@ -50,8 +50,8 @@ DENSE_MAX_FRAMES = 512  # longer motions (a whole song) use the sparse factorisa
 @contextmanager
 def one_thread() -> Iterator[None]:
     """Run tiny CPU tensors on one intra-op thread (restored afterwards): on a busy CPU, thread
-    hand-offs cost more than these kernels (refinement: 10x; the projection of 16 x 25 x 256:
-    11 ms per call on one thread against 40-110 ms on two, docs/inference.md)."""
+    hand-offs cost more than these kernels (refinement and the projection; figures in
+    docs/inference.md)."""
     threads = torch.get_num_threads()
     torch.set_num_threads(1)
     try:

@@ -1,4 +1,4 @@
-"""The denoiser of a config: the U-Net, or the AudioConditioner wired in front of it (paper 6.3, 8).
+"""The denoiser of a config: the U-Net, or the AudioConditioner wired in front of it.
 
 :func:`build_denoiser` is the one place a config becomes a network. With
 ``unet.conditioner == "conv"`` it is a :class:`ConditionedDenoiser` (the learned audio encoder of

@@ -1,22 +1,25 @@
-"""Gaussian diffusion as a scheduler: schedules, q_sample, the loss, DDIM/DDPM steps (paper 9).
+"""Gaussian diffusion as a scheduler: schedules, q_sample, the loss, DDIM/DDPM steps.
+
+DDPM: Ho et al. 2020; DDIM: Song et al. 2021; the cosine schedule: Nichol & Dhariwal 2021.
 
 Notation (one name per concept, as in DDPM/DDIM and improved-diffusion): ``x_start`` is the clean
 motion x0, ``x_t`` the noised sample at step t, ``eps`` the Gaussian noise, ``alphas_cumprod`` the
 cumulative product of ``1 - betas``; ``v = sqrt(alphas_cumprod) eps - sqrt(1 - alphas_cumprod) x0``.
 
-* Schedules are computed in float64 and stored as float32 buffers named like the formulas (9.1);
+* Schedules are computed in float64 and stored as float32 buffers named like the formulas;
   the sampler reads its per-step scalars from the float64 values.
-* ``training_losses`` is the MSE of the model output against the eps, x0 or v target (9.2);
+* ``training_losses`` is the MSE of the model output against the eps, x0 or v target;
   :meth:`GaussianDiffusion.predict_x0` is the one conversion of a model output to x0.
-* One update, :meth:`GaussianDiffusion.ddim_step`, serves both samplers (9.3): DDIM with ``eta``,
+* One update, :meth:`GaussianDiffusion.ddim_step`, serves both samplers: DDIM with ``eta``,
   and the full DDPM reverse process as that step with ``eta = 1`` over every step, which equals the
   DDPM posterior ``q(x_{t-1} | x_t, x0)``.
-* The sampling loop evaluates the denoiser through classifier-free guidance (``guidance.py``,
-  9.4), clamps each x0 estimate with the clamp it is given (``clamp.py``, 9.5) and hands that
+* The sampling loop evaluates the denoiser through classifier-free guidance (``guidance.py``),
+  clamps each x0 estimate with the clamp it is given (``clamp.py``) and hands that
   x0 model to a solver (``solvers.py``: DDIM, DPM-Solver++ 2M), inpainting after every step.
 * Randomness is an argument: one ``torch.Generator`` per candidate draws that candidate's noise.
 
-The denoiser is always an argument, never an attribute (STYLE 2).
+The denoiser is always an argument, never an attribute, as the model argument of
+improved-diffusion's ``p_mean_variance(model, x, t)`` (Nichol & Dhariwal 2021).
 """
 
 from __future__ import annotations

@@ -1,4 +1,5 @@
-"""The denoiser as the diffusion process sees it, and classifier-free guidance over it (paper 9.4).
+"""The denoiser as the diffusion process sees it, and classifier-free guidance over it
+(Ho & Salimans 2022).
 
 :class:`Denoiser` is the call signature every denoiser has (the U-Net, the conditioned U-Net, a
 test's analytic model): ``(x_t (B, C, T), t (B,), audio (B, D, T) | None, context (B, E) | None)

@@ -2,7 +2,7 @@
 
 Layout: inside the network activations are ``(B, C, 1, T)`` in channels-last memory (time-major
 per sample), converted once at the input and the output (:func:`to_internal`,
-:func:`to_external`); oneDNN's convolutions run about 2x faster on it than on ``(B, C, T)``.
+:func:`to_external`); oneDNN's convolutions run faster on it than on ``(B, C, T)`` (docs/model.md).
 
 Kernels: every convolution and linear map calls the oneDNN kernel directly
 (:func:`temporal_conv`). ``F.conv1d`` and ``nn.Linear`` switch CPU kernels with the batch size and

@@ -1,4 +1,5 @@
-"""Randomness as an argument: one ``torch.Generator`` per candidate (STYLE 6; paper 11.3).
+"""Randomness as an argument: one ``torch.Generator`` per candidate, so candidate k
+is the same drawn alone or among N.
 
 :class:`CandidateNoise` draws every Gaussian the sampler needs (x_T, the eta noise of each step,
 the noised known frames of inpainting) block by block, candidate k from generator k only, so a

@@ -1,4 +1,4 @@
-"""Reverse-process solvers with one signature, as k-diffusion's samplers share one (issue 20).
+"""Reverse-process solvers with one signature, as k-diffusion's samplers share one.
 
 A solver is ``solver(model, x, alphas_cumprod, pairs, hooks) -> x0``:
 

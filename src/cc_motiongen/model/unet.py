@@ -1,18 +1,19 @@
-"""TemporalUNet: the 1-D denoiser over motion latents (paper 8; DESIGN section 5; STYLE 2).
+"""TemporalUNet: the 1-D denoiser over motion latents (docs/model.md).
 
 The network maps ``(x_t (B, 25, T), t (B,), audio (B, A, T) | None, context (B, E) | None)`` to a
 ``(B, 25, T)`` prediction and knows nothing of diffusion: at run time this file imports only
-torch and its layers (:mod:`cc_motiongen.model.layers`). Its parts, in the paper's order:
+torch and its layers (:mod:`cc_motiongen.model.layers`). Its parts:
 
-* sinusoidal step embedding + MLP (8.2), FiLM scale/shift in every residual block from the step
-  embedding and, when the model has a context width, from the context embedding (8.3);
+* sinusoidal step embedding + MLP, FiLM scale/shift in every residual block from the step
+  embedding and, when the model has a context width, from the context embedding
+  (FiLM: Perez et al. 2018);
 * audio concatenated to the motion at the input; the input width is computed as motion + audio
-  channels (8.4); ``audio=None`` is the unconditional path: zeros of the right shape through the
+  channels; ``audio=None`` is the unconditional path: zeros of the right shape through the
   same graph, so it equals passing explicit zeros;
-* multi-head self-attention over time at configured levels, heads checked against the width (8.5);
+* multi-head self-attention over time at configured levels, heads checked against the width;
 * strided downsampling, nearest-neighbour upsampling, an explicit skip stack consumed last-in
   first-out, and decoder blocks that interpolate along time when an odd length makes the decoder
-  and skip lengths differ, so any length works (8.6).
+  and skip lengths differ, so any length works.
 
 Inside the network activations are ``(B, C, 1, T)`` channels-last, converted once at the input and
 the output; every convolution and linear map is a batch-invariant layer of ``layers.py``.
@@ -130,7 +131,7 @@ class Upsample(nn.Module):
 
 
 class DecoderBlock(nn.Module):
-    """Concatenate the skip, project to the width, run a residual block (paper 8.6)."""
+    """Concatenate the skip, project to the width, run a residual block."""
 
     def __init__(self, in_ch: int, skip_ch: int, out_ch: int, config: UNetConfig) -> None:
         super().__init__()
@@ -190,7 +191,7 @@ def unet_audio_channels(config: UNetConfig) -> int:
 
 
 class TemporalUNet(nn.Module):
-    """1-D U-Net denoiser ``(x_t, t, audio, context) -> (B, motion_channels, T)`` (paper 8)."""
+    """1-D U-Net denoiser ``(x_t, t, audio, context) -> (B, motion_channels, T)``."""
 
     def __init__(self, config: UNetConfig) -> None:
         super().__init__()
@@ -290,7 +291,7 @@ class TemporalUNet(nn.Module):
 
     def _check_audio(self, audio: Tensor | None, b: int, frames: int, x: Tensor) -> Tensor:
         expected = (b, self.audio_channels, frames)
-        if audio is None:  # the unconditional path: zeros through the same graph (paper 8.4)
+        if audio is None:  # the unconditional path: zeros through the same graph
             return x.new_zeros(expected)
         if self.audio_channels == 0:
             raise ValueError(
