@@ -2,9 +2,9 @@
 
 One vocabulary serves ``training.precision`` and ``sampling.precision``: ``float32``,
 ``bfloat16``, ``float16`` or ``auto``. A reduced precision runs as autocast; it is offered only
-where the device computes it natively, because an emulated one is far slower than float32 (a
-bfloat16 matmul on an AVX2-only AMD EPYC ran at 0.29 GFLOP/s against 117 for float32) and
-oneDNN refuses bfloat16 convolutions outright on CPUs without AVX-512 or AVX-NE-CONVERT.
+where the device computes it natively, because an emulated one is far slower than float32
+(docs/model.md) and oneDNN refuses bfloat16 convolutions outright on CPUs without AVX-512 or
+AVX-NE-CONVERT.
 
 - CUDA: bfloat16 from compute capability 8.0 (Ampere), float16 on every supported card.
 - MPS: float16.

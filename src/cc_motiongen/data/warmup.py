@@ -6,7 +6,7 @@ leave that cache corrupt, and every later process that loads it dies with a segm
 (seen here: two test workers featurizing on a fresh install). ``scripts/setup.sh`` therefore runs
 the audio front end once, before anything runs in parallel, on a few seconds of synthetic clicks
 with every optional feature on, so that each kernel our features use is compiled and cached by
-one process (about 40 s on a 2-core CPU, paid by the first featurization anyway).
+one process (a cost the first featurization would pay anyway).
 """
 
 from __future__ import annotations

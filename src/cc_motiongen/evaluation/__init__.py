@@ -1,4 +1,4 @@
-"""The paper's evaluation protocol (section 15) as ``cc-motiongen evaluate``.
+"""The evaluation protocol (docs/evaluation.md) as ``cc-motiongen evaluate``.
 
 Generator quality, plausibility acceptance and musicality alignment are measured apart, over a
 grid of candidate counts, DDIM step counts and guidance scales, with ablations and track- or

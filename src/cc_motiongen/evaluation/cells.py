@@ -2,7 +2,7 @@
 
 A :class:`Cell` is (candidates, steps, guidance, ablation). Every cell selects from the first
 ``candidates`` of the phrase's draws at (steps, guidance) (evaluation/draws.py); the ablations
-that need no retraining change only the selection (paper 15):
+that need no retraining change only the selection:
 
 * ``None``: the system as shipped: ``SpeculativeSampler.select`` (checks, ranking, refinement);
 * ``no-ranking``: a random passing candidate (a random candidate when none passes), seeded per

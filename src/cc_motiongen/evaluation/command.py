@@ -72,7 +72,7 @@ def evaluate_command(
         Path | None, typer.Option("--config", help="Settings file (training config for --cv).")
     ] = None,
 ) -> None:
-    """Evaluate a model (paper 15): a grid of candidates x steps x guidance, ablations, metrics
+    """Evaluate a model: a grid of candidates x steps x guidance, ablations, metrics
     that selection does not optimise (BAS, FID_k, FID_g, Div) with bootstrap 95 % intervals;
     writes OUT/evaluation.json and OUT/evaluation.html."""
     from cc_motiongen.config import load_settings

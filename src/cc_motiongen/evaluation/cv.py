@@ -1,5 +1,5 @@
 """Cross-validation: one model per fold, trained with the trainer, evaluated on its held-out
-tracks; resumable fold by fold (paper 15; docs/evaluation.md).
+tracks; resumable fold by fold (docs/evaluation.md).
 
 ``OUT/cv/fold-<i>/`` holds ``fold.json`` (the fold's definition, written before training),
 ``data/`` (the fold's training root: the train tracks' files hard-linked, or copied across file

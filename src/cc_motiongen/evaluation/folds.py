@@ -1,4 +1,4 @@
-"""Cross-validation folds of a corpus: track-disjoint, or style-disjoint (paper 15).
+"""Cross-validation folds of a corpus: track-disjoint, or style-disjoint.
 
 :func:`cv_folds` groups tracks (one group per track, or one per metadata ``style`` with
 ``by="style"``), shuffles the sorted groups with the seed and deals them, largest first, to the

@@ -1,4 +1,4 @@
-"""Per-phrase feature vectors of the motion latent for FID_k / FID_g and Div_k / Div_g (paper 15).
+"""Per-phrase feature vectors of the motion latent for FID_k / FID_g and Div_k / Div_g.
 
 The dance literature compares generated and real motion in two hand-made feature spaces:
 kinetic features (AIST++/FACT's FID_k: per-joint average kinetic energy, horizontal and

@@ -1,4 +1,4 @@
-"""The evaluation page, ``evaluation.html``, of ``cc-motiongen evaluate`` (paper 15; issue 16).
+"""The evaluation page, ``evaluation.html``, of ``cc-motiongen evaluate``.
 
 Rendered from the evaluation document (the parsed ``evaluation.json``). Self-contained: the
 figures (evaluation/plots.py) inlined as base64 PNG, the style of report/page.py, no script and

@@ -1,4 +1,4 @@
-"""The figures of ``evaluation.html``, as PNG bytes (paper 15; issue 16).
+"""The figures of ``evaluation.html``, as PNG bytes.
 
 One set of the evaluation document (evaluation/page.py writes down its contract) gives up to
 five figures: (a) raw pass rate against candidates, one line per steps x guidance; (b)

@@ -1,4 +1,4 @@
-"""Statistics of the evaluation: Fréchet distance, diversity, normalisation, bootstrap (paper 15).
+"""Statistics of the evaluation: Fréchet distance, diversity, normalisation, bootstrap.
 
 All NumPy (float64), features as ``(n, d)`` rows (one row per phrase or candidate):
 
@@ -283,7 +283,7 @@ def bootstrap_frechet(
     on its own (generated against a separate reference set). ``n`` is the number of rows of
     ``a``. The interval defaults to ``"normal"``: value ± z x the resamples' standard deviation
     (percentiles of resampled Fréchet distances sit above the value, docs/evaluation.md). The
-    same as :func:`bootstrap_statistic` over a Fréchet distance, vectorised (about 10x faster).
+    same as :func:`bootstrap_statistic` over a Fréchet distance, vectorised.
     """
     _check_bootstrap(resamples, level, interval)
     a, b = _checked_pair(a, b)

@@ -1,4 +1,4 @@
-"""The training run's periodic checks (DESIGN section 6): the validation loss on held-out
+"""The training run's periodic checks: the validation loss on held-out
 tracks and a short sampling smoke check with the EMA weights.
 
 Both draw from fixed keys (:func:`cc_motiongen.training.data_order.validation_keys`) and private

@@ -1,7 +1,7 @@
 """Checkpoints in Google Cloud Storage: upload with the manifest last, resume from the bucket.
 
-Cloud jobs lose their disk when they stop, so their checkpoints live in a bucket (paper 12.3;
-docs/cloud.md). The run folder is still written locally first (atomically, by
+Cloud jobs lose their disk when they stop, so their checkpoints live in a bucket
+(docs/cloud.md). The run folder is still written locally first (atomically, by
 :mod:`cc_motiongen.checkpoint`); :class:`BucketMirror` then copies each finished folder to::
 
     gs://BUCKET/PREFIX/checkpoints/step-XXXXXXXX/   the checkpoint files, MANIFEST.json last

@@ -1,4 +1,4 @@
-"""The seeded, resumable order of training samples and their seeds (paper 10.4; DESIGN section 6).
+"""The seeded, resumable order of training samples and their seeds.
 
 Exact resume holds by construction:
 

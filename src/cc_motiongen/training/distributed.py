@@ -1,4 +1,4 @@
-"""Training on several processes: PyTorch DDP launched by ``torchrun`` (paper 10.4, 12.3).
+"""Training on several processes: PyTorch DDP launched by ``torchrun`` (docs/distributed.md).
 
 ``torchrun`` starts one process per GPU (or per CPU slot) and sets ``RANK``, ``WORLD_SIZE``,
 ``LOCAL_RANK``, ``MASTER_ADDR`` and ``MASTER_PORT``; :func:`distributed` reads them, initialises

@@ -1,4 +1,4 @@
-"""Structure-aware loss terms on the model's clean-motion estimate (paper 9.2).
+"""Structure-aware loss terms on the model's clean-motion estimate (docs/training.md).
 
 The diffusion loss is a plain MSE; these optional terms, each weighted in ``TrainingConfig``
 (``loss_velocity``, ``loss_acceleration``, ``loss_quat_norm``, ``loss_phase_range``; all off by

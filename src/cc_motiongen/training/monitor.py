@@ -1,4 +1,4 @@
-"""What a training run reports (DESIGN section 6): TensorBoard scalars and the progress bar.
+"""What a training run reports: TensorBoard scalars and the progress bar.
 
 :class:`Monitor` writes the means of a :class:`~cc_motiongen.training.tally.Meter` to
 ``RUN/tensorboard`` and the tqdm bar. Only rank 0 monitors: on the other ranks the monitor is

@@ -1,4 +1,4 @@
-"""Preemption: SIGTERM asks a training run to stop at its next optimizer step (paper 10.4).
+"""Preemption: SIGTERM asks a training run to stop at its next optimizer step.
 
 Spot and preemptible machines send SIGTERM before they go; the loop then saves a checkpoint
 of the step it is in and exits (status 143 from the command), and ``--resume`` continues it.

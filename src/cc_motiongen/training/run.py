@@ -1,4 +1,4 @@
-"""Setting up a training run: resume or fresh start, settings, data widths (paper 10.5).
+"""Setting up a training run: resume or fresh start, settings, data widths.
 
 ``train_command`` is the ``cc-motiongen train`` command after its parsing (logging, ``--smoke``,
 ``--export-only``, torchrun, what to print). ``train`` picks the checkpoint to continue from

@@ -1,4 +1,4 @@
-"""Optimisation pieces of the training loop (paper 10.2): LR schedule, run length, AMP, EMA.
+"""Optimisation pieces of the training loop: LR schedule, run length, AMP, EMA.
 
 The schedule is linear warmup then cosine decay, counted in optimizer steps (so gradient
 accumulation does not stretch the warmup; it ends at the configured optimizer step). The EMA

@@ -1,11 +1,11 @@
-"""The seeded training and validation sets of a corpus (paper 10.4-10.5; DESIGN section 6).
+"""The seeded training and validation sets of a corpus (docs/training.md).
 
 :func:`prepare_train_data` splits a corpus by track (:func:`cc_motiongen.data.splits.split_tracks`),
 computes the normaliser on the training split (or takes a checkpoint's), and wraps both splits in
 :class:`SeededDiffusionSamples`: an item is addressed by ``(index, sample_seed)``, the key of
 :mod:`cc_motiongen.training.data_order`, and carries its augmentation and its diffusion draws
 (step ``t``, ``noise``, conditioning-dropout ``drop``), all pure functions of that key. The
-motion and audio widths are read from the data (paper 10.5): :meth:`TrainData.unet_config` gives
+motion and audio widths are read from the data: :meth:`TrainData.unet_config` gives
 the model its input widths without touching the user's settings.
 
 The data cache (``data.cache``, ``data/cache.py``): ``auto`` is resolved once for the corpus
@@ -185,7 +185,7 @@ def batch_loader(
     of their keys, so any number of workers yields the same batches. Without workers, when
     items decode files (``dataset.decodes``: no memory cache), ``prefetch`` batches are made
     ahead in a thread (:class:`PrefetchingLoader`), the same batches in the same order; items
-    from a memory cache cost about 0.5 ms each, less than the thread would save.
+    from a memory cache cost less than the thread would save.
     """
     decodes = getattr(dataset, "decodes", True)
     return PrefetchingLoader(
@@ -275,7 +275,7 @@ class TrainData:
     train: SeededDiffusionSamples
     val: SeededDiffusionSamples | None
     normalizer: Normalizer
-    motion_channels: int  # read from the data, never from static defaults (paper 10.5)
+    motion_channels: int  # read from the data, never from static defaults
     audio_channels: int
 
     @property

@@ -1,4 +1,4 @@
-"""The training loop (paper 10; DESIGN section 6; STYLE point 12).
+"""The training loop (docs/training.md).
 
 :meth:`Trainer.fit` is one linear loop, as nanoGPT's ``train.py``: per optimizer step the
 micro-batches of its accumulation window (conditioning dropout with zeros, autocast forward,
@@ -96,7 +96,7 @@ class Trainer:
             self.dist.device if self.dist.enabled else torch.device(resolve_device(settings.device))
         )
         self.amp_dtype = amp_dtype(self.cfg.precision, self.device.type)
-        # The model's input widths are the data's (paper 10.5); stored with it, not in settings.
+        # The model's input widths are the data's; stored with it, not in settings.
         self.unet = data.unet_config(settings.unet)
         torch.manual_seed(self.cfg.seed)  # the initial weights are a function of the seed
         self.model = build_denoiser(self.unet).to(self.device)  # the bare module: saved
@@ -108,7 +108,7 @@ class Trainer:
         self.net = self.dist.wrap(self.model, find_unused=self.unet.context_dim > 0)
         # foreach: one multi-tensor call per update instead of a Python loop over the ~100
         # parameters (PyTorch's choice on CUDA, not on the CPU); bitwise the same weights as the
-        # per-tensor loop, 4.7 vs 8.0 ms per step at the default width on the 2-core EPYC.
+        # per-tensor loop and faster on the CPU (benchmarks/bench_train.py prints both).
         self.optimizer = torch.optim.AdamW(
             self.model.parameters(),
             lr=self.cfg.lr,

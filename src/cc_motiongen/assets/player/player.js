@@ -1,4 +1,4 @@
-/* The dance player of report.html (cc_motiongen/report/player.py, issue 18 part 5).
+/* The dance player of report.html (cc_motiongen/report/player.py).
  *
  * Reads the JSON of #cc-player-data: per motion its world joints (int16 base64, x = q * scale
  * + offset, frames x joints x 3) and the fixed camera of the MP4; the bone list (parents), the
