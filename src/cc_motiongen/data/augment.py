@@ -1,4 +1,4 @@
-"""Training augmentations of prepared phrases (paper 5.4), deterministic given an RNG.
+"""Training augmentations of prepared phrases, deterministic given an RNG.
 
 * :func:`time_stretch`: resample motion and audio to ``F * s`` frames, then crop (s > 1) or
   hold the last frame (s < 1) back to ``F`` = ``data.target_frames``. Derivative channels of the

@@ -1,4 +1,4 @@
-"""The BVH motion-capture format: parsing, forward kinematics, units (DESIGN section 8).
+"""The BVH motion-capture format: parsing, forward kinematics, units.
 
 ``parse_bvh`` reads the hierarchy (offsets, channels in their listed order, end sites) and the
 frames; ``forward_kinematics`` composes each joint's local rotation (Euler angles in the file's

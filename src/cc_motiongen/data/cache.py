@@ -1,4 +1,4 @@
-"""On-disk cache of prepared phrases (paper 5.1: caching options).
+"""On-disk cache of prepared phrases.
 
 One uncompressed ``.npz`` per phrase, named by a hash of the phrase's file fingerprints (sizes and
 versions at indexing time) and of every setting that shapes the prepared arrays, so a rewritten

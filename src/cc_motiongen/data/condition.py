@@ -1,4 +1,4 @@
-"""What inference and scoring are conditioned on: an :class:`AudioCondition` (paper 11.2).
+"""What inference and scoring are conditioned on: an :class:`AudioCondition`.
 
 Two sources, one shape of result:
 

@@ -1,4 +1,4 @@
-"""PhraseDataset: phrases as fixed-length channel-first tensors for training (paper 5).
+"""PhraseDataset: phrases as fixed-length channel-first tensors for training.
 
 ``dataset[key]`` with ``key`` an ``int`` position (no augmentation) or ``(position,
 sample_seed)`` (augmentation RNG ``np.random.default_rng(sample_seed)`` when ``train``) returns::
@@ -18,7 +18,7 @@ process: with DataLoader workers use ``persistent_workers``); ``disk`` (``data.c
 default ``~/.cache/cc_motiongen/phrases``), so the second epoch reads no audio archives. The
 constructor touches no file.
 
-Load errors (paper 13.4): the failing phrase is counted, logged with its id and replaced by the
+Load errors: the failing phrase is counted, logged with its id and replaced by the
 next loadable one; once the failed fraction of the dataset exceeds ``data.max_error_fraction``,
 the dataset raises a DataError instead of training on a biased set. Counts are per process
 (each DataLoader worker and each DDP rank counts its own failures against the dataset size).

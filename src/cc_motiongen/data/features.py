@@ -1,4 +1,4 @@
-"""Audio front end: decoding, the 163-channel features, beats and phrases (paper 4.3, 4.5).
+"""Audio front end: decoding, the 163-channel features, beats and phrases (docs/inputs.md).
 
 ``analyze_audio(path, audio)`` decodes a WAV/OGG/FLAC/MP3 file (soundfile, librosa as a
 fallback), mixes it to mono, resamples it to ``audio.sample_rate`` and returns a
@@ -7,8 +7,8 @@ fallback), mixes it to mono, resamples it to ``audio.sample_rate`` and returns a
 ``audio.hop_length``, all series the same length), the tempo, the beat times and the first
 downbeat (:mod:`cc_motiongen.data.tempo`). ``split_phrases`` cuts it into phrases of N bars that
 cover the whole file (a lead-in before the first downbeat and a tail after the last full phrase
-are phrases of their own), and ``featurize`` writes them in the on-disk format of DESIGN
-section 3 (audio only).
+are phrases of their own), and ``featurize`` writes them in the on-disk format of
+docs/data.md (audio only).
 """
 
 from __future__ import annotations
@@ -160,7 +160,7 @@ def load_audio(path: str | Path, audio: AudioConfig) -> np.ndarray:
 
 
 def compute_features(y: np.ndarray, audio: AudioConfig) -> AudioFeatures:
-    """The stacked features of paper 4.3 from one STFT; every series has ``1 + N // hop``."""
+    """The stacked 163-channel features from one STFT; every series has ``1 + N // hop``."""
     magnitude = np.abs(librosa.stft(y, n_fft=audio.n_fft, hop_length=audio.hop_length))
     power = magnitude**2
     sr = audio.sample_rate

@@ -1,4 +1,4 @@
-"""The phrase history a context model is conditioned on (paper 6.4; docs/context.md).
+"""The phrase history a context model is conditioned on (docs/context.md).
 
 For phrase ``i`` of a track the ContextTransformer sees:
 

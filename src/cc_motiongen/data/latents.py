@@ -1,4 +1,4 @@
-"""The encoder side of the latent contract (DESIGN section 4; paper 4.4), shared by every encoder.
+"""The encoder side of the latent contract (``types.py``), shared by every encoder.
 
 The built-in corpus (:mod:`cc_motiongen.data.synthetic`) and the BVH encoder
 (:mod:`cc_motiongen.data.mocap`) both end in :func:`assemble_latent`, which derives every

@@ -1,4 +1,4 @@
-"""Strict phrase loader over fsspec: local folders and ``gs://bucket/prefix`` (paper 4, 13.4).
+"""Strict phrase loader over fsspec: local folders and ``gs://bucket/prefix`` (docs/data.md).
 
 ``PhraseLoader(root)`` lists ``<root>/<track_id>/metadata.json`` once, validates every metadata
 document (:mod:`cc_motiongen.data.schema`) and indexes ``(track_id, phrase_id)``. ``load(i)``
@@ -7,7 +7,7 @@ readers of :mod:`cc_motiongen.data.safe_arrays` and checks keys, shapes, finiten
 audio, motion and metadata durations agree. A phrase without a motion file loads as an inference
 condition (``motion=None``).
 
-Timing (paper 4.5): the audio frame rate is the metadata ``audio_fps`` or ``sample_rate /
+Timing: the audio frame rate is the metadata ``audio_fps`` or ``sample_rate /
 hop_length``; beat times (seconds from the phrase start) come from the archive, else from the
 metadata, else an even grid from the tempo; bars are every ``audio.beats_per_bar``-th beat.
 

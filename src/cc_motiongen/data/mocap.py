@@ -1,4 +1,4 @@
-"""BVH motion capture -> 25-channel motion latents: a reference upstream encoder (DESIGN 4, 8).
+"""BVH motion capture -> 25-channel motion latents: a reference upstream encoder.
 
 The encoding (``docs/inputs.md`` states it as the contract other encoders must meet):
 

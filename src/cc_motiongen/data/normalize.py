@@ -1,4 +1,4 @@
-"""Per-channel normalisation statistics of motion and audio (paper 5, 10.4).
+"""Per-channel normalisation statistics of motion and audio.
 
 :meth:`Normalizer.compute` makes one streaming pass over the training split (Chan's parallel
 update of count, mean and sum of squared deviations, in float64; no full copy of the data in
@@ -7,7 +7,7 @@ near-constant channels are centred but never divided by ~0. The statistics are s
 JSON and applied identically by the training dataset and by inference.
 
 Layouts: NumPy arrays are time-major ``(..., T, C)``; torch tensors are channel-first
-``(B, C, T)`` or ``(C, T)`` (DESIGN section 2).
+``(B, C, T)`` or ``(C, T)``.
 """
 
 from __future__ import annotations

@@ -1,4 +1,4 @@
-"""Hostile-file-safe readers of ``.npy`` and ``.npz`` bytes (paper 13.4; DESIGN section 3).
+"""Hostile-file-safe readers of ``.npy`` and ``.npz`` bytes.
 
 Files come from disks and buckets we do not control, so nothing is allocated from a claim a file
 makes before that claim has been checked:

@@ -1,4 +1,4 @@
-"""Strict models of ``metadata.json`` (paper 4.2; DESIGN section 3).
+"""Strict models of ``metadata.json`` (docs/data.md).
 
 A track folder holds one ``metadata.json``: the track id, optional musical attributes and the list
 of phrases. Everything is validated once, here, before any array is read:
@@ -14,7 +14,7 @@ of phrases. Everything is validated once, here, before any array is read:
 Every failure is a :class:`~cc_motiongen.errors.DataError` naming the file and the JSON path of
 the bad value (``$.phrases[2].end_time``). What the metadata implies for timing lives here too: a
 phrase's tempo (stated, else from its beat intervals) and the even beat grid of a phrase without
-beat times (paper 4.5).
+beat times.
 """
 
 from __future__ import annotations
@@ -233,7 +233,7 @@ def phrase_tempo(stated: float | None, beats: np.ndarray | None) -> float | None
 
 
 def even_beat_grid(tempo: float | None, duration: float) -> np.ndarray:
-    """Beats every ``60 / tempo`` seconds from the phrase start (paper 4.5); empty without tempo."""
+    """Beats every ``60 / tempo`` seconds from the phrase start; empty without tempo."""
     if tempo is None:
         return np.zeros(0, dtype=np.float64)
     period = 60.0 / tempo

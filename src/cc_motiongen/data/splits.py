@@ -1,4 +1,4 @@
-"""Train/validation splits of a corpus (paper 5.5).
+"""Train/validation splits of a corpus (docs/data.md).
 
 The paper's helper splits phrase indices at random and warns that phrases of one track then leak
 into validation. Here the default is :func:`split_tracks` with ``mode="track"``: whole tracks go

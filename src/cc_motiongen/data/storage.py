@@ -1,4 +1,4 @@
-"""Filesystems behind data roots: local folders and ``gs://bucket/prefix`` via fsspec (paper 12.3).
+"""Filesystems behind data roots: local folders and ``gs://bucket/prefix`` via fsspec.
 
 One code path serves both. With ``STORAGE_EMULATOR_HOST`` set (tests, local development), GCS
 access goes to that endpoint with anonymous credentials, so no client ever looks for cloud

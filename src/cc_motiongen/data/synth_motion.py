@@ -1,4 +1,4 @@
-"""Motion latents of the built-in corpus, coupled to its music (DESIGN sections 4 and 8).
+"""Motion latents of the built-in corpus, coupled to its music (docs/inputs.md).
 
 The dancer's root travels a closed Lissajous path on the floor, parameterised by arc length, at
 a speed that follows the music's RMS energy with a small lag, dips on every beat (so kinematic

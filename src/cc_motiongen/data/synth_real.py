@@ -1,4 +1,4 @@
-"""The built-in generator's motion on real music: ``synth-data --audio DIR`` (issue 17).
+"""The built-in generator's motion on real music: ``synth-data --audio DIR``.
 
 Each audio file of a folder, a single file or a ``gs://`` prefix (read through
 :mod:`cc_motiongen.data.storage`, copied to a temporary folder first) is analysed by the real

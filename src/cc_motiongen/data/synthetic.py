@@ -1,4 +1,4 @@
-"""The built-in corpus: music synthesised with NumPy and motion coupled to it (DESIGN 8).
+"""The built-in corpus: music synthesised with NumPy and motion coupled to it.
 
 A track is planned from its seed (:class:`MusicPlan`): tempo 80-160 bpm, optional pickup beats
 before the first downbeat, phrases of ``bars_per_phrase`` bars with sections whose energy and

@@ -1,4 +1,4 @@
-"""Tempo estimation, beat tracking and downbeats (paper 4.5; DESIGN sections 3 and 8).
+"""Tempo estimation, beat tracking and downbeats (docs/inputs.md).
 
 librosa's ``beat_track`` with its defaults quantises tempo in steps of about 2.5 % (hop 512) and
 can lock onto a periodicity that is not the beat (3:2 or 4:3 of it on syncopated loops). Here:

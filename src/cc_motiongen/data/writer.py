@@ -1,4 +1,4 @@
-"""Writer of the on-disk phrase format (DESIGN section 3; paper 4.3, 4.4).
+"""Writer of the on-disk phrase format (docs/data.md).
 
 ``<root>/<track_id>/metadata.json`` plus, per phrase, ``<phrase_id>.audio.npz`` (the named audio
 features and the phrase's beat times, seconds from the phrase start) and, when the phrase has

@@ -1,4 +1,4 @@
-"""``cc-motiongen generate --audio-dir SOURCE --out OUT``: a catalogue of songs (issue 20).
+"""``cc-motiongen generate --audio-dir SOURCE --out OUT``: a catalogue of songs.
 
 Each song's folder ``OUT/<stem>`` is what ``generate --audio SONG --out OUT/<stem>`` writes
 (:func:`~cc_motiongen.inference.generation.generate_to_folder`, same model, options and seed),

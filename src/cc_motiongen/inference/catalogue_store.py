@@ -1,5 +1,5 @@
 """Where a catalogue's songs come from and where their folders go: a local folder or a
-``gs://`` prefix, both through the storage layer (``data.storage``, fsspec) (issue 20).
+``gs://`` prefix, both through the storage layer (``data.storage``, fsspec).
 
 :func:`list_songs` lists the audio files of the source (by suffix, hidden files skipped, sorted
 by name); :func:`local_song` gives a song as a local file (a ``gs://`` song is downloaded into a

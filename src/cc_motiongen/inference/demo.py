@@ -84,7 +84,7 @@ def run_demo(
 
 def see_the_dance(out: Path, music: Path) -> tuple[Path, Path]:
     """Decode the returned motion once; write ``dance.bvh``, ``dance.mp4`` and the report
-    whose player shows that same decoding (issue 18)."""
+    whose player shows that same decoding."""
     from cc_motiongen.render.bvh_out import write_bvh
     from cc_motiongen.render.commands import decode_generation
     from cc_motiongen.render.video import write_mp4

@@ -1,4 +1,4 @@
-"""``cc-motiongen generate``: model and condition in, a generation folder out (paper 11, 14.3).
+"""``cc-motiongen generate``: model and condition in, a generation folder out.
 
 :func:`generate_to_folder` is thin: it resolves the model (:func:`resolve_model`, the one place
 the bundled model plugs in), builds the sampler, generates one stored phrase

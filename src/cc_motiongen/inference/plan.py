@@ -1,4 +1,4 @@
-"""How many candidates a generation draws per round and in all (paper 11.3).
+"""How many candidates a generation draws per round and in all.
 
 Fixed mode draws ``sampling.num_candidates`` in rounds of at most ``sampling.max_batch``;
 adaptive mode (``min_passing`` K, ``max_candidates`` M) keeps drawing rounds until K candidates

@@ -1,4 +1,4 @@
-"""Ranking and verdict of a phrase's candidates (paper 11.5, 11.6).
+"""Ranking and verdict of a phrase's candidates.
 
 Passed before failed; passed by musicality score (high first); failed least-bad first
 (:func:`badness`); ties by index, so the order is total and repeatable. :func:`verdict` says in

@@ -1,4 +1,4 @@
-"""Proximal refinement of a selected candidate (paper 11.7, a stub there; DESIGN section 7).
+"""Proximal refinement of a selected candidate (docs/inference.md).
 
 A few quasi-Newton gradient iterations (L-BFGS, ``refine_steps`` at most) on a torch copy of the
 motion ``x`` (``(F, 25)``, physical units), followed by a projection, minimise the constraint

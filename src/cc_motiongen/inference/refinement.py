@@ -1,7 +1,7 @@
 """Refinement at selection time: which ranked candidates are refined, and which is returned.
 
 :class:`RankedRefinement` is step 4's refinement of :class:`~cc_motiongen.inference.sampler.
-SpeculativeSampler` (paper 11.7). A passing top candidate is returned as drawn (``refine.when =
+SpeculativeSampler`. A passing top candidate is returned as drawn (``refine.when =
 "failing"``, the default: the exception, not the rule) or refined (``"always"``). When none
 passed: the first ``refine.attempts`` of the ranking, returning the most musical one that
 refinement makes pass (else the top candidate's outcome): without raw passes the ranking cannot

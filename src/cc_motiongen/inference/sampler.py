@@ -1,15 +1,15 @@
-"""Speculative sampling: N candidates -> sanity checks -> ranking -> result (paper 11.1-11.6).
+"""Speculative sampling: N candidates -> sanity checks -> ranking -> result (docs/inference.md).
 
 :meth:`SpeculativeSampler.generate` is one phrase of generation:
 
 1. the condition's audio features are resampled to the requested motion frames, normalised with
-   the model's statistics and expanded over the candidates of a round (paper 11.2);
+   the model's statistics and expanded over the candidates of a round;
 2. candidate ``k`` is drawn by DDIM with its own generator, ``seed = sampling.seed + k``, in
-   rounds of at most ``sampling.max_batch`` (paper 11.3), de-normalised to physical units;
+   rounds of at most ``sampling.max_batch``, de-normalised to physical units;
 3. every candidate is sanity-checked; the passing ones are scored for musicality and every one
-   gets the Beat Alignment Score both ways (paper 11.4, 11.5);
+   gets the Beat Alignment Score both ways;
 4. candidates are ranked passed-before-failed, then by score (failed ones from least to most
-   bad), and the best is optionally refined (inference/refine.py) (paper 11.6, 11.7).
+   bad), and the best is optionally refined (inference/refine.py).
 
 Adaptive mode (``min_passing`` K, ``max_candidates`` M) keeps drawing rounds until K candidates
 pass or M are drawn; seeds keep counting. When none passes, the result's ``verdict`` says so
@@ -273,7 +273,7 @@ class SpeculativeSampler:
         self, condition: AudioCondition, frames: int
     ) -> tuple[torch.Tensor | None, torch.Tensor | None]:
         """Normalised audio ``(1, D, frames)`` and context ``(1, E)`` (or None) on the model's
-        device: the condition resampled to the motion frames (paper 11.2). A model without
+        device: the condition resampled to the motion frames. A model without
         audio input (``unet.audio_channels == 0``) gets None."""
         device = _device(self.denoiser)
         context = None

@@ -1,4 +1,4 @@
-"""Whole songs, phrase after phrase, with continuity across the seams (DESIGN section 8).
+"""Whole songs, phrase after phrase, with continuity across the seams.
 
 A song is analysed once (``data.features.analyze_audio``: features, tempo, beats, phrases that
 cover the whole file). ``sampling.song_schedule`` picks how its phrases are drawn: ``in_order``

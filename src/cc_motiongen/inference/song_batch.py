@@ -1,4 +1,4 @@
-"""The phrases of a song drawn as batches: the two-pass schedule (issue 20; docs/inference.md).
+"""The phrases of a song drawn as batches: the two-pass schedule (docs/inference.md).
 
 The in-order schedule (``inference/song.py``) draws phrase ``i`` after phrase ``i - 1`` because
 its first ``sampling.overlap_frames`` frames are inpainted with that phrase's end. The two-pass

@@ -1,5 +1,5 @@
 """The generation folder: its format, written by :func:`write_generation`, read back by
-:func:`load_generation` (paper 11.6, 14.3). The song loop's results and the report both meet
+:func:`load_generation`. The song loop's results and the report both meet
 here, so this module sits below both and imports neither.
 
 A generation folder ``OUT/`` holds:

@@ -1,4 +1,4 @@
-"""cc_motiongen.render: seeing the dance (issue 18).
+"""cc_motiongen.render: seeing the dance (docs/render.md).
 
 The decoder latent -> skeleton, the inverse of ``data/mocap.py``'s encoder (``decode``), BVH
 export (``bvh_out``), the MP4 video (``video``) and the report's player (``player``). The pose

@@ -1,4 +1,4 @@
-"""BVH export of a decoded skeleton (issue 18, part 3): standard HIERARCHY/MOTION text.
+"""BVH export of a decoded skeleton: standard HIERARCHY/MOTION text.
 
 The hierarchy is the CMU one the decoder solves on (31 joints, 7 end sites, offsets in metres),
 channels as CMU's: the root ``Xposition Yposition Zposition Zrotation Yrotation Xrotation``, the

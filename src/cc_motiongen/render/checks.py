@@ -1,4 +1,4 @@
-"""Bad input to the decoder and the exporters, refused with one clear error (issue 18, part 7).
+"""Bad input to the decoder and the exporters, refused with one clear error.
 
 A latent must be a finite ``(F, 25)`` float array with F >= 2 and unit-normable quaternions; an
 fps must be a positive finite number. Each error names the file and what was found.

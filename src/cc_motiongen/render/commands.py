@@ -1,5 +1,5 @@
-"""``cc-motiongen export OUT --bvh dance.bvh`` and ``cc-motiongen render OUT --mp4 dance.mp4``
-(issue 18): decode a generation folder's returned motion and write it out."""
+"""``cc-motiongen export OUT --bvh dance.bvh`` and ``cc-motiongen render OUT --mp4 dance.mp4``:
+decode a generation folder's returned motion and write it out."""
 
 from __future__ import annotations
 

@@ -1,4 +1,4 @@
-"""The decoder: a ``(F, 25)`` motion latent -> an animated CMU skeleton (issue 18).
+"""The decoder: a ``(F, 25)`` motion latent -> an animated CMU skeleton (docs/render.md).
 
 The inverse of ``data/mocap.py``'s encoder. The root is the latent's own: position (plus the
 prior's standing hip height, the floor at y = 0) and orientation exactly, so velocity and angular

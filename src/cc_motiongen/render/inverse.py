@@ -1,4 +1,4 @@
-"""The proof of inverse (issue 18, part 2): decode, write BVH, read it back with the package's
+"""The proof of inverse: decode, write BVH, read it back with the package's
 parser, encode with ``data/mocap.py``'s own signals, and compare with the latent.
 
 The encoder low-passes every joint path and the root orientation (Gaussian, sigma 1/30 s) and

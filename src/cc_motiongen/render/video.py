@@ -1,4 +1,4 @@
-"""The MP4 of a decoded skeleton (issue 18, part 4): a fixed camera, a floor grid, the root's
+"""The MP4 of a decoded skeleton: a fixed camera, a floor grid, the root's
 trail, the bones, and the music muxed in; length equal to the motion.
 
 Frames are drawn with Pillow (a perspective camera looking at the dance's centre from the

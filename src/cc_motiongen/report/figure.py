@@ -1,4 +1,4 @@
-"""The report picture of a generation, ``report.png`` (paper 11.6, 14.3; DESIGN section 8).
+"""The report picture of a generation, ``report.png``.
 
 One picture a person would rather look at than read: the audio's RMS and onset strength with
 beat and bar lines, above the best candidate's momentum and speed with its accents (momentum

@@ -1,4 +1,4 @@
-"""The report page of a generation, ``report.html`` (paper 11.6, 14.3; DESIGN section 8).
+"""The report page of a generation, ``report.html``.
 
 Self-contained: it loads nothing from the network (the one link is the motion-capture credit).
 The verdict and a summary of what refinement did and cost come first; then the dance player

@@ -1,4 +1,4 @@
-"""The dance player of ``report.html`` (issue 18, part 5): the decoded skeleton on a canvas,
+"""The dance player of ``report.html``: the decoded skeleton on a canvas,
 synced to the music, with the beat timeline under it, all inline (no network).
 
 What the page embeds, in one ``<script type="application/json" id="cc-player-data">``:

@@ -1,4 +1,5 @@
-"""Beat and accent utilities, and the literature's Beat Alignment Score (paper 11.5; DESIGN 7).
+"""Beat and accent utilities, and the literature's Beat Alignment Score
+(Li et al. 2021, AI Choreographer).
 
 Everything here works on whole batches ``(N, F)`` with NumPy comparisons along the time axis:
 peaks and minima are boolean masks, and the distance from a time to the nearest event of every

@@ -1,4 +1,4 @@
-"""Heuristic musicality scorer, vectorised over candidates (paper 11.5; DESIGN section 7).
+"""Heuristic musicality scorer, vectorised over candidates (docs/selection.md).
 
 :class:`MusicalityScorer` scores every candidate of an ``(N, F, 25)`` batch against one
 :class:`~cc_motiongen.types.AudioCondition`. The audio side (features at the motion's frame

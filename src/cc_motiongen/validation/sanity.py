@@ -1,4 +1,4 @@
-"""Hard plausibility checks of motion latents, vectorised over candidates (paper 11.4; DESIGN 7).
+"""Hard plausibility checks of motion latents, vectorised over candidates (docs/selection.md).
 
 :class:`SanityChecker` measures every sub-check of every candidate of an ``(N, F, 25)`` batch at
 once in NumPy (float64), then writes one :class:`~cc_motiongen.types.SanityReport` per
@@ -11,7 +11,7 @@ Sub-checks, in report order (``CHECK_NAMES``):
 * ``finite``: the count of non-finite values must be 0. If it fails, every other check of that
   candidate is reported skipped (``passed=None``): derivatives of NaN mean nothing.
 * ``max_abs``: the largest |value| of any channel; the sampler's x0 clamp uses the same bound
-  (paper 9.5, ``model.clamp.x0_clamp``).
+  (``model.clamp.x0_clamp``).
 * ``jerk_max`` / ``jerk_percentile``: the third time derivative of position, the third finite
   difference with dt = 1/fps (``np.diff(p, 3) * fps**3``), its magnitude per frame; both the
   maximum and the ``jerk_quantile`` percentile must pass.
