@@ -1,6 +1,6 @@
 """Data-layer throughput: batches/s of PhraseDataset from cold files, memory cache, disk cache.
 
-Writes its own corpus of random arrays in the on-disk format (DESIGN section 3) to a temporary
+Writes its own corpus of random arrays in the on-disk format (docs/data.md) to a temporary
 folder, then times full passes of batch 32 at 256 frames in one process (no DataLoader workers,
 so the numbers are per worker). Prints one JSON line with the three rates and their ratios.
 

@@ -1,4 +1,4 @@
-"""The decoder's inverse figures and the render speed (issue 18), device line first.
+"""The decoder's inverse figures and the render speed (docs/render.md), device line first.
 
     PYTHONPATH=src python benchmarks/bench_decoder.py [--synth-seconds 30]
 

@@ -1,4 +1,4 @@
-"""Speed and tempo accuracy of the audio front end (paper 4.3, 4.5; DESIGN 8).
+"""Speed and tempo accuracy of the audio front end (docs/inputs.md).
 
 Prints one JSON object. Speeds are seconds of audio processed per second of wall time
 (``x_realtime``, best of ``--repeats``), measured side by side on the same signal:

@@ -1,4 +1,4 @@
-"""Where inference time goes, and what proximal refinement buys (paper 11.3, 11.7, 14.3).
+"""Where inference time goes, and what proximal refinement buys (docs/inference.md).
 
 Prints two JSON lines:
 

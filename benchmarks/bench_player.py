@@ -1,4 +1,4 @@
-"""What the report's dance player costs (issue 18, part 5), device line first.
+"""What the report's dance player costs, device line first.
 
     PYTHONPATH=src python benchmarks/bench_player.py OUT/ [--repeat 2]
 

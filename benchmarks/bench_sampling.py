@@ -8,7 +8,7 @@ run in one process, interleaved in turns of a few steps (``Lockstep``), because 
 bursts of slowdown; repeats give medians, and ``ratio = ours_s / baseline_s`` of the medians.
 ``overhead_fraction`` is the share of our sampling time spent outside denoiser forwards.
 
-The comparisons (issue 20), one JSON line each with ``device``, ``precision``,
+The comparisons, one JSON line each with ``device``, ``precision``,
 ``baseline_precision``, ``solver``, ``baseline_solver``:
 
 * ``float32``: ours DDIM float32 vs diffusers DDIM float32, at ``--steps``;

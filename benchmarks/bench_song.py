@@ -1,4 +1,4 @@
-"""A whole song, as ``cc-motiongen generate --audio SONG`` runs it with the defaults (issue 20).
+"""A whole song, as ``cc-motiongen generate --audio SONG`` runs it with the defaults.
 
 The steps of ``inference.generation.generate_to_folder`` for an audio file, each timed: load the
 bundled model (``load_s``), analyse the song (``featurize_s``), generate it phrase by phrase

@@ -1,4 +1,4 @@
-"""Training throughput: our trainer against a bare loop on the same model (paper 10, 14).
+"""Training throughput: our trainer against a bare loop on the same model (docs/training.md).
 
 Prints one JSON line with ``ours_samples_per_s``, ``bare_samples_per_s``, ``ratio`` and, like
 for like, ``bare_foreach_samples_per_s`` and ``ratio_vs_bare_foreach``:

@@ -1,4 +1,4 @@
-"""Speed of the selection layer (paper 11.4-11.5, 12): batched vs per-candidate, vs sampling.
+"""Speed of the selection layer (docs/selection.md): batched vs per-candidate, vs sampling.
 
 Prints one JSON line:
 

@@ -1,5 +1,5 @@
 #!/usr/bin/env bash
-# The speed benchmarks on a CUDA GPU (issue 20, part 7), for a user who has one.
+# The speed benchmarks on a CUDA GPU, for a user who has one.
 #
 #   bash benchmarks/gpu.sh [OUT_DIR]        # default: gpu-bench/
 #

@@ -1,4 +1,4 @@
-"""Build ``src/cc_motiongen/assets/pose_prior.npz`` from the CMU takes (issue 18), once.
+"""Build ``src/cc_motiongen/assets/pose_prior.npz`` from the CMU takes, once.
 
     PYTHONPATH=src python scripts/build_pose_prior.py [--mocap ../shared/data/mocap]
 

@@ -1,4 +1,4 @@
-"""Smoke-test a trained model (paper 10.5): sample, then check finiteness and shape.
+"""Smoke-test a trained model: sample, then check finiteness and shape.
 
 Loads an exported model (``RUN/model``), a checkpoint folder or a run folder with
 :func:`cc_motiongen.checkpoint.exported.load_model`, draws a few unconditional DDIM candidates

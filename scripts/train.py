@@ -1,4 +1,4 @@
-"""Train CC-MotionGen (paper 10.5), for readers following the paper's ``scripts/`` layout.
+"""Train CC-MotionGen: ``cc-motiongen train`` as a script under ``scripts/``.
 
 A thin wrapper of ``cc-motiongen train``; every option is the command's::
 

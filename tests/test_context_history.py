@@ -1,4 +1,4 @@
-"""The phrase history of a context model (issue 19, docs/context.md): what the dataset gives each
+"""The phrase history of a context model (docs/context.md): what the dataset gives each
 phrase, the none token, context dropout, the trained model exported and loaded, and the song
 loop conditioning each phrase on the phrases it generated."""
 

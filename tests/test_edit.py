@@ -1,4 +1,4 @@
-"""``generate --edit`` (issue 19): a stretch of an earlier song regenerated with the bundled
+"""``generate --edit``: a stretch of an earlier song regenerated with the bundled
 model through the real command; every frame outside it kept bit for bit, the seams continuous,
 held channel groups and a drawn path kept, what was kept recorded, the earlier folder unchanged."""
 

@@ -153,7 +153,7 @@ def _contract(x: np.ndarray, fps: float) -> np.ndarray:
     return out
 
 
-DERIVATIVE_TOL = 1e-6  # the agreement issue 15 asks of every derivative caller
+DERIVATIVE_TOL = 1e-6  # the agreement asked of every derivative caller
 
 
 @pytest.mark.parametrize("frames", [2, 3, 17])

@@ -1,4 +1,4 @@
-"""Writes small corpora in the on-disk format (DESIGN section 3) with plain NumPy and json.
+"""Writes small corpora in the on-disk format (docs/data.md) with plain NumPy and json.
 
 Independent of data/writer.py on purpose: the loader is tested against files written by hand,
 including the broken ones a writer would refuse to produce.

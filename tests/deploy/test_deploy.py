@@ -1,4 +1,4 @@
-"""Cloud training deployment (issue 11; DESIGN section 6): deploy-training.sh and Cloud Build.
+"""Cloud training deployment (docs/cloud.md): deploy-training.sh and Cloud Build.
 
 The script runs for real against fake ``gcloud``/``docker`` executables that record their argv;
 the Cloud Build file's shell steps run under bash exactly as Cloud Build runs them (substitutions

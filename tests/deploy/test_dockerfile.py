@@ -1,4 +1,4 @@
-"""The training image (issue 11): lint, layer order, pinned install, entrypoint and signals.
+"""The training image: lint, layer order, pinned install, entrypoint and signals.
 
 The Dockerfile is read instruction by instruction; its entrypoint script runs for real, with a
 fake ``cc-motiongen`` on PATH that records its argv and pid and checkpoints on SIGTERM.

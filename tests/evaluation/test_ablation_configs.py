@@ -1,4 +1,4 @@
-"""The ablation configs that need retraining (configs/ablation-*.yaml, issue 16 part 3).
+"""The ablation configs that need retraining (configs/ablation-*.yaml).
 
 Each is configs/bundled.yaml with one change (the config loader has no includes): the tests
 assert that the file and its loaded settings differ from the bundled ones in the ablated key

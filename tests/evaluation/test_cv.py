@@ -1,4 +1,4 @@
-"""Cross-validation (issue 16 part 4): the folds, and run_cv end to end with the real trainer.
+"""Cross-validation: the folds, and run_cv end to end with the real trainer.
 
 The folds are checked for disjointness, coverage, determinism and their errors. ``run_cv`` trains
 two folds of a tiny built-in corpus for a few optimizer steps each; its ``evaluate_fold`` records

@@ -1,4 +1,4 @@
-"""The evaluation page (evaluation/page.py, evaluation/plots.py; issue 16): a realistic
+"""The evaluation page (evaluation/page.py, evaluation/plots.py): a realistic
 document of two sets renders every cell's numbers with their intervals, the skipped files and
 one inline PNG per expected figure, with no network URL; a minimal document renders too; the
 write is atomic; a malformed document is a typed error naming the key."""

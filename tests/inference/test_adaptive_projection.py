@@ -1,5 +1,5 @@
 """Refinement as the exception: with the in-loop projection, the adaptive mode stops early
-because raw candidates of the bundled model pass (issue 17, part 5).
+because raw candidates of the bundled model pass.
 
 Real music (a loop of ../shared/data), the bundled model, ``min_passing = 1`` in rounds of 4:
 with the projection the first rounds already hold a passing candidate, so far fewer than the

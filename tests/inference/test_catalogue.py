@@ -1,4 +1,4 @@
-"""``generate --audio-dir``: a catalogue of songs, resumable, sharded over ranks (issue 20).
+"""``generate --audio-dir``: a catalogue of songs, resumable, sharded over ranks.
 
 Real runs throughout: two 8 s drum loops and a file that is not audio, the tiny model of the
 session (tiny_model.py), ``--candidates 2 --steps 3``. The torchrun test launches a real

@@ -1,4 +1,4 @@
-"""Proximal refinement (paper 11.7): projections, repairs, and the keep-or-discard rule."""
+"""Proximal refinement: projections, repairs, and the keep-or-discard rule."""
 
 from __future__ import annotations
 

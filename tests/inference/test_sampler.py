@@ -1,4 +1,4 @@
-"""Speculative sampling (paper 11.1-11.6) with a stubbed denoiser that returns known candidates.
+"""Speculative sampling with a stubbed denoiser that returns known candidates.
 
 The stub (stub_model.py) hands out the rows of a bank of physical motions, candidate k = row k
 with seed ``seed + k``. The real SanityChecker and MusicalityScorer judge them, so the expected

@@ -1,4 +1,4 @@
-"""The two-pass song schedule (inference/song_batch.py, issue 20): even phrases in batches, then
+"""The two-pass song schedule (inference/song_batch.py): even phrases in batches, then
 the odd ones inpainted at both ends. With the tiny model trained on the built-in corpus (real
 denoiser, diffusion and checks), the stub model for the adaptive plan, and an untrained context
 model for the fallback: the song is whole, the known blocks hold the neighbours' frames, a phrase

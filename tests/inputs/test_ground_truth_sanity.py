@@ -1,6 +1,6 @@
 """The sanity checker accepts all ground truth: the built-in corpus and encoded CMU mocap.
 
-The checker's thresholds are calibrated so that real and built-in motion passes (DESIGN 7);
+The checker's thresholds are calibrated so that real and built-in motion passes;
 these tests hold them to it with the checker's own defaults and each phrase's tempo.
 """
 

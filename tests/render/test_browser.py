@@ -1,4 +1,4 @@
-"""The report's dance player in a real browser (issue 18, part 6): headless Chromium driven over
+"""The report's dance player in a real browser: headless Chromium driven over
 the DevTools protocol (aiohttp's websocket client). The page must raise no console error or
 exception, draw different, non-blank frames at two playback times, swap the motion from its
 ``<select>``, keep its tables inside the page width, and its ``<audio>`` must last as long as

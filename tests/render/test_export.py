@@ -1,4 +1,4 @@
-"""BVH export through two readers, the MP4 streams, bad input (issue 18, parts 3, 4, 7)."""
+"""BVH export through two readers, the MP4 streams, bad input."""
 
 from __future__ import annotations
 

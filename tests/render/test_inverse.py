@@ -1,4 +1,4 @@
-"""Proof of inverse (issue 18, part 2): ``encode(decode(z))`` gives back z's filtered channels."""
+"""Proof of inverse: ``encode(decode(z))`` gives back z's filtered channels."""
 
 from __future__ import annotations
 

@@ -1,4 +1,4 @@
-"""``data.cache: auto`` and the prefetching loader (issue 20): the default path keeps prepared
+"""``data.cache: auto`` and the prefetching loader: the default path keeps prepared
 phrases in memory when they fit ``data.cache_memory_mb`` (else on disk) and makes the next
 batches in a thread, and neither changes a batch: the first batches are bit-identical whatever
 the cache mode and the prefetch depth."""

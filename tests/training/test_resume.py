@@ -179,7 +179,7 @@ CONTEXT_UNET = {"context_dim": 8, "context_heads": 2, "context_layers": 1, "cont
 
 @pytest.mark.slow
 def test_sigkill_then_resume_of_a_context_model_is_bit_identical(corpus: Path, tmp_path) -> None:
-    """The same exact resume for a model with history context (issue 19): the context draws
+    """The same exact resume for a model with history context: the context draws
     (dropout, jitter, label dropout) are functions of the sample key, and the ContextTransformer
     is part of the model, EMA and optimizer state that the checkpoint restores."""
     config = write_config(tmp_path / "context.yaml", unet=CONTEXT_UNET)

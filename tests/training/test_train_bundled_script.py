@@ -1,4 +1,4 @@
-"""``scripts/train_bundled.sh``, the one command that trains the bundled model (issue 17), run
+"""``scripts/train_bundled.sh``, the one command that trains the bundled model, run
 for real on a tiny shared-data folder: one loop to train on, one held-out recording that must
 never enter the corpus, one CMU take, 2 synthesised tracks and 2 optimizer steps."""
 

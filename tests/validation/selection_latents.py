@@ -1,4 +1,4 @@
-"""Valid motion latents and matching music, built by the latent contract (DESIGN section 4).
+"""Valid motion latents and matching music, built by the latent contract (``types.py``).
 
 The motion obeys the contract exactly: smooth position, velocity = time_derivative(position),
 acceleration = time_derivative(velocity), a unit quaternion integrated from a smooth angular

@@ -195,7 +195,7 @@ def test_constant_position_offset_passes(checker, motion):
 
 
 def test_motion_at_the_sampler_clamp_passes_max_abs():
-    """Paper 9.5: the sampler's x0 clamp is the sanity bound, so clamped values pass it."""
+    """The sampler's x0 clamp is the sanity bound, so clamped values pass it."""
     settings = load_settings()
     bound = settings.sanity.max_abs  # the clamp when diffusion.clip_value is unset (model/clamp.py)
     rng = np.random.default_rng(0)
