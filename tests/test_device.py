@@ -56,8 +56,7 @@ def test_auto_never_picks_an_emulated_precision(cpu_with) -> None:
     assert resolve_precision("auto", "cpu", "sampling.precision") == torch.float32
     cpu_with(AVX512_NO_BF16)
     assert resolve_precision("auto", "cpu", "training.precision") == torch.float32
-    cpu_with(SAPPHIRE_RAPIDS)
-    assert resolve_precision("auto", "cpu", "sampling.precision") == torch.bfloat16
+    # where one is native, auto measures it first: tests/test_device_probe.py
 
 
 def test_an_explicit_precision_the_device_lacks_is_a_config_error_naming_key_and_reason(

@@ -11,8 +11,12 @@ oneDNN refuses bfloat16 convolutions outright on CPUs without AVX-512 or AVX-NE-
 - CPU: bfloat16 only with the ``avx512_bf16``, ``amx_bf16`` or ``avx_ne_convert`` flags;
   float16 only with ``amx_fp16``.
 
-``auto`` picks the fastest accurate path: bfloat16 where native (float32's range, no loss
-scaling), else float16 where native, else float32. An explicit request the device cannot honour
+``auto`` picks the fastest accurate path among the native ones, measured: bfloat16 (float32's
+range, no loss scaling), then float16, each only where a short probe on this device shows it
+faster than float32 (``device_probe.py``: native is not fast everywhere; an AMD EPYC with
+``avx512_bf16`` sampled 1.6 times slower in bfloat16), else float32. The probe is cached per
+machine, device and torch version. An explicit native request is honoured as asked, measured or
+not. An explicit request the device cannot honour
 is a :class:`ConfigError` naming the key, what this device supports and why. The probe runs once
 per device type and is cached; :func:`capabilities` is what tests monkeypatch.
 """
@@ -153,6 +157,13 @@ def cpu_name() -> str:
     return _cpuinfo("model name") or platform.processor() or platform.machine() or "unknown CPU"
 
 
+def probe_device_name(caps: Capabilities) -> str:
+    """The device as the precision probe's records are keyed: what it is, what it computes
+    natively and why (a CUDA card's compute capability is in its reasons), and the ISA."""
+    why = "; ".join(caps.reasons[p] for p in caps.native)
+    return f"{caps.describe()} [{why}] {platform.machine()}"
+
+
 def resolve_precision(requested: str, device_type: str, key: str) -> torch.dtype:
     """The dtype that ``requested`` means on ``device_type``; float32 means no autocast.
 
@@ -164,8 +175,11 @@ def resolve_precision(requested: str, device_type: str, key: str) -> torch.dtype
             "unknown precision", key=key, expected=" | ".join(PRECISIONS), found=requested
         )
     caps = capabilities(device_type)
-    if requested == "auto":
-        return DTYPES[next((p for p in AUTO_ORDER if p in caps.native), "float32")]
+    if requested == "auto":  # measured: native is not always faster (device_probe.py)
+        from cc_motiongen.device_probe import auto_precision
+
+        native = tuple(p for p in AUTO_ORDER if p in caps.native)
+        return DTYPES[auto_precision(device_type, probe_device_name(caps), native)]
     if not caps.supports(requested):
         raise ConfigError(
             f"{requested} is not native on this device: {caps.reasons[requested]}",

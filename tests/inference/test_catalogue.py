@@ -19,12 +19,12 @@ from pathlib import Path
 
 import pytest
 import torch
+from song_work import EXIT_ENV, RECORD_ENV, SEGFAULT_ENV, recorded_work
 from tiny_model import TinyRun, shared_data
 
 from cc_motiongen.checkpoint.folder import file_entry
 from cc_motiongen.config import load_settings
 from cc_motiongen.errors import ConfigError
-from cc_motiongen.inference import catalogue
 from cc_motiongen.inference.catalogue import (
     SUMMARY_NAME,
     check_catalogue_options,
@@ -33,7 +33,6 @@ from cc_motiongen.inference.catalogue import (
     shard_of,
 )
 from cc_motiongen.inference.catalogue_store import RECORD_KEY, Destination, record_matches
-from cc_motiongen.inference.generation import load_generation_model
 from cc_motiongen.output.folder import RESULT_NAME
 from cc_motiongen.training.distributed import DistContext
 from gcs_emulator import create_bucket, gcs_emulator, storage_client, upload_folder
@@ -203,15 +202,54 @@ def test_a_catalogue_in_a_bucket_reads_and_writes_gs(
                                                         SONGS[1]: "skipped-done"}  # fmt: skip
         garzul = bucket.blob("out/run1/loop_garzul/best.npy").download_as_bytes()
     local = tmp_path / "local"
-    loads: list[str] = []
-
-    def counted(model: str | Path | None, device: str) -> object:
-        loads.append(device)
-        return load_generation_model(model, device)
-
-    monkeypatch.setattr(catalogue, "load_generation_model", counted)
+    record = tmp_path / "loads.txt"
+    monkeypatch.setenv(RECORD_ENV, str(record))
     run_catalogue(str(music), str(local), settings, single, model=tiny_run.model,
-                  echo=lines.append, **OPTIONS)  # fmt: skip
+                  echo=lines.append, work=recorded_work, **OPTIONS)  # fmt: skip
     assert (local / "loop_garzul" / "best.npy").read_bytes() == garzul
-    # loaded once for the three songs, on the rank's device, and reused unchanged
-    assert loads == [rank_device(settings.device, 0)]
+    # one child for the three songs: the model loaded once there, on the rank's device, reused
+    loads = [line.split() for line in record.read_text().splitlines()]
+    assert [stem for *_, stem in loads] == ["broken", "loop_garzul", "loop_mika"]
+    assert len({(pid, model) for pid, model, _, _ in loads}) == 1
+    assert {device for _, _, device, _ in loads} == {rank_device(settings.device, 0)}
+    assert os.getpid() not in {int(pid) for pid, *_ in loads}  # not in this process
+
+
+@pytest.mark.slow
+def test_a_song_whose_process_dies_is_failed_and_the_catalogue_goes_on(
+    music: Path, tiny_run: TinyRun, tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """A real SIGSEGV in the child once a song is staged, a real exit of another: each song
+    fails with how its process ended, nothing is left staged, the next songs go on in a fresh
+    child; a rerun skips the done song and generates the failed ones again."""
+    settings, out, record = load_settings(), tmp_path / "out", tmp_path / "loads.txt"
+    monkeypatch.setenv(RECORD_ENV, str(record))
+    monkeypatch.setenv(SEGFAULT_ENV, "loop_garzul")
+    monkeypatch.setenv(EXIT_ENV, "broken")
+    lines: list[str] = []
+    outcomes = run_catalogue(str(music), str(out), settings, DistContext(), model=tiny_run.model,
+                             echo=lines.append, work=recorded_work, **OPTIONS)  # fmt: skip
+    by_song = {o.song: o for o in outcomes}
+    assert {o.song: o.status for o in outcomes} == {BAD: "failed", SONGS[0]: "failed",
+                                                    SONGS[1]: "ok"}  # fmt: skip
+    assert "killed by SIGSEGV (exit -11)" in by_song[SONGS[0]].message
+    assert "exited with status 3" in by_song[BAD].message
+    summary = json.loads((out / SUMMARY_NAME).read_text())
+    assert {e["song"]: e["message"] for e in summary["songs"]} == {
+        o.song: o.message for o in outcomes
+    }
+    assert sorted(p.name for p in out.iterdir()) == ["loop_mika", SUMMARY_NAME]  # no .tmp-*
+    assert Destination(str(out)).is_complete("loop_mika")
+    assert "loop_garzul.flac: failed" in lines[1] and "SIGSEGV" in lines[1]
+    # each death took its child: three songs, three children, each loading the model
+    pids = [line.split()[0] for line in record.read_text().splitlines()]
+    assert len(set(pids)) == 3
+    # a rerun without the faults: the done song skipped, the failed ones generated again
+    monkeypatch.delenv(SEGFAULT_ENV)
+    monkeypatch.delenv(EXIT_ENV)
+    again = run_catalogue(str(music), str(out), settings, DistContext(), model=tiny_run.model,
+                          echo=lines.append, work=recorded_work, **OPTIONS)  # fmt: skip
+    assert {o.song: o.status for o in again} == {BAD: "failed", SONGS[0]: "ok",
+                                                 SONGS[1]: "skipped-done"}  # fmt: skip
+    assert "cannot decode audio" in {o.song: o for o in again}[BAD].message  # its own error now
+    assert Destination(str(out)).is_complete("loop_garzul") and not list(out.glob(".tmp-*"))

@@ -20,12 +20,18 @@ longer) for the slowest rank's share.
 ``status`` one of ``ok``, ``failed``, ``skipped-done``; ``song`` is the file name, ``out`` the
 song's folder. A song that cannot be generated (a file that is not audio, a silent one) is
 ``failed`` with the error's message, and the others go on.
+
+**Isolated.** Each song is generated in a child process (``catalogue_worker.SongWorker``), so a
+song whose work crashes (a segfault in native code, the out-of-memory killer) is ``failed``
+with the signal that ended it, its staging folder ``OUT/.tmp-<stem>`` is removed, and the next
+song goes on in a fresh child. **A rerun** skips every complete song and generates again every
+other one, the failed ones included (a failure may be the machine's, not the song's; one that
+fails again is ``failed`` again, with its new reason).
 """
 
 from __future__ import annotations
 
 import json
-import logging
 import time
 from collections.abc import Callable, Sequence
 from dataclasses import asdict, dataclass
@@ -43,13 +49,8 @@ from cc_motiongen.inference.catalogue_store import (
     song_name,
     song_stem,
 )
-from cc_motiongen.inference.generation import (
-    generate_to_folder,
-    load_generation_model,
-    resolve_model,
-)
-
-log = logging.getLogger(__name__)
+from cc_motiongen.inference.catalogue_worker import SongWork, SongWorker
+from cc_motiongen.inference.generation import generate_to_folder, resolve_model
 
 Status = Literal["ok", "failed", "skipped-done"]
 SUMMARY_NAME = "summary.json"
@@ -124,34 +125,38 @@ def run_catalogue(
     *,
     model: str | Path | None,
     echo: Callable[[str], None] = print,
+    work: SongWork | None = None,
     **options: Any,
 ) -> list[SongOutcome]:
     """Generate this rank's share of the songs in ``source`` into ``out``; the merged summary
     (every rank's songs) is returned on every rank. ``options`` go to ``generate_to_folder``.
-    The model is loaded once, on this rank's device (:func:`rank_device`)."""
+    Each song is generated in a child process (:class:`SongWorker`: the model loaded once per
+    child, on this rank's device, :func:`rank_device`); ``work`` is one song's work in the
+    child (default :func:`generate_song_folder`; a module-level function, as ``spawn`` sends
+    it by name)."""
     resolve_model(model)  # a usage error answers before any song
     songs = list_songs(source)
     destination = Destination(out)
     mine = shard_of(songs, shard.rank, shard.world_size)
     device = rank_device(settings.device, shard.local_rank)
-    if mine:
-        options["loaded"] = load_generation_model(model, device)
     outcomes = []
-    for n, i in enumerate(mine, start=1):
-        started = time.perf_counter()
-        outcome = song_outcome(songs, i, destination, settings, model=model, **options)
-        outcomes.append(outcome)
-        took = time.perf_counter() - started
-        tail = f": {outcome.message}" if outcome.status == "failed" else ""
-        echo(f"[rank {shard.rank}/{shard.world_size}] song {n}/{len(mine)} "
-             f"{outcome.song}: {outcome.status} ({took:.1f} s){tail}")  # fmt: skip
+    with SongWorker(settings, device, model, options, work or generate_song_folder) as worker:
+        for n, i in enumerate(mine, start=1):
+            started = time.perf_counter()
+            outcome = song_outcome(songs, i, destination, worker)
+            outcomes.append(outcome)
+            took = time.perf_counter() - started
+            tail = f": {outcome.message}" if outcome.status == "failed" else ""
+            echo(f"[rank {shard.rank}/{shard.world_size}] song {n}/{len(mine)} "
+                 f"{outcome.song}: {outcome.status} ({took:.1f} s){tail}")  # fmt: skip
     return merge_summary(destination, shard, outcomes)
 
 
 def song_outcome(
-    songs: Sequence[str], i: int, destination: Destination, settings: Settings, **options: Any
+    songs: Sequence[str], i: int, destination: Destination, worker: SongWorker
 ) -> SongOutcome:
-    """Generate ``songs[i]`` (or skip it when done); failures become a ``failed`` outcome."""
+    """Generate ``songs[i]`` in the worker's child (or skip it when done); a failure, even
+    the child's death, becomes a ``failed`` outcome."""
     song, stem = songs[i], song_stem(songs[i])
     name, out = song_name(song), destination.url(stem)
     clash = next((s for s in songs[:i] if song_stem(s) == stem), None)
@@ -160,14 +165,8 @@ def song_outcome(
         return SongOutcome(name, "failed", out, message)
     if destination.is_complete(stem):
         return SongOutcome(name, "skipped-done", out, "complete result.json found")
-    try:
-        verdict = generate_song_folder(song, stem, destination, settings, **options)
-    except CCMGError as exc:  # a bad file: its error says what is wrong with it
-        return SongOutcome(name, "failed", out, str(exc))
-    except Exception as exc:  # anything else fails this song only; the traceback is logged
-        log.warning("song %s failed", song, exc_info=True)
-        return SongOutcome(name, "failed", out, f"{type(exc).__name__}: {exc}")
-    return SongOutcome(name, "ok", out, verdict)
+    answer = worker.generate(song, stem, destination)
+    return SongOutcome(name, "ok" if answer.status == "ok" else "failed", out, answer.message)
 
 
 def generate_song_folder(

@@ -29,7 +29,13 @@ from pathlib import Path
 from typing import Any
 
 from cc_motiongen.atomic import write_atomic
-from cc_motiongen.checkpoint.folder import LocalStorage, file_entry, parse_json, staging_folder
+from cc_motiongen.checkpoint.folder import (
+    STAGING_PREFIX,
+    LocalStorage,
+    file_entry,
+    parse_json,
+    staging_folder,
+)
 from cc_motiongen.data.storage import GCS_PROTOCOLS, is_local, open_filesystem
 from cc_motiongen.data.synth_real import AUDIO_SUFFIXES
 from cc_motiongen.errors import CCMGError, DataError
@@ -211,6 +217,12 @@ class Destination:
             yield staging
         finally:
             shutil.rmtree(staging, ignore_errors=True)  # gone already once committed
+
+    def discard_staging(self, stem: str) -> None:
+        """Remove what a song's killed work left of its local staging folder ``OUT/.tmp-<stem>``
+        (a bucket's staging is under the worker's scratch folder, removed with it)."""
+        if not self.remote:
+            shutil.rmtree(Path(self.path) / (STAGING_PREFIX + stem), ignore_errors=True)
 
     def commit(self, staging: Path, stem: str) -> None:
         """Put a sealed staging folder in place as ``OUT/<stem>`` (result.json last on GCS)."""

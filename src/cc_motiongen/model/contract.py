@@ -61,13 +61,22 @@ def one_thread() -> Iterator[None]:
 
 
 def derivative_operator(frames: int, fps: float) -> sparse.csr_matrix:
-    """The latent contract's derivative as a sparse ``(F, F)`` matrix: ``D @ x`` equals
-    :func:`cc_motiongen.types.time_derivative` of ``x (F, C)``.
-
-    Built by that function itself: the derivative is linear, so ``D = D @ I`` is the derivative
-    of the identity (dense while built: ``F`` is one phrase, a few hundred frames).
+    """The latent contract's derivative as a sparse banded ``(F, F)`` matrix: ``D @ x`` equals
+    :func:`cc_motiongen.types.time_derivative` of ``x (F, C)`` (one-sided at the two ends,
+    central inside), built from its ``3F`` entries alone: O(F) memory for a song of any length.
     """
-    return sparse.csr_matrix(time_derivative(np.eye(frames), fps, axis=0))
+    if frames < 2:
+        raise ShapeError("a derivative needs at least 2 frames", expected=">= 2", found=frames)
+    inner = np.arange(1, frames - 1)
+    rows = np.concatenate([[0, 0], inner, inner, [frames - 1, frames - 1]])
+    cols = np.concatenate([[0, 1], inner - 1, inner + 1, [frames - 2, frames - 1]])
+    half = fps / 2.0
+    values = np.concatenate(
+        [[-fps, fps], np.full(inner.size, -half), np.full(inner.size, half), [-fps, fps]]
+    ).astype(np.float64)
+    d = sparse.csr_matrix((values, (rows, cols)), shape=(frames, frames))
+    d.sort_indices()
+    return d
 
 
 def channel_scale(motion: np.ndarray | None, scale: np.ndarray | None) -> np.ndarray:
