@@ -7,6 +7,7 @@ construction must pass with values at float rounding, far below their thresholds
 
 from __future__ import annotations
 
+import tracemalloc
 from pathlib import Path
 
 import numpy as np
@@ -19,7 +20,7 @@ from cc_motiongen.config import SanityConfig
 from cc_motiongen.data.normalize import Normalizer
 from cc_motiongen.errors import ShapeError
 from cc_motiongen.model.contract import ContractProjection, chain, steps_at_rate
-from cc_motiongen.types import MotionDim
+from cc_motiongen.types import MotionDim, time_derivative
 from cc_motiongen.validation.sanity import SanityChecker
 
 FPS = 30.0
@@ -111,6 +112,39 @@ def test_a_long_motion_takes_the_sparse_solve_with_the_same_projection(
     values = measured(sparse_out)
     assert (values["velocity_coherence"] <= ROUNDING).all()
     assert (values["acceleration_coherence"] <= ROUNDING).all()
+
+
+@pytest.mark.parametrize("frames", [2, 3, 4, 17, 256])
+def test_the_banded_derivative_is_the_contract_derivative_exactly(frames: int) -> None:
+    """Entry for entry (so every projection is bit for bit what it was) the derivative of the
+    identity, and ``D @ x`` is ``time_derivative(x)`` (up to the rounding of a product)."""
+    d = contract.derivative_operator(frames, 29.97)
+    dense = time_derivative(np.eye(frames), 29.97, axis=0)
+    assert np.array_equal(d.toarray(), dense)
+    x = np.random.default_rng(0).standard_normal((frames, 3))
+    assert np.allclose(d @ x, time_derivative(x, 29.97, axis=0), rtol=1e-12, atol=1e-12)
+
+
+SONG_FRAMES = 9 * 60 * 30  # a nine-minute song at 30 fps
+
+
+def test_a_song_length_projection_takes_memory_linear_in_its_frames(projection) -> None:
+    """The operators and the coherent solve of a nine-minute song: a few MB of NumPy memory
+    (its dense F x F float64 matrix alone would be 2.1 GB), two nonzeros per derivative row."""
+    rng = np.random.default_rng(1)
+    stated = [rng.standard_normal((SONG_FRAMES, 3)) for _ in range(3)]
+    tracemalloc.start()
+    try:
+        solve = contract.CoherentProjection(SONG_FRAMES, FPS, projection.scale)
+        p, v, a = solve(*stated)
+        _, peak = tracemalloc.get_traced_memory()
+    finally:
+        tracemalloc.stop()
+    assert solve.d.nnz == 2 * SONG_FRAMES and solve.d.shape == (SONG_FRAMES, SONG_FRAMES)
+    assert peak < 64 * 2**20, f"{peak / 2**20:.0f} MB"  # dense: 8 * F^2 = 2100 MB
+    assert np.allclose(v, time_derivative(p, FPS, axis=0)) and np.isfinite(a).all()
+    with pytest.raises(ShapeError, match="at least 2 frames"):
+        contract.derivative_operator(1, FPS)
 
 
 def test_projection_is_batched_over_candidates(projection, normalizer) -> None:

@@ -63,7 +63,7 @@ def one_thread() -> Iterator[None]:
 def derivative_operator(frames: int, fps: float) -> sparse.csr_matrix:
     """The latent contract's derivative as a sparse banded ``(F, F)`` matrix: ``D @ x`` equals
     :func:`cc_motiongen.types.time_derivative` of ``x (F, C)`` (one-sided at the two ends,
-    central inside), built from its ``3F`` entries alone: O(F) memory for a song of any length.
+    central inside), built from its ``2F`` entries alone: O(F) memory for a song of any length.
     """
     if frames < 2:
         raise ShapeError("a derivative needs at least 2 frames", expected=">= 2", found=frames)
