@@ -47,9 +47,11 @@ from cc_motiongen.cli_options import (
     TrainOutOption,
 )
 from cc_motiongen.config import Settings, load_settings, settings_to_dict
-from cc_motiongen.errors import CCMGError
+from cc_motiongen.errors import CCMGError, ConfigError
 from cc_motiongen.evaluation.command import evaluate_command
+from cc_motiongen.paths import check_output_folder
 from cc_motiongen.render.commands import export_command, render_command
+from cc_motiongen.values import finite, frame_rate
 
 app = typer.Typer(
     name="cc-motiongen",
@@ -190,6 +192,8 @@ def _catalogue(
     from cc_motiongen.training.distributed import distributed
 
     catalogue.check_catalogue_options(*given)
+    if "://" not in out:  # a local OUT is checked before any song; a bucket when written
+        check_output_folder(out)
     with distributed(catalogue.group_config(settings), "cpu") as shard:  # gloo: barriers only
         outcomes = catalogue.run_catalogue(source, out, settings, shard, echo=typer.echo, **options)
     if shard.rank == 0:
@@ -273,6 +277,7 @@ def featurize_command(
     from cc_motiongen.data.features import featurize
 
     settings = settings_for(config)
+    check_output_folder(out)
     folder = featurize(
         audio_file,
         out,
@@ -294,7 +299,8 @@ def synth_data_command(
     tracks: Annotated[int, typer.Option("--tracks", min=0, help="Synthesised tracks.")] = 64,
     seed: Annotated[int, typer.Option("--seed", min=0, help="Corpus seed.")] = 0,
     duration: Annotated[
-        float, typer.Option("--duration", min=4.0, help="Approximate seconds per track.")
+        float,
+        typer.Option("--duration", min=4.0, callback=finite, help="Approximate seconds per track."),
     ] = 30.0,
     wav: Annotated[
         bool, typer.Option("--wav", help="Also write each track's music as WAV.")
@@ -312,6 +318,10 @@ def synth_data_command(
     from cc_motiongen.data.synthetic import synth_corpus
 
     settings = settings_for(config)
+    if tracks == 0 and audio is None:
+        raise ConfigError("--tracks 0 writes nothing without --audio", key="--tracks",
+                          expected=">= 1, or 0 with --audio MUSIC", found=tracks)  # fmt: skip
+    check_output_folder(out)
     if audio is not None or mocap is not None:
         typer.echo(synth_real_command(audio, out, settings, seed=seed, mocap=mocap))
     folders = synth_corpus(
@@ -335,12 +345,23 @@ def encode_bvh_command(
     ] = None,
     offset: Annotated[
         float,
-        typer.Option("--offset", help="Song time (s) at which each take's first frame plays."),
+        typer.Option(
+            "--offset",
+            callback=finite,
+            help="Song time (s) at which each take's first frame plays.",
+        ),
     ] = 0.0,
-    fps: Annotated[float, typer.Option("--fps", min=1.0, help="Motion frames per second.")] = 30.0,
+    fps: Annotated[
+        float, typer.Option("--fps", callback=frame_rate, help="Motion frames per second, 1-240.")
+    ] = 30.0,
     unit_scale: Annotated[
         float | None,
-        typer.Option("--unit-scale", min=0.0, help="Metres per BVH unit (default: detected)."),
+        typer.Option(
+            "--unit-scale",
+            min=0.0,
+            callback=finite,
+            help="Metres per BVH unit (default: detected).",
+        ),
     ] = None,
     bars_per_phrase: Annotated[
         int | None,
@@ -353,6 +374,7 @@ def encode_bvh_command(
     from cc_motiongen.data.mocap import encode_bvh
 
     settings = settings_for(config)
+    check_output_folder(out)
     song = analyze_audio(audio, settings.audio) if audio is not None else None
     for file in files:
         folder = encode_bvh(

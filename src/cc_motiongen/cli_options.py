@@ -9,6 +9,8 @@ from typing import Annotated
 
 import typer
 
+from cc_motiongen.values import finite, frame_rate
+
 FeaturesOption = Annotated[
     Path | None,
     typer.Option(
@@ -23,7 +25,11 @@ AudioOption = Annotated[
 ]
 MotionFpsOption = Annotated[
     float | None,
-    typer.Option("--fps", help="Motion frame rate (default: the track's motion_fps, else 30)."),
+    typer.Option(
+        "--fps",
+        callback=frame_rate,
+        help="Motion frame rate (default: the track's motion_fps, else 30).",
+    ),
 ]
 JsonOption = Annotated[bool, typer.Option("--json", help="Print one strict JSON object.")]
 
@@ -42,9 +48,14 @@ StepsOption = Annotated[
 ]
 GuidanceOption = Annotated[
     float | None,
-    typer.Option("--guidance", help="Guidance scale (default sampling.guidance_scale)."),
+    typer.Option(
+        "--guidance", callback=finite, help="Guidance scale (default sampling.guidance_scale)."
+    ),
 ]
-EtaOption = Annotated[float | None, typer.Option("--eta", help="DDIM eta (default sampling.eta).")]
+EtaOption = Annotated[
+    float | None,
+    typer.Option("--eta", callback=finite, help="DDIM eta (default sampling.eta)."),
+]
 SeedOption = Annotated[
     int | None, typer.Option("--seed", help="Base seed; candidate k uses seed + k.")
 ]
@@ -75,10 +86,12 @@ EditOption = Annotated[
     ),
 ]
 FromOption = Annotated[
-    float | None, typer.Option("--from", help="Start of the stretch to edit, seconds.")
+    float | None,
+    typer.Option("--from", callback=finite, help="Start of the stretch to edit, seconds."),
 ]
 ToOption = Annotated[
-    float | None, typer.Option("--to", help="End of the stretch to edit, seconds (exclusive).")
+    float | None,
+    typer.Option("--to", callback=finite, help="End of the stretch to edit, seconds (exclusive)."),
 ]
 KeepChannelsOption = Annotated[
     str | None,

@@ -66,7 +66,7 @@ def test_a_changed_byte_is_caught_by_the_hash_and_named(tmp_path: Path) -> None:
 @pytest.mark.parametrize(
     ("edit", "message"),
     [
-        ({"schema_version": 99}, "unsupported checkpoint schema"),
+        ({"schema_version": 99}, "unsupported folder schema"),
         ({"kind": "checkpoint"}, "manifest does not list every file"),
         ({"kind": "pickle"}, "wrong folder kind"),
         ({"files": {"../escape": {"sha256": "0"}}}, "does not list every file"),

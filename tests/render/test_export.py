@@ -13,6 +13,7 @@ import soundfile as sf
 
 from cc_motiongen.data.bvh import parse_bvh
 from cc_motiongen.errors import CCMGError
+from cc_motiongen.output.folder import seal_generation
 from cc_motiongen.render.bvh_out import write_bvh
 from cc_motiongen.render.checks import check_fps
 from cc_motiongen.render.decode import decode_motion
@@ -30,9 +31,9 @@ def generation_folder(root: Path, z: np.ndarray, fps: float = 30.0) -> Path:
     sf.write(music, (0.2 * np.sin(2 * np.pi * 220 * t)).astype(np.float32), 22050)
     np.save(out / "best.npy", z.astype(np.float32))
     np.savez(out / "candidates.npz", motion=z[None].astype(np.float32))
-    doc = {"fps": fps, "input": {"audio": str(music), "features": None}}
+    doc = {"fps": fps, "input": {"audio": str(music), "features": None}, "candidates": []}
     (out / "result.json").write_text(json.dumps(doc))
-    return out
+    return seal_generation(out)
 
 
 def test_bvh_reads_back_in_our_parser_and_a_third_party_reader(cmu_decoded, tmp_path) -> None:
@@ -120,6 +121,7 @@ def test_bad_fps_is_refused(fps) -> None:
 def test_failed_export_leaves_nothing_half_written(cmu_latent, tmp_path) -> None:
     out = generation_folder(tmp_path, cmu_latent[:FRAMES])
     np.save(out / "best.npy", cmu_latent[:FRAMES, :20])
+    seal_generation(out)  # a folder whose manifest holds: its content is what is refused
     done = subprocess.run(
         [sys.executable, "-m", "cc_motiongen", "export", str(out), "--bvh", str(out / "d.bvh")],
         capture_output=True,

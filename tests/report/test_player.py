@@ -19,7 +19,7 @@ import soundfile as sf
 from player_folders import phrase_folder, song_folder
 from stub_model import stub_generation
 
-from cc_motiongen.output.folder import load_generation
+from cc_motiongen.output.folder import load_generation, seal_generation
 from cc_motiongen.render.decode import decode_motion
 from cc_motiongen.report.player import AUDIO_RATE, SHOWN_CANDIDATES, shown_motions
 from cc_motiongen.report.render import render_report
@@ -162,6 +162,7 @@ def test_without_a_song_file_the_player_plays_silently_and_says_so(tmp_path: Pat
     doc = json.loads((out / "result.json").read_text())
     doc["input"] = {"features": None, "audio": str(tmp_path / "gone.wav")}
     (out / "result.json").write_text(json.dumps(doc))
+    seal_generation(out)
     render_report(out, steps=STEPS)
     assert f"the music file {tmp_path / 'gone.wav'} is not found" in page_of(out)
 

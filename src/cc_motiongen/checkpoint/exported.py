@@ -9,6 +9,7 @@ this module, never the trainer.
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -28,7 +29,12 @@ from cc_motiongen.checkpoint.folder import (
     write_folder,
 )
 from cc_motiongen.checkpoint.tensors import check_unwrapped, parse_tensors, tensor_bytes
-from cc_motiongen.checkpoint.training import CHECKPOINTS_DIR, latest_checkpoint, load_checkpoint
+from cc_motiongen.checkpoint.training import (
+    CHECKPOINTS_DIR,
+    latest_checkpoint,
+    load_checkpoint,
+    newest_intact,
+)
 from cc_motiongen.config import Settings, settings_from_dict
 from cc_motiongen.data.normalize import Normalizer
 from cc_motiongen.errors import CheckpointError
@@ -71,12 +77,29 @@ def export_model(
     return write_folder(Path(out_dir), KIND_MODEL, step, payload, storage or LocalStorage())
 
 
-def export_latest(run_dir: str | Path, *, storage: CheckpointStorage | None = None) -> Path:
-    """Export ``RUN/model`` from the EMA weights of the run's latest valid checkpoint."""
-    latest = latest_checkpoint(run_dir)
+def export_latest(
+    run_dir: str | Path,
+    *,
+    storage: CheckpointStorage | None = None,
+    warn: Callable[[str], None] = lambda line: None,
+) -> Path:
+    """Export ``RUN/model`` from the EMA weights of the run's newest intact checkpoint (each
+    damaged newer one named through ``warn``); refused when ``RUN/model`` already holds newer
+    weights than that checkpoint's (a model never goes back to older weights silently)."""
+    latest, _ = newest_intact(run_dir, warn)
     if latest is None:
         raise CheckpointError("no valid checkpoint to export", file=Path(run_dir) / CHECKPOINTS_DIR)
     ckpt = load_checkpoint(latest)
+    exported = exported_step(Path(run_dir) / MODEL_DIR)
+    if exported is not None and exported > ckpt.progress.step:
+        raise CheckpointError(
+            "the exported model holds newer weights than the newest intact checkpoint; "
+            "refusing to replace it with older ones",
+            file=Path(run_dir) / MODEL_DIR,
+            key="step",
+            expected=f"a checkpoint at step >= {exported}",
+            found=f"{latest.name} (step {ckpt.progress.step})",
+        )
     return export_model(
         Path(run_dir) / MODEL_DIR,
         weights=ckpt.ema,
@@ -85,6 +108,16 @@ def export_latest(run_dir: str | Path, *, storage: CheckpointStorage | None = No
         step=ckpt.progress.step,
         storage=storage,
     )
+
+
+def exported_step(folder: Path) -> int | None:
+    """The step of the exported model in ``folder`` (None when there is none, or its manifest
+    is damaged: then nothing valid is replaced)."""
+    try:
+        step = read_manifest(folder, KIND_MODEL).get("step")
+    except CheckpointError:
+        return None
+    return step if isinstance(step, int) and not isinstance(step, bool) else None
 
 
 def _resolve_model_source(path: Path) -> tuple[Path, str]:

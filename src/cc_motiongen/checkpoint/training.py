@@ -41,6 +41,7 @@ from cc_motiongen.checkpoint.folder import (
     parse_manifest,
     read_manifest,
     verified,
+    verify_folder,
     write_folder,
 )
 from cc_motiongen.checkpoint.tensors import check_unwrapped, parse_tensors, tensor_bytes
@@ -140,8 +141,10 @@ def step_folder_name(step: int) -> str:
     return f"{STEP_PREFIX}{step:0{STEP_DIGITS}d}"
 
 
-def list_checkpoints(run_dir: str | Path) -> list[Path]:
-    """Valid checkpoint folders of a run (manifest present and consistent), oldest first."""
+def _step_folders(run_dir: str | Path) -> list[tuple[int, Path, CheckpointError | None]]:
+    """Every ``step-*`` folder of a run, oldest first, with why it is damaged (None: its
+    manifest is present and consistent). Staging (.tmp-) and retired (.old-) folders are
+    never resumed from."""
     root = Path(run_dir) / CHECKPOINTS_DIR
     if not root.is_dir():
         return []
@@ -149,19 +152,44 @@ def list_checkpoints(run_dir: str | Path) -> list[Path]:
     for child in root.iterdir():
         match = _STEP_NAME.match(child.name)
         if not match or not child.is_dir():
-            continue  # staging (.tmp-) and retired (.old-) folders are never resumed from
+            continue
         try:
             read_manifest(child, KIND_CHECKPOINT)
-        except CheckpointError:
+        except CheckpointError as exc:
+            found.append((int(match.group(1)), child, exc))
             continue
-        found.append((int(match.group(1)), child))
-    return [path for _, path in sorted(found)]
+        found.append((int(match.group(1)), child, None))
+    return sorted(found, key=lambda entry: entry[0])
+
+
+def list_checkpoints(run_dir: str | Path) -> list[Path]:
+    """Valid checkpoint folders of a run (manifest present and consistent), oldest first."""
+    return [path for _, path, damage in _step_folders(run_dir) if damage is None]
 
 
 def latest_checkpoint(run_dir: str | Path) -> Path | None:
     """The newest valid checkpoint of a run folder, or None."""
     valid = list_checkpoints(run_dir)
     return valid[-1] if valid else None
+
+
+def newest_intact(
+    run_dir: str | Path, warn: Callable[[str], None]
+) -> tuple[Path | None, list[Path]]:
+    """The newest checkpoint whose every file matches its manifest (size and SHA-256), and
+    the damaged step folders newer than it, each named through ``warn`` as it is skipped
+    (an older checkpoint is never taken silently)."""
+    skipped: list[Path] = []
+    for _, path, damage in reversed(_step_folders(run_dir)):
+        if damage is None:
+            try:
+                verify_folder(path, KIND_CHECKPOINT)
+                return path, skipped
+            except CheckpointError as exc:
+                damage = exc
+        warn(f"skipping the damaged checkpoint {path}: {damage}")
+        skipped.append(path)
+    return None, skipped
 
 
 def _payload(ckpt: TrainingCheckpoint) -> dict[str, bytes]:

@@ -9,6 +9,7 @@ returns the document that ``evaluation.json`` holds (schema in docs/evaluation.m
 from __future__ import annotations
 
 import itertools
+import math
 import time
 from collections.abc import Sequence
 from dataclasses import dataclass
@@ -66,11 +67,12 @@ class Grid:
             not (grid.candidates and grid.steps and grid.guidance)
             or min(grid.candidates + grid.steps) < 1
             or min(grid.guidance) < 0
+            or not all(math.isfinite(g) for g in grid.guidance)
         ):
             raise ConfigError(
                 "grid values out of range",
                 key="--grid",
-                expected=">= 1 candidates and steps, guidance >= 0, none empty",
+                expected=">= 1 candidates and steps, finite guidance >= 0, none empty",
                 found=text,
             )
         return grid

@@ -33,12 +33,14 @@ from cc_motiongen.checkpoint.folder import LocalStorage, file_entry, parse_json,
 from cc_motiongen.data.storage import GCS_PROTOCOLS, is_local, open_filesystem
 from cc_motiongen.data.synth_real import AUDIO_SUFFIXES
 from cc_motiongen.errors import CCMGError, DataError
+from cc_motiongen.manifest import MANIFEST_NAME
 from cc_motiongen.output.folder import (
     BEST_NAME,
     CANDIDATES_NAME,
     HTML_NAME,
     PNG_NAME,
     RESULT_NAME,
+    seal_generation,
     write_json,
 )
 
@@ -106,7 +108,8 @@ def local_song(song: str) -> Iterator[Path]:
 
 def catalogue_record(folder: Path, song: str, source: str) -> dict[str, Any]:
     """The ``"catalogue"`` record of a finished folder: every other file's size and SHA-256."""
-    names = sorted(p.name for p in folder.iterdir() if p.is_file() and p.name != RESULT_NAME)
+    sealed = (RESULT_NAME, MANIFEST_NAME)  # both rewritten after this record
+    names = sorted(p.name for p in folder.iterdir() if p.is_file() and p.name not in sealed)
     files = {name: file_entry((folder / name).read_bytes()) for name in names}
     return {"song": song, "source": source, "files": files}
 
@@ -117,6 +120,7 @@ def seal(folder: Path, song: str, source: str) -> None:
     doc["input"] = {**doc.get("input", {}), "audio": source}
     doc[RECORD_KEY] = catalogue_record(folder, song, source)
     write_json(folder / RESULT_NAME, doc)
+    seal_generation(folder)  # the manifest over the rewritten result.json
 
 
 def record_matches(result: bytes, sizes: dict[str, int], where: str) -> bool:

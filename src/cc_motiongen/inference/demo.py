@@ -3,8 +3,11 @@
 Needs no data: the built-in synthesiser (``data.synthetic.synth_music``) writes a short piece,
 the same front end as for any song analyses it, and ``generate_song`` draws it phrase by phrase
 with the bundled model. The candidate and step counts are chosen so the first run after install
-finishes in well under a minute on a 2-core CPU. The returned motion is decoded once, for
-``dance.bvh``, ``dance.mp4`` and the report's player alike (the report is rendered last).
+finishes in well under a minute on a 2-core CPU, unless the settings (``--config``, the
+environment) set ``sampling.num_candidates`` or ``sampling.steps``, which the demo honours as
+every command does. The returned motion is decoded once, for ``dance.bvh``, ``dance.mp4`` and
+the report's player alike (the report is rendered last). The whole folder (music, generation,
+dance files, report) is staged and swapped in at the end, as every generation folder is.
 """
 
 from __future__ import annotations
@@ -51,35 +54,49 @@ def run_demo(
     settings: Settings,
     *,
     model: str | Path | None = None,
-    candidates: int = DEMO_CANDIDATES,
-    steps: int = DEMO_STEPS,
+    candidates: int | None = None,
+    steps: int | None = None,
 ) -> DemoResult:
-    """Make the music, generate with the bundled (or given) model, write the report."""
+    """Make the music, generate with the bundled (or given) model, write the report.
+    ``candidates`` / ``steps``: None takes the settings' value when they set one, else the
+    demo's own (:data:`DEMO_CANDIDATES`, :data:`DEMO_STEPS`)."""
     from cc_motiongen.inference.generation import generate_to_folder
+    from cc_motiongen.output.folder import staged_generation
 
     out = Path(out)
-    out.mkdir(parents=True, exist_ok=True)
-    music = write_demo_music(out, settings.audio.sample_rate)
-    result = generate_to_folder(
-        out,
-        settings,
-        model=model,
-        audio=music,
-        num_candidates=candidates,
-        steps=steps,
-        report=False,
-    )
-    bvh, mp4 = see_the_dance(out, music)
+    with staged_generation(out) as staging:
+        music = write_demo_music(staging, settings.audio.sample_rate)
+        result = generate_to_folder(
+            staging,
+            settings,
+            model=model,
+            audio=music,
+            num_candidates=_demo_value(settings, "num_candidates", candidates, DEMO_CANDIDATES),
+            steps=_demo_value(settings, "steps", steps, DEMO_STEPS),
+            report=False,
+            staged=False,
+            audio_as=out / music.name,
+        )
+        see_the_dance(staging, music)
     return DemoResult(
         out=out,
-        bvh=bvh,
-        mp4=mp4,
-        music=music,
+        bvh=out / "dance.bvh",
+        mp4=out / "dance.mp4",
+        music=out / music.name,
         report_html=out / "report.html",
         report_png=out / "report.png",
         passed=result.best.sanity.passed,
         message=result.verdict.message,
     )
+
+
+def _demo_value(settings: Settings, name: str, given: int | None, default: int) -> int:
+    """``given``, else the settings' ``sampling.<name>`` when set explicitly, else ``default``."""
+    if given is not None:
+        return given
+    if name in settings.sampling.model_fields_set:
+        return int(getattr(settings.sampling, name))
+    return default
 
 
 def see_the_dance(out: Path, music: Path) -> tuple[Path, Path]:

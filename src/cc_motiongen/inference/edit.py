@@ -33,6 +33,7 @@ from cc_motiongen.data.features import SongAnalysis
 from cc_motiongen.errors import ConfigError, DataError
 from cc_motiongen.inference.sampler import MIN_FRAMES, SpeculativeSampler, resample_motion_frames
 from cc_motiongen.inference.song import song_context, song_spans
+from cc_motiongen.output.folder import ReportData
 from cc_motiongen.results import GenerationResult, Verdict
 from cc_motiongen.types import AudioCondition, Candidate, MotionDim, time_derivative
 from cc_motiongen.validation.beats import beat_alignment_batch
@@ -57,6 +58,51 @@ class EditResult:
     result: GenerationResult  # the whole edited song as one candidate
     condition: AudioCondition  # the whole song's
     record: dict[str, Any]  # result.json's "edit" entry
+
+
+def song_frames(analysis: SongAnalysis, fps: float) -> int:
+    """The motion frames of the whole song at ``fps`` (as ``generate --audio`` draws them)."""
+    return max(round(analysis.duration * fps), MIN_FRAMES)
+
+
+def check_previous(
+    previous: ReportData,
+    source: Path,
+    song: dict[str, Any],
+    fps: float,
+    analysis: SongAnalysis,
+) -> None:
+    """Refuse an earlier result that is not a generation of this song (``song``: the new
+    run's ``input`` record, its path and SHA-256) at this fps and length, or that holds
+    non-finite frames. The folder was checked against its manifest when it was read."""
+    given = previous.result.get("input") or {}
+    where = source / "result.json"
+    if given.get("audio_sha256") is not None and given["audio_sha256"] != song["audio_sha256"]:
+        raise DataError("the earlier result is of another song (its content differs)", file=where,
+                        key="input.audio_sha256", expected=song["audio_sha256"],
+                        found=given["audio_sha256"])  # fmt: skip
+    if given.get("audio_sha256") is None and not _same_path(given.get("audio"), song["audio"]):
+        raise DataError("the earlier result is of another song (or records none)", file=where,
+                        key="input.audio", expected=song["audio"],
+                        found=given.get("audio"))  # fmt: skip
+    if previous.result["fps"] != fps:
+        raise DataError("the earlier result is at another frame rate than this model's",
+                        file=where, key="fps", expected=fps,
+                        found=previous.result["fps"])  # fmt: skip
+    total = song_frames(analysis, fps)
+    if previous.best.shape[0] != total:
+        raise DataError("the earlier result is not a generation of this song's length",
+                        file=source / "best.npy", key="frames", expected=total,
+                        found=previous.best.shape[0])  # fmt: skip
+    bad = np.flatnonzero(~np.isfinite(previous.best).all(axis=1))
+    if bad.size:
+        raise DataError("the earlier result has non-finite frames", file=source / "best.npy",
+                        expected="finite values",
+                        found=f"{bad.size} frames, first {int(bad[0])}")  # fmt: skip
+
+
+def _same_path(a: object, b: object) -> bool:
+    return isinstance(a, str) and isinstance(b, str) and Path(a).resolve() == Path(b).resolve()
 
 
 def stretch_frames(request: EditRequest, fps: float, total: int) -> tuple[int, int]:
@@ -147,7 +193,7 @@ def edit_song(
     """Regenerate the requested stretch of ``previous (F, 25)`` (the earlier result of this
     song); every frame outside it is returned unchanged."""
     fps = sampler.fps
-    total = max(round(analysis.duration * fps), MIN_FRAMES)
+    total = song_frames(analysis, fps)
     if previous.shape != (total, MotionDim.CHANNELS):
         raise DataError("the earlier result is not a generation of this song at this model's fps",
                         file=request.source, expected=(total, MotionDim.CHANNELS),

@@ -18,7 +18,7 @@ from pydantic import ValidationError
 
 from cc_motiongen.config import SamplingConfig, Settings
 from cc_motiongen.errors import CheckpointError, ConfigError
-from cc_motiongen.output.folder import write_generation
+from cc_motiongen.output.folder import check_generation_target, staged_generation, write_generation
 from cc_motiongen.report.render import render_report
 from cc_motiongen.results import GenerationResult
 from cc_motiongen.types import AudioCondition
@@ -99,24 +99,31 @@ def generate_to_folder(
     report: bool = True,
     edit: EditRequest | None = None,
     loaded: LoadedModel | None = None,
+    staged: bool = True,
+    audio_as: str | Path | None = None,
     **overrides: Any,
 ) -> GenerationResult:
     """``cc-motiongen generate``: load the model, generate one stored phrase (``features``) or
     a whole audio file (``audio``), or a stretch of an earlier song (``edit``), write the
     generation folder and its report. ``overrides`` are SamplingConfig fields (None = config);
     ``refine`` overrides ``refine.enabled``. ``loaded``: ``model`` already loaded (by
-    :func:`load_generation_model`; the catalogue loads it once per rank), used as it is."""
+    :func:`load_generation_model`; the catalogue loads it once per rank), used as it is.
+    ``staged=False``: ``out`` is the caller's own fresh staging folder (the demo's), written
+    directly; else the folder is staged and swapped in whole. ``audio_as``: the song's path as
+    result.json records it (the demo's music, which moves with its staged folder)."""
     if (features is None) == (audio is None):
         raise ConfigError("give exactly one of --features PHRASE.audio.npz or --audio FILE")
     if edit is not None:
         _check_edit(edit, out, audio)
+    if staged:
+        check_generation_target(out)  # before any work: a generation is never lost to its folder
+    sampling = sampling_with(settings.sampling, **overrides, return_all=True)
     if loaded is None:
         loaded = load_generation_model(model, settings.device)
     from cc_motiongen.inference.sampler import SpeculativeSampler
 
     settings = with_refine(settings, refine)
     # return_all: the record lists every candidate; store_all decides which motions are kept
-    sampling = sampling_with(settings.sampling, **overrides, return_all=True)
     sampler = SpeculativeSampler.from_model(loaded, settings)
     extra: dict[str, Any] = {}
     if features is not None:
@@ -128,7 +135,7 @@ def generate_to_folder(
         assert audio is not None  # exactly one of the two, checked above
         result, condition = _generate_song(sampler, audio, settings, sampling)
     info: dict[str, Any] = {
-        "input": {"features": _text(features), "audio": _text(audio)},
+        "input": input_record(features, audio, audio_as),
         "model": {"path": str(loaded.source or model), "step": loaded.step},
         # the timesteps: the model's spacing unless the settings set one (from_model)
         "sampling": {
@@ -138,10 +145,48 @@ def generate_to_folder(
         **{name: getattr(settings, name).model_dump() for name in RECORDED_SECTIONS},
         **extra,
     }
-    write_generation(out, result, condition, store_all=store_all, info=info)
-    if report:  # the demo renders it after decoding, so the player reuses that decoding
-        render_report(out)
+    if not staged:
+        _write_folder(Path(out), result, condition, store_all, info, report)
+        return result
+    with staged_generation(out) as staging:  # replaces an earlier folder as a whole
+        _write_folder(staging, result, condition, store_all, info, report)
     return result
+
+
+def _write_folder(
+    folder: Path,
+    result: GenerationResult,
+    condition: AudioCondition,
+    store_all: bool,
+    info: dict[str, Any],
+    report: bool,
+) -> None:
+    write_generation(folder, result, condition, store_all=store_all, info=info)
+    if report:  # the demo renders it after decoding, so the player reuses that decoding
+        render_report(folder)
+
+
+def input_record(
+    features: str | Path | None, audio: str | Path | None, audio_as: str | Path | None = None
+) -> dict[str, Any]:
+    """result.json's ``input``: the file generated from (recorded as ``audio_as`` when given)
+    and its SHA-256 (an edit checks that it regenerates the same song)."""
+    return {
+        "features": _text(features),
+        "audio": _text(audio_as or audio),
+        "audio_sha256": None if audio is None else file_sha256(Path(audio)),
+    }
+
+
+def file_sha256(path: Path) -> str:
+    """The SHA-256 of a file, read in blocks (a song may be long)."""
+    import hashlib
+
+    digest = hashlib.sha256()
+    with path.open("rb") as handle:
+        for block in iter(lambda: handle.read(1 << 20), b""):
+            digest.update(block)
+    return digest.hexdigest()
 
 
 def _generate_phrase(
@@ -207,11 +252,13 @@ def _generate_edit(
 ) -> tuple[GenerationResult, AudioCondition, dict[str, Any]]:
     """The song analysed again, the earlier result read, the stretch regenerated."""
     from cc_motiongen.data.features import analyze_audio
-    from cc_motiongen.inference.edit import edit_song
+    from cc_motiongen.inference.edit import check_previous, edit_song
     from cc_motiongen.output.folder import load_generation
 
-    previous = load_generation(edit.source).best
-    done = edit_song(sampler, analyze_audio(audio, settings.audio), sampling, previous, edit)
+    previous = load_generation(edit.source)  # refused unless it matches its manifest
+    analysis = analyze_audio(audio, settings.audio)
+    check_previous(previous, edit.source, input_record(None, audio), sampler.fps, analysis)
+    done = edit_song(sampler, analysis, sampling, previous.best, edit)
     return done.result, done.condition, done.record
 
 

@@ -14,7 +14,17 @@ A generation folder ``OUT/`` holds:
   sampling settings, per candidate its seed, checks, score components and both Beat Alignment
   Score directions, and for a song ``phrases``: per phrase what was drawn, what passed before
   refinement, whether it was refined, and its own metrics (:func:`phrase_records`);
-* ``report.png`` / ``report.html``: the picture and a self-contained page (cc_motiongen.report).
+* ``report.png`` / ``report.html``: the picture and a self-contained page (cc_motiongen.report);
+* ``MANIFEST.json``, written after the three data files: the size and SHA-256 of each
+  (``cc_motiongen.manifest``, the mechanism of checkpoint folders). :func:`load_generation`
+  refuses a folder without one or whose data files differ from it, naming the file, and then
+  checks what each file holds (shapes, dtypes, fps, the keys readers use).
+
+The manifest covers the generation's data; the report files (and the demo's ``dance.bvh``,
+``dance.mp4``) are views derived from that data, re-derivable at any time with
+``cc-motiongen report``, so rewriting them never touches the manifest. A generation is written
+into a staging folder and swapped in as a whole (:func:`staged_generation`): an earlier
+generation folder at ``OUT`` is replaced, never mixed with, and the swap is announced.
 
 ``best.npy``, ``candidates.npz`` and ``result.json`` (but for its ``*_time_s`` values) are
 byte-identical for the same model, input, options and seed: the npz is written with fixed zip
@@ -27,15 +37,21 @@ from __future__ import annotations
 import io
 import json
 import math
+import shutil
+import sys
 import zipfile
+from collections.abc import Callable, Iterator
+from contextlib import contextmanager
 from dataclasses import asdict, dataclass, fields
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
+from cc_motiongen import manifest
 from cc_motiongen.atomic import write_atomic
-from cc_motiongen.errors import DataError
+from cc_motiongen.errors import ConfigError, DataError
+from cc_motiongen.paths import check_output_folder
 from cc_motiongen.results import GenerationMetrics, GenerationResult, SongPhrase
 from cc_motiongen.types import AudioCondition, Candidate
 
@@ -47,6 +63,9 @@ HTML_NAME = "report.html"
 SCHEMA_VERSION = 1
 ZIP_EPOCH = (1980, 1, 1, 0, 0, 0)  # the earliest zip timestamp: fixed, so bytes repeat
 METRIC_NAMES: tuple[str, ...] = tuple(f.name for f in fields(GenerationMetrics))
+KIND_GENERATION = "generation"
+DATA_NAMES = (BEST_NAME, CANDIDATES_NAME, RESULT_NAME)  # the files the manifest covers
+REQUIRED = {KIND_GENERATION: DATA_NAMES}
 
 
 # ---------------------------------------------------------------- strict, repeatable files
@@ -227,13 +246,65 @@ def write_generation(
     store_all: bool = False,
     info: dict[str, Any] | None = None,
 ) -> Path:
-    """Write best.npy, candidates.npz and result.json into ``out`` (created); returns ``out``."""
+    """Write best.npy, candidates.npz, result.json and, last, MANIFEST.json into ``out``
+    (created; a staging folder of :func:`staged_generation` when it replaces one); returns
+    ``out``."""
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     write_atomic(out / BEST_NAME, npy_bytes(result.best.motion.astype(np.float32)))
     write_atomic(out / CANDIDATES_NAME, npz_bytes(candidate_arrays(result, condition, store_all)))
     write_json(out / RESULT_NAME, result_record(result, condition, info or {}))
+    return seal_generation(out)
+
+
+def seal_generation(out: str | Path) -> Path:
+    """Write ``out``'s MANIFEST.json over its data files as they are now (after
+    :func:`write_generation`, or after a writer that rewrote result.json, as the catalogue's)."""
+    out = Path(out)
+    files = {name: manifest.file_entry((out / name).read_bytes()) for name in DATA_NAMES}
+    manifest.write_manifest_file(out, manifest.manifest_doc(KIND_GENERATION, files))
     return out
+
+
+def check_generation_target(out: str | Path, key: str = "--out") -> Path:
+    """``out`` as the place of a new generation folder, checked before any work: a writable
+    folder path that is absent, empty or an earlier generation folder (never a folder of
+    other files, which the swap would delete)."""
+    out = check_output_folder(out, key)
+    if out.is_dir() and any(out.iterdir()) and not _is_generation(out):
+        raise ConfigError(
+            "the output folder holds other files; a generation replaces its folder as a whole",
+            file=out, key=key,
+            expected=f"an absent or empty folder, or an earlier generation folder "
+            f"({manifest.MANIFEST_NAME} or {RESULT_NAME})",
+            found=", ".join(sorted(p.name for p in out.iterdir())[:5]),
+        )  # fmt: skip
+    return out
+
+
+def _is_generation(folder: Path) -> bool:
+    return any((folder / name).is_file() for name in (manifest.MANIFEST_NAME, RESULT_NAME))
+
+
+def _to_stderr(line: str) -> None:
+    print(line, file=sys.stderr, flush=True)
+
+
+@contextmanager
+def staged_generation(out: str | Path, note: Callable[[str], None] = _to_stderr) -> Iterator[Path]:
+    """A fresh staging folder ``.tmp-<name>`` beside ``out`` to write a generation into; on
+    a clean exit it replaces ``out`` as a whole (``note`` says so when there was one); on an
+    error it is removed and ``out`` is untouched."""
+    final = check_generation_target(out)
+    earlier = final.is_dir() and _is_generation(final)
+    staging = manifest.staging_folder(final)
+    try:
+        yield staging
+        manifest.commit_folder(staging, final)
+        if earlier:
+            note(f"note: replaced the earlier generation folder {final} as a whole")
+    finally:
+        shutil.rmtree(staging, ignore_errors=True)  # gone already once committed
 
 
 # ---------------------------------------------------------------- reading a generation back
@@ -253,20 +324,73 @@ class ReportData:
 
 
 def load_generation(out: str | Path) -> ReportData:
-    """Read result.json, best.npy and candidates.npz of a generation folder."""
+    """Read result.json, best.npy and candidates.npz of a generation folder, after checking
+    them against its manifest; every damage is a DataError naming the file."""
     out = Path(out)
-    for name in (RESULT_NAME, BEST_NAME, CANDIDATES_NAME):
-        if not (out / name).is_file():
-            raise DataError(
-                "not a generation folder (run `cc-motiongen generate` first)",
-                file=out / name,
-                expected=f"{RESULT_NAME}, {BEST_NAME}, {CANDIDATES_NAME}",
-            )
-    try:
-        result = json.loads((out / RESULT_NAME).read_text(encoding="utf-8"))
-    except json.JSONDecodeError as exc:
-        raise DataError(f"result.json is not valid JSON: {exc}", file=out / RESULT_NAME) from exc
-    best = np.load(out / BEST_NAME, allow_pickle=False)
-    with np.load(out / CANDIDATES_NAME, allow_pickle=False) as npz:
-        arrays = {key: npz[key] for key in npz.files}
+    if not out.is_dir():
+        found = "a file" if out.exists() else "nothing"
+        raise DataError("not a generation folder (run `cc-motiongen generate` first)", file=out,
+                        expected="a folder written by `cc-motiongen generate`",
+                        found=found)  # fmt: skip
+    manifest.verify_folder(out, REQUIRED, DataError)
+    result = _result_doc(out / RESULT_NAME)
+    best = _motion(_npy(out / BEST_NAME), out / BEST_NAME, result.get("frames"))
+    arrays = _npz(out / CANDIDATES_NAME)
     return ReportData(result=result, best=best, arrays=arrays)
+
+
+RESULT_KEYS: dict[str, type | tuple[type, ...]] = {"fps": (int, float), "input": dict,
+                                                   "candidates": list}  # fmt: skip
+
+
+def _result_doc(path: Path) -> dict[str, Any]:
+    """result.json as an object holding a positive finite ``fps``, ``input`` and
+    ``candidates``."""
+    doc = manifest.parse_json(path.read_bytes(), path, DataError)
+    for key, kind in RESULT_KEYS.items():
+        value = doc.get(key)
+        if not isinstance(value, kind) or isinstance(value, bool):
+            name = "absent" if key not in doc else f"{type(value).__name__} {value!r}"[:60]
+            raise DataError("result.json lacks a key readers need", file=path, key=key,
+                            expected=_kind_name(kind), found=name)  # fmt: skip
+    fps = doc["fps"]
+    if not math.isfinite(fps) or fps <= 0:
+        raise DataError("result.json's frame rate must be a positive finite number",
+                        file=path, key="fps", expected="> 0", found=fps)  # fmt: skip
+    return doc
+
+
+def _kind_name(kind: type | tuple[type, ...]) -> str:
+    names = {int: "a number", float: "a number", dict: "an object", list: "a list"}
+    return names[kind[0] if isinstance(kind, tuple) else kind]
+
+
+def _npy(path: Path) -> np.ndarray:
+    try:
+        return np.load(path, allow_pickle=False)
+    except (OSError, ValueError, EOFError) as exc:
+        raise DataError(f"cannot read the array: {exc}", file=path,
+                        expected="a .npy file (never pickled)") from exc  # fmt: skip
+
+
+def _motion(best: np.ndarray, path: Path, frames: object) -> np.ndarray:
+    """best.npy as a float ``(F, 25)`` array of the frames result.json states."""
+    if best.ndim != 2 or best.shape[1] != 25 or not np.issubdtype(best.dtype, np.floating):
+        raise DataError("best.npy must be a float array (F, 25)", file=path,
+                        expected="(F, 25) float", found=f"{best.shape} {best.dtype}")  # fmt: skip
+    if isinstance(frames, int) and frames != best.shape[0]:
+        raise DataError("best.npy's frames differ from result.json's", file=path,
+                        key="frames", expected=frames, found=best.shape[0])  # fmt: skip
+    return best
+
+
+def _npz(path: Path) -> dict[str, np.ndarray]:
+    try:
+        loaded = np.load(path, allow_pickle=False)
+        if not isinstance(loaded, np.lib.npyio.NpzFile):
+            raise ValueError(f"it holds one {type(loaded).__name__}, not named arrays")
+        with loaded as npz:
+            return {key: npz[key] for key in npz.files}
+    except (OSError, ValueError, EOFError, zipfile.BadZipFile) as exc:
+        raise DataError(f"cannot read the archive: {exc}", file=path,
+                        expected="an .npz archive (never pickled)") from exc  # fmt: skip

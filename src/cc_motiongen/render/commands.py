@@ -8,12 +8,16 @@ from typing import TYPE_CHECKING, Annotated
 
 import typer
 
+from cc_motiongen.paths import check_output_file
+from cc_motiongen.values import frame_rate
+
 if TYPE_CHECKING:  # the CLI imports this module: torch only when a command runs
     from cc_motiongen.render.decode import DecodedMotion
 
 OutArg = Annotated[Path, typer.Argument(help="a generation folder (cc-motiongen generate)")]
 FpsOpt = Annotated[
-    float | None, typer.Option("--fps", help="frame rate (default: the motion's own)")
+    float | None,
+    typer.Option("--fps", callback=frame_rate, help="frame rate, 1-240 (default: the motion's)"),
 ]
 
 
@@ -40,6 +44,7 @@ def export_command(
     """Decode the returned motion onto the CMU skeleton and write it as BVH."""
     from cc_motiongen.render.bvh_out import write_bvh
 
+    check_output_file(bvh, "--bvh")  # before decoding
     motion, _ = decode_generation(out)
     typer.echo(f"wrote {write_bvh(bvh, motion, fps)}")
 
@@ -53,6 +58,7 @@ def render_command(
     from cc_motiongen.render.timing import resample_motion
     from cc_motiongen.render.video import write_mp4
 
+    check_output_file(mp4, "--mp4")  # before decoding
     motion, audio = decode_generation(out)
     if fps is not None:
         motion = resample_motion(motion, fps)

@@ -29,6 +29,7 @@ from cc_motiongen.checkpoint.training import (
     TrainingCheckpoint,
     checkpoint_from_files,
     latest_checkpoint,
+    newest_intact,
     read_checkpoint_files,
     step_folder_name,
 )
@@ -135,8 +136,15 @@ def checkpoint_to_resume(
     With a bucket, the newest valid checkpoint of the run folder and the bucket (downloaded
     into the run folder when the bucket's is at least as new; see ``BucketMirror.newest``).
     """
-    latest = latest_checkpoint(run_dir)
+    latest, damaged = newest_intact(run_dir, log.warning)  # each damaged one named on stderr
     where = f"{run_dir / CHECKPOINTS_DIR}" + ("" if remote is None else f" or {remote.url}")
+    if latest is None and damaged and (remote is None or not remote.complete_steps()):
+        raise CheckpointError(
+            "every checkpoint of the run folder is damaged; refusing to start over on top of "
+            "them (move them away, or choose another --out)",
+            file=where,
+            found=", ".join(path.name for path in damaged),
+        )
     if mode == "never":
         remote_steps = [] if remote is None else remote.complete_steps()
         if latest is not None or remote_steps:
@@ -230,7 +238,7 @@ def export_run(run_dir: str | Path, settings: Settings) -> Path:
     mirror = mirror_for(location, settings)
     if mirror is not None:
         mirror.newest(latest_checkpoint(location.local))
-    return export_latest(location.local, storage=mirror)
+    return export_latest(location.local, storage=mirror, warn=log.warning)
 
 
 @dataclass(frozen=True)
