@@ -1,4 +1,5 @@
-"""Output paths checked before the work: a command that will write a file or a folder learns
+"""Paths checked before the work. An input file that is a folder is called a folder, not "not
+found" (:func:`check_input_file`). A command that will write a file or a folder learns
 that it cannot (a file where a folder goes, a folder under a file, a folder it may not write,
 a missing parent folder) before it spends a second generating.
 
@@ -13,7 +14,7 @@ from __future__ import annotations
 import tempfile
 from pathlib import Path
 
-from cc_motiongen.errors import ConfigError
+from cc_motiongen.errors import CCMGError, ConfigError, DataError
 
 
 def _nearest_existing(path: Path) -> Path:
@@ -61,3 +62,17 @@ def check_output_file(path: str | Path, key: str) -> Path:
                           expected=f"an existing folder {parent}", found=found)  # fmt: skip
     _check_writable(parent, path, key)
     return path
+
+
+def check_input_file(
+    path: str | Path, what: str, error: type[CCMGError] = DataError, expected: str = "a file"
+) -> Path:
+    """``path`` as an existing file to read; a folder or nothing there is ``error`` saying
+    which (``what`` names the file: "audio file", "motion file", ...)."""
+    path = Path(path)
+    if path.is_file():
+        return path
+    if path.is_dir():
+        raise error(f"the {what} is a folder, not a file", file=path, expected=expected,
+                    found="a directory")  # fmt: skip
+    raise error(f"{what} not found", file=path, expected=expected, found="no such file")

@@ -36,6 +36,7 @@ from cc_motiongen.config.sections import (
     UNetConfig,
 )
 from cc_motiongen.errors import ConfigError
+from cc_motiongen.paths import check_input_file
 
 ENV_PREFIX = "CCMG_"
 ENV_DELIMITER = "__"
@@ -77,8 +78,7 @@ class FileSource(PydanticBaseSettingsSource):
 
 def read_config_file(path: Path) -> dict[str, Any]:
     """Parse a YAML or JSON config file into a dict, with errors naming the file."""
-    if not path.is_file():
-        raise ConfigError("config file not found", file=path)
+    check_input_file(path, "config file", ConfigError, "a YAML or JSON settings file")
     text = path.read_text(encoding="utf-8")
     try:
         doc = json.loads(text) if path.suffix == ".json" else yaml.safe_load(text)

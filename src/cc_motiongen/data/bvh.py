@@ -18,6 +18,7 @@ import numpy as np
 from scipy.spatial.transform import Rotation
 
 from cc_motiongen.errors import DataError
+from cc_motiongen.paths import check_input_file
 
 UNIT_CANDIDATES = {  # metres per file unit
     "m": 1.0,
@@ -155,9 +156,7 @@ def parse_bvh_text(text: str, source: str = "<text>") -> BvhTake:
 
 
 def parse_bvh(path: str | Path) -> BvhTake:
-    path = Path(path)
-    if not path.is_file():
-        raise DataError("BVH file not found", file=path)
+    path = check_input_file(path, "BVH file", expected="a .bvh motion-capture file")
     return parse_bvh_text(path.read_text(encoding="utf-8", errors="replace"), str(path))
 
 

@@ -20,17 +20,29 @@ from cc_motiongen.config import Settings
 from cc_motiongen.data.features import SongAnalysis, slice_features
 from cc_motiongen.data.loader import AUDIO_SUFFIX, PhraseLoader, PhraseRef
 from cc_motiongen.errors import DataError
+from cc_motiongen.paths import check_input_file
 from cc_motiongen.types import AudioCondition, PhraseData
 
 
 def stored_phrase(path: str | Path, settings: Settings) -> PhraseData:
     """The phrase of ``ROOT/TRACK/PHRASE.audio.npz``, listed in its track's metadata.json."""
-    path = Path(path)
-    if not path.is_file() or not path.name.endswith(AUDIO_SUFFIX):
+    path = check_input_file(path, "features file", expected=f"ROOT/TRACK/*{AUDIO_SUFFIX}")
+    if not path.name.endswith(AUDIO_SUFFIX):
         raise DataError(
-            "features file not found", file=path, expected=f"ROOT/TRACK/*{AUDIO_SUFFIX}"
+            "not a stored phrase's features file (a song file is given with --audio)",
+            file=path,
+            expected=f"ROOT/TRACK/<phrase>{AUDIO_SUFFIX}",
+            found=path.suffix or path.name,
         )
     track = path.resolve().parent
+    if not (track / "metadata.json").is_file():
+        raise DataError(
+            "the phrase's track folder has no metadata.json (a phrase is read with its "
+            "track's tempo, beats and phrase list)",
+            file=track,
+            expected=f"{track / 'metadata.json'} beside {path.name}",
+            found="no metadata.json",
+        )
     ref = PhraseRef(track.name, path.name[: -len(AUDIO_SUFFIX)])
     loader = PhraseLoader(track.parent, settings.audio, settings.data, settings.motion)
     if ref not in loader.refs:

@@ -28,6 +28,7 @@ from cc_motiongen.config import AudioConfig
 from cc_motiongen.data.tempo import BeatTrack, track_beats
 from cc_motiongen.data.writer import PhraseRecord, write_track
 from cc_motiongen.errors import AudioError
+from cc_motiongen.paths import check_input_file
 from cc_motiongen.types import AudioFeatures
 
 SUPPORTED_FORMATS = ("wav", "ogg", "flac", "mp3")
@@ -86,8 +87,8 @@ def _decode(path: Path) -> tuple[np.ndarray, int]:
     try:
         data, rate = sf.read(path, dtype="float32", always_2d=True)
         return data, int(rate)
-    except (sf.LibsndfileError, RuntimeError, TypeError):
-        pass
+    except (sf.LibsndfileError, RuntimeError, TypeError) as exc:
+        libsndfile = str(exc)  # its word on the file ("malformed", ...) is the one to print
     try:
         with warnings.catch_warnings():  # librosa warns before its audioread fallback
             warnings.simplefilter("ignore")
@@ -95,7 +96,7 @@ def _decode(path: Path) -> tuple[np.ndarray, int]:
     except Exception as exc:  # audioread raises a zoo of types; all mean "cannot decode"
         detail = f"{type(exc).__name__}: {exc}" if str(exc) else type(exc).__name__
         raise AudioError(
-            f"cannot decode audio ({detail})",
+            f"cannot decode audio: {libsndfile} (fallback decoder: {detail})",
             file=path,
             expected="a WAV, OGG, FLAC or MP3 file",
             found=path.suffix or "no extension",
@@ -134,9 +135,7 @@ def validate_signal(y: np.ndarray, audio: AudioConfig, source: str | Path | None
 
 def load_audio(path: str | Path, audio: AudioConfig) -> np.ndarray:
     """Mono float32 samples at ``audio.sample_rate``, validated (:func:`validate_signal`)."""
-    path = Path(path)
-    if not path.is_file():
-        raise AudioError("audio file not found", file=path)
+    path = check_input_file(path, "audio file", AudioError, "a WAV, OGG, FLAC or MP3 file")
     data, rate = _decode(path)
     if data.size == 0:
         raise AudioError("audio file holds no samples", file=path, found="0 samples")

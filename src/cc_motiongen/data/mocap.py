@@ -125,8 +125,7 @@ def take_signals(take: BvhTake, fps: float, unit_scale: float | None = None) -> 
     speed2 = np.sum(
         time_derivative(joints.reshape(times.size, -1), fps).reshape(joints.shape) ** 2, 2
     )
-    rest = rest_pose(take)
-    lower = rest[:, 1] < rest[0, 1] - 0.5 * (rest[0, 1] - rest[:, 1].min())
+    lower = lower_joints(take)
     return TakeSignals(
         times=times,
         position=joints[:, 0] - joints[0, 0],
@@ -294,6 +293,31 @@ def record_of(phrase: EncodedPhrase) -> PhraseRecord:
     )
 
 
+def lower_joints(take: BvhTake) -> np.ndarray:
+    """``(J,)`` mask of the joints that stand below the root in the rest pose (legs, feet):
+    the support the stability channel measures against."""
+    rest = rest_pose(take)
+    return rest[:, 1] < rest[0, 1] - 0.5 * (rest[0, 1] - rest[:, 1].min())
+
+
+def check_take(take: BvhTake, fps: float) -> BvhTake:
+    """A take the encoder can read: enough frames at ``fps`` for one phrase, and a skeleton
+    with joints below its root. Errors name the file."""
+    frames = int(np.floor((take.frames.shape[0] - 1) * take.frame_time * fps + 1e-9)) + 1
+    if frames < MIN_PHRASE_FRAMES:
+        raise DataError("the take is too short to encode", file=take.source,
+                        expected=f">= {MIN_PHRASE_FRAMES} frames at {fps:g} fps",
+                        found=f"{take.frames.shape[0]} frames in the file, {frames} at "
+                        f"{fps:g} fps")  # fmt: skip
+    if not lower_joints(take).any():
+        names = ", ".join(j.name for j in take.joints[:6])
+        raise DataError("the skeleton has no joints below its root (legs and feet), which "
+                        "the stability channel stands on", file=take.source,
+                        expected="a full-body skeleton (e.g. the CMU hierarchy)",
+                        found=f"{len(take.joints)} joints: {names}")  # fmt: skip
+    return take
+
+
 def encode_bvh(
     path: str | Path,
     out: str | Path,
@@ -307,7 +331,7 @@ def encode_bvh(
     track_id: str | None = None,
 ) -> Path:
     """Encode one BVH file and write it as a track (with audio when ``song`` is given)."""
-    take = parse_bvh(path)
+    take = check_take(parse_bvh(path), fps)
     phrases = encode_take(
         take,
         fps=fps,

@@ -17,7 +17,8 @@ import numpy as np
 
 from cc_motiongen.config import Settings
 from cc_motiongen.data.safe_arrays import ArrayLimits, read_npy
-from cc_motiongen.errors import ConfigError, DataError, ShapeError
+from cc_motiongen.errors import ConfigError, ShapeError
+from cc_motiongen.paths import check_input_file
 from cc_motiongen.types import AudioCondition, MotionDim
 from cc_motiongen.validation.beats import beat_alignment
 from cc_motiongen.validation.musicality import MusicalityScorer
@@ -28,8 +29,7 @@ MIN_FRAMES = 8
 
 def read_motion(path: Path, settings: Settings) -> np.ndarray:
     """A checked float ``(F >= 8, 25)`` array from a ``.npy`` file (never unpickled)."""
-    if not path.is_file():
-        raise DataError("motion file not found", file=path)
+    check_input_file(path, "motion file", expected="a float .npy of shape (F, 25)")
     limits = ArrayLimits(settings.data.max_array_elements, settings.data.max_npz_bytes)
     data = read_npy(path.read_bytes(), path, limits)
     if data.ndim != 2 or data.shape[1] != MotionDim.CHANNELS or data.shape[0] < MIN_FRAMES:
