@@ -53,11 +53,12 @@ def parse_json(data: bytes, file: str | Path, error: type[CCMGError] = CCMGError
     try:
         doc = json.loads(data.decode("utf-8"), parse_constant=_refuse_constant)
     except (UnicodeDecodeError, ValueError) as exc:
-        raise error(
-            f"not a strict JSON file ({exc}); it may have been replaced or corrupted", file=file
-        ) from exc
+        raise error(f"not a strict JSON file ({exc}); it may have been replaced or corrupted",
+                    file=file, expected="strict JSON (no NaN or Infinity)",
+                    found=type(exc).__name__) from exc  # fmt: skip
     if not isinstance(doc, dict):
-        raise error("JSON file must hold an object", file=file, found=type(doc).__name__)
+        raise error("JSON file must hold an object", file=file, expected="a JSON object",
+                    found=type(doc).__name__)  # fmt: skip
     return doc
 
 

@@ -224,7 +224,10 @@ def _explain(exc: ValidationError, source: str) -> ConfigError:
             lines.append(f"unknown key '{key}' (allowed here: {allowed})")
         else:
             lines.append(f"{key or 'settings'}: {err['msg']} (got {err.get('input')!r})")
-    return ConfigError(f"invalid configuration from {source}: " + "; ".join(lines), key=first_key)
+    first = exc.errors()[0]
+    expected = "a known key" if first["type"] == "extra_forbidden" else first["msg"]
+    return ConfigError(f"invalid configuration from {source}: " + "; ".join(lines), key=first_key,
+                       expected=expected, found=repr(first.get("input")))  # fmt: skip
 
 
 def _check_env_typos() -> None:

@@ -65,16 +65,10 @@ def song_frames(analysis: SongAnalysis, fps: float) -> int:
     return max(round(analysis.duration * fps), MIN_FRAMES)
 
 
-def check_previous(
-    previous: ReportData,
-    source: Path,
-    song: dict[str, Any],
-    fps: float,
-    analysis: SongAnalysis,
-) -> None:
-    """Refuse an earlier result that is not a generation of this song (``song``: the new
-    run's ``input`` record, its path and SHA-256) at this fps and length, or that holds
-    non-finite frames. The folder was checked against its manifest when it was read."""
+def check_previous_song(previous: ReportData, source: Path, song: dict[str, Any]) -> None:
+    """Refuse an earlier result that is not of this song (``song``: the new run's ``input``
+    record: path and SHA-256; the hash decides, the path when the earlier one has none) or
+    that holds non-finite frames. The folder was checked against its manifest when read."""
     given = previous.result.get("input") or {}
     where = source / "result.json"
     if given.get("audio_sha256") is not None and given["audio_sha256"] != song["audio_sha256"]:
@@ -85,20 +79,27 @@ def check_previous(
         raise DataError("the earlier result is of another song (or records none)", file=where,
                         key="input.audio", expected=song["audio"],
                         found=given.get("audio"))  # fmt: skip
+    bad = np.flatnonzero(~np.isfinite(previous.best).all(axis=1))
+    if bad.size:
+        raise DataError("the earlier result has non-finite frames", file=source / "best.npy",
+                        expected="finite values",
+                        found=f"{bad.size} frames, first {int(bad[0])}")  # fmt: skip
+
+
+def check_previous_grid(
+    previous: ReportData, source: Path, fps: float, analysis: SongAnalysis
+) -> None:
+    """Refuse an earlier result at another frame rate than the model's, or of another length
+    than this song's at that rate."""
     if previous.result["fps"] != fps:
         raise DataError("the earlier result is at another frame rate than this model's",
-                        file=where, key="fps", expected=fps,
+                        file=source / "result.json", key="fps", expected=fps,
                         found=previous.result["fps"])  # fmt: skip
     total = song_frames(analysis, fps)
     if previous.best.shape[0] != total:
         raise DataError("the earlier result is not a generation of this song's length",
                         file=source / "best.npy", key="frames", expected=total,
                         found=previous.best.shape[0])  # fmt: skip
-    bad = np.flatnonzero(~np.isfinite(previous.best).all(axis=1))
-    if bad.size:
-        raise DataError("the earlier result has non-finite frames", file=source / "best.npy",
-                        expected="finite values",
-                        found=f"{bad.size} frames, first {int(bad[0])}")  # fmt: skip
 
 
 def _same_path(a: object, b: object) -> bool:

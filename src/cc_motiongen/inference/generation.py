@@ -18,7 +18,13 @@ from pydantic import ValidationError
 
 from cc_motiongen.config import SamplingConfig, Settings
 from cc_motiongen.errors import CheckpointError, ConfigError
-from cc_motiongen.output.folder import check_generation_target, staged_generation, write_generation
+from cc_motiongen.output.folder import (
+    check_generation_target,
+    load_generation,
+    staged_generation,
+    write_generation,
+)
+from cc_motiongen.paths import check_input_file
 from cc_motiongen.report.render import render_report
 from cc_motiongen.results import GenerationResult
 from cc_motiongen.types import AudioCondition
@@ -241,6 +247,10 @@ def _check_edit(edit: EditRequest, out: str | Path, audio: str | Path | None) ->
     if Path(out).resolve() == edit.source.resolve():
         raise ConfigError("--out must differ from --edit (the earlier result is never changed)",
                           key="--out", found=str(out))  # fmt: skip
+    from cc_motiongen.inference.edit import check_previous_song
+
+    song = input_record(None, check_input_file(Path(audio), "audio file"))
+    check_previous_song(load_generation(edit.source), edit.source, song)  # before any work
 
 
 def _generate_edit(
@@ -252,12 +262,11 @@ def _generate_edit(
 ) -> tuple[GenerationResult, AudioCondition, dict[str, Any]]:
     """The song analysed again, the earlier result read, the stretch regenerated."""
     from cc_motiongen.data.features import analyze_audio
-    from cc_motiongen.inference.edit import check_previous, edit_song
-    from cc_motiongen.output.folder import load_generation
+    from cc_motiongen.inference.edit import check_previous_grid, edit_song
 
     previous = load_generation(edit.source)  # refused unless it matches its manifest
     analysis = analyze_audio(audio, settings.audio)
-    check_previous(previous, edit.source, input_record(None, audio), sampler.fps, analysis)
+    check_previous_grid(previous, edit.source, sampler.fps, analysis)
     done = edit_song(sampler, analysis, sampling, previous.best, edit)
     return done.result, done.condition, done.record
 
