@@ -244,3 +244,62 @@ def test_loading_is_reentrant_the_file_belongs_to_the_call(tmp_path: Path) -> No
     assert load_settings(second).sampling.steps == 4
     assert load_settings().sampling.steps == Settings().sampling.steps
     assert type(load_settings(first)) is Settings
+
+
+# ---------------------------------------------------------------- strict values in every section
+
+
+def _fields_of(kind: type) -> list[tuple[str, str]]:
+    """(section, field) of every field whose type is ``kind`` (or ``kind | None``)."""
+    from cc_motiongen.config import Settings
+    from cc_motiongen.config.sections import Section
+
+    found = []
+    for section, info in Settings.model_fields.items():
+        model = info.annotation
+        if not (isinstance(model, type) and issubclass(model, Section)):
+            continue
+        for name, field in model.model_fields.items():
+            if field.annotation is kind or field.annotation == kind | None:
+                found.append((section, name))
+    return found
+
+
+FLOAT_FIELDS = _fields_of(float)
+INT_FIELDS = _fields_of(int)
+
+
+def test_the_strict_tables_cover_every_section() -> None:
+    assert len(FLOAT_FIELDS) > 40 and len(INT_FIELDS) > 30
+    assert ("sampling", "guidance_scale") in FLOAT_FIELDS and ("sampling", "steps") in INT_FIELDS
+
+
+@pytest.mark.parametrize("value", [float("nan"), float("inf"), float("-inf")], ids=str)
+def test_no_float_setting_takes_nan_or_infinity(value: float) -> None:
+    for section, name in FLOAT_FIELDS:
+        with pytest.raises(ConfigError, match="finite number") as info:
+            load_settings(**{section: {name: value}})
+        assert info.value.key == f"{section}.{name}"
+
+
+def test_no_integer_setting_takes_a_boolean(tmp_path: Path) -> None:
+    for section, name in INT_FIELDS:
+        with pytest.raises(ConfigError, match="found the boolean True") as info:
+            load_settings(**{section: {name: True}})
+        assert info.value.key == f"{section}.{name}"
+    path = tmp_path / "c.yaml"
+    path.write_text("sampling:\n  steps: true\n")  # what a YAML file says
+    with pytest.raises(ConfigError, match="sampling.steps"):
+        load_settings(path)
+
+
+def test_the_environment_is_as_strict(monkeypatch: pytest.MonkeyPatch) -> None:
+    monkeypatch.setenv("CCMG_SAMPLING__GUIDANCE_SCALE", "inf")
+    with pytest.raises(ConfigError, match="finite number"):
+        load_settings()
+    monkeypatch.setenv("CCMG_SAMPLING__GUIDANCE_SCALE", "nan")
+    with pytest.raises(ConfigError, match="finite number"):
+        load_settings()
+    monkeypatch.setenv("CCMG_SAMPLING__GUIDANCE_SCALE", "3.5")
+    assert load_settings().sampling.guidance_scale == 3.5
+    assert load_settings(sampling={"num_candidates": 4}).sampling.num_candidates == 4

@@ -26,7 +26,7 @@ from cli_runner import cli
 from tiny_model import TinyRun, shared_data
 
 from cc_motiongen import cli as entry
-from cc_motiongen.output.folder import seal_generation
+from cc_motiongen.output.folder import load_generation, seal_generation
 from context_fixtures import write_song
 
 pytestmark = pytest.mark.slow
@@ -584,3 +584,37 @@ def test_the_table_covers_the_sweep() -> None:
     ids = [c[0] for c in CASES]
     assert len(ids) == len(set(ids))
     assert len(ids) >= 90  # 15 output paths, 42 damaged folders, 8 edits, values, messages
+
+
+def test_generate_into_an_earlier_folder_replaces_it_whole_and_says_so(
+    sweep: Sweep, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    out = tmp_path / "out"
+    shutil.copytree(sweep.prev, out)  # an earlier generation of the song
+    (out / "stale.txt").write_text("the earlier run's")
+    args = ["generate", "--model", sweep.run.model, "--features", sweep.run.phrase, "--out", out]
+    code, err = run_main([*args, *FAST], capsys)
+    assert code == 0, err
+    assert f"note: replaced the earlier generation folder {out} as a whole" in err
+    assert not (out / "stale.txt").exists()
+    data = load_generation(out)  # complete, and the phrase's, not the song's
+    assert data.result["input"]["features"] == str(sweep.run.phrase)
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["out"]
+
+
+def test_demo_honours_the_config_file_and_the_environment(
+    sweep: Sweep,
+    tmp_path: Path,
+    capsys: pytest.CaptureFixture[str],
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    config = _write_config(tmp_path, "sampling:\n  num_candidates: 3\n")
+    monkeypatch.setenv("CCMG_SAMPLING__STEPS", "2")
+    out = tmp_path / "demo"
+    code, err = run_main(["demo", "--model", sweep.run.model, "--out", out, "--config", config],
+                         capsys)  # fmt: skip
+    assert code == 0, err
+    doc = load_generation(out).result
+    assert (doc["sampling"]["num_candidates"], doc["sampling"]["steps"]) == (3, 2)
+    assert doc["input"]["audio"] == str(out / "music.wav")  # where the music is, after the swap
+    assert {"music.wav", "dance.bvh", "dance.mp4", "report.html"} <= {p.name for p in out.iterdir()}

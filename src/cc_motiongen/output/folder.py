@@ -64,6 +64,7 @@ SCHEMA_VERSION = 1
 ZIP_EPOCH = (1980, 1, 1, 0, 0, 0)  # the earliest zip timestamp: fixed, so bytes repeat
 METRIC_NAMES: tuple[str, ...] = tuple(f.name for f in fields(GenerationMetrics))
 KIND_GENERATION = "generation"
+NO_INPUT = {"features": None, "audio": None}  # result.json's input when the caller gives none
 DATA_NAMES = (BEST_NAME, CANDIDATES_NAME, RESULT_NAME)  # the files the manifest covers
 REQUIRED = {KIND_GENERATION: DATA_NAMES}
 
@@ -209,7 +210,7 @@ def result_record(
             "num_beats": int(np.asarray(condition.beat_times).size),
             "num_bars": int(np.asarray(condition.bar_times).size),
         },
-        **info,
+        **{"input": NO_INPUT, **info},  # readers find an input record in every folder
         **({"phrases": phrase_records(result)} if song else {}),
         "candidates": [candidate_record(r, c) for r, c in enumerate(result.candidates)],
     }
