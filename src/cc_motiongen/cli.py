@@ -22,6 +22,7 @@ from cc_motiongen.cli_options import (
     AudioOption,
     CountOption,
     DemoOutOption,
+    DurationOption,
     EditOption,
     EtaOption,
     ExportOnlyOption,
@@ -36,22 +37,25 @@ from cc_motiongen.cli_options import (
     MinPassingOption,
     ModelOption,
     MotionFpsOption,
+    OffsetOption,
     PathOption,
     RefineOption,
     ResumeOption,
     SeedOption,
     SmokeOption,
     StepsOption,
+    TakeFpsOption,
     ToOption,
     TrainDataOption,
     TrainOutOption,
+    UnitScaleOption,
+    check_tracks,
 )
 from cc_motiongen.config import Settings, load_settings, settings_to_dict
-from cc_motiongen.errors import CCMGError, ConfigError
+from cc_motiongen.errors import CCMGError
 from cc_motiongen.evaluation.command import evaluate_command
-from cc_motiongen.paths import check_output_folder
+from cc_motiongen.paths import check_output_folder, check_output_place
 from cc_motiongen.render.commands import export_command, render_command
-from cc_motiongen.values import finite, frame_rate
 
 app = typer.Typer(
     name="cc-motiongen",
@@ -192,8 +196,7 @@ def _catalogue(
     from cc_motiongen.training.distributed import distributed
 
     catalogue.check_catalogue_options(*given)
-    if "://" not in out:  # a local OUT is checked before any song; a bucket when written
-        check_output_folder(out)
+    check_output_place(out)  # before any song
     with distributed(catalogue.group_config(settings), "cpu") as shard:  # gloo: barriers only
         outcomes = catalogue.run_catalogue(source, out, settings, shard, echo=typer.echo, **options)
     if shard.rank == 0:
@@ -298,10 +301,7 @@ def synth_data_command(
     out: Annotated[Path, typer.Option("--out", help="Corpus folder to write.")],
     tracks: Annotated[int, typer.Option("--tracks", min=0, help="Synthesised tracks.")] = 64,
     seed: Annotated[int, typer.Option("--seed", min=0, help="Corpus seed.")] = 0,
-    duration: Annotated[
-        float,
-        typer.Option("--duration", min=4.0, callback=finite, help="Approximate seconds per track."),
-    ] = 30.0,
+    duration: DurationOption = 30.0,
     wav: Annotated[
         bool, typer.Option("--wav", help="Also write each track's music as WAV.")
     ] = False,
@@ -318,9 +318,7 @@ def synth_data_command(
     from cc_motiongen.data.synthetic import synth_corpus
 
     settings = settings_for(config)
-    if tracks == 0 and audio is None:
-        raise ConfigError("--tracks 0 writes nothing without --audio", key="--tracks",
-                          expected=">= 1, or 0 with --audio MUSIC", found=tracks)  # fmt: skip
+    check_tracks(tracks, audio)
     check_output_folder(out)
     if audio is not None or mocap is not None:
         typer.echo(synth_real_command(audio, out, settings, seed=seed, mocap=mocap))
@@ -343,26 +341,9 @@ def encode_bvh_command(
     audio: Annotated[
         Path | None, typer.Option("--audio", help="A song to pair with the takes (training pairs).")
     ] = None,
-    offset: Annotated[
-        float,
-        typer.Option(
-            "--offset",
-            callback=finite,
-            help="Song time (s) at which each take's first frame plays.",
-        ),
-    ] = 0.0,
-    fps: Annotated[
-        float, typer.Option("--fps", callback=frame_rate, help="Motion frames per second, 1-240.")
-    ] = 30.0,
-    unit_scale: Annotated[
-        float | None,
-        typer.Option(
-            "--unit-scale",
-            min=0.0,
-            callback=finite,
-            help="Metres per BVH unit (default: detected).",
-        ),
-    ] = None,
+    offset: OffsetOption = 0.0,
+    fps: TakeFpsOption = 30.0,
+    unit_scale: UnitScaleOption = None,
     bars_per_phrase: Annotated[
         int | None,
         typer.Option("--bars-per-phrase", min=1, help="Bars per phrase [audio.bars_per_phrase]."),

@@ -9,6 +9,7 @@ from typing import Annotated
 
 import typer
 
+from cc_motiongen.errors import ConfigError
 from cc_motiongen.values import finite, frame_rate
 
 FeaturesOption = Annotated[
@@ -151,4 +152,34 @@ MaxStepsOption = Annotated[
 ]
 ExportOnlyOption = Annotated[
     bool, typer.Option("--export-only", help="Only write RUN/model from the latest checkpoint.")
+]
+
+# ---------------------------------------------------------------- synth-data, encode-bvh
+
+
+def check_tracks(tracks: int, audio: str | None) -> None:
+    """``synth-data --tracks 0`` writes real-music tracks only: without ``--audio``, nothing."""
+    if tracks == 0 and audio is None:
+        raise ConfigError("--tracks 0 writes nothing without --audio", key="--tracks",
+                          expected=">= 1, or 0 with --audio MUSIC", found=tracks)  # fmt: skip
+
+
+DurationOption = Annotated[
+    float,
+    typer.Option("--duration", min=4.0, callback=finite, help="Approximate seconds per track."),
+]
+OffsetOption = Annotated[
+    float,
+    typer.Option(
+        "--offset", callback=finite, help="Song time (s) at which each take's first frame plays."
+    ),
+]
+TakeFpsOption = Annotated[
+    float, typer.Option("--fps", callback=frame_rate, help="Motion frames per second, 1-240.")
+]
+UnitScaleOption = Annotated[
+    float | None,
+    typer.Option(
+        "--unit-scale", min=0.0, callback=finite, help="Metres per BVH unit (default: detected)."
+    ),
 ]

@@ -49,6 +49,13 @@ def check_output_folder(path: str | Path, key: str = "--out") -> Path:
     return path
 
 
+def check_output_place(root: str) -> None:
+    """A local output folder checked as :func:`check_output_folder`; a bucket URL
+    (``gs://...``) is not checked here (its errors come when it is first written)."""
+    if "://" not in root:
+        check_output_folder(root)
+
+
 def check_output_file(path: str | Path, key: str) -> Path:
     """``path`` as a file to write: its folder exists and is writable, and it is not a folder."""
     path = Path(path)

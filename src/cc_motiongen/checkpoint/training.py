@@ -148,17 +148,17 @@ def _step_folders(run_dir: str | Path) -> list[tuple[int, Path, CheckpointError 
     root = Path(run_dir) / CHECKPOINTS_DIR
     if not root.is_dir():
         return []
-    found = []
+    found: list[tuple[int, Path, CheckpointError | None]] = []
     for child in root.iterdir():
         match = _STEP_NAME.match(child.name)
         if not match or not child.is_dir():
             continue
+        damage: CheckpointError | None = None
         try:
             read_manifest(child, KIND_CHECKPOINT)
         except CheckpointError as exc:
-            found.append((int(match.group(1)), child, exc))
-            continue
-        found.append((int(match.group(1)), child, None))
+            damage = exc
+        found.append((int(match.group(1)), child, damage))
     return sorted(found, key=lambda entry: entry[0])
 
 

@@ -7,12 +7,11 @@ their constants (``MotionDim.CHANNELS``, ``AudioFeatures.CHANNELS`` in :mod:`cc_
 
 from __future__ import annotations
 
-import types
-import typing
-from typing import Any, Literal
+from typing import Literal
 
-from pydantic import BaseModel, ConfigDict, Field, ValidationInfo, field_validator, model_validator
+from pydantic import Field, model_validator
 
+from cc_motiongen.config.strict import Section
 from cc_motiongen.types import AudioFeatures, MotionDim
 
 MEL_BANDS = 128
@@ -23,30 +22,6 @@ BASE_SCALAR_SERIES = 3  # rms, spectral centroid, onset strength (paper 4.3)
 Device = Literal["auto", "cpu", "cuda", "mps"]
 # One vocabulary for training and sampling; cc_motiongen.device says what each means on a device.
 Precision = Literal["float32", "bfloat16", "float16", "auto"]
-
-
-class Section(BaseModel):
-    """Base of every configuration section: frozen, no unknown keys, strict values: no
-    infinite or NaN float, no boolean where an integer goes (``steps: true`` is not 1)."""
-
-    model_config = ConfigDict(frozen=True, extra="forbid", allow_inf_nan=False)
-
-    @field_validator("*", mode="before")
-    @classmethod
-    def _no_bool_for_int(cls, value: Any, info: ValidationInfo) -> Any:
-        name = info.field_name
-        if isinstance(value, bool) and name and _integer_field(cls.model_fields[name].annotation):
-            raise ValueError(f"expected an integer, found the boolean {value}")
-        return value
-
-
-def _integer_field(annotation: Any) -> bool:
-    """Whether a field's type is ``int`` (or ``int | None``)."""
-    if annotation is int:
-        return True
-    if typing.get_origin(annotation) in (typing.Union, types.UnionType):
-        return int in typing.get_args(annotation) and bool not in typing.get_args(annotation)
-    return False
 
 
 class MotionConfig(Section):
