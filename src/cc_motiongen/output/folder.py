@@ -63,6 +63,7 @@ HTML_NAME = "report.html"
 SCHEMA_VERSION = 1
 ZIP_EPOCH = (1980, 1, 1, 0, 0, 0)  # the earliest zip timestamp: fixed, so bytes repeat
 METRIC_NAMES: tuple[str, ...] = tuple(f.name for f in fields(GenerationMetrics))
+MANIFEST_NAME = manifest.MANIFEST_NAME
 KIND_GENERATION = "generation"
 NO_INPUT = {"features": None, "audio": None}  # result.json's input when the caller gives none
 DATA_NAMES = (BEST_NAME, CANDIDATES_NAME, RESULT_NAME)  # the files the manifest covers
@@ -284,7 +285,7 @@ def check_generation_target(out: str | Path, key: str = "--out") -> Path:
 
 
 def _is_generation(folder: Path) -> bool:
-    return any((folder / name).is_file() for name in (manifest.MANIFEST_NAME, RESULT_NAME))
+    return any((folder / name).is_file() for name in (MANIFEST_NAME, RESULT_NAME))
 
 
 def _to_stderr(line: str) -> None:
@@ -328,10 +329,12 @@ def load_generation(out: str | Path) -> ReportData:
     """Read result.json, best.npy and candidates.npz of a generation folder, after checking
     them against its manifest; every damage is a DataError naming the file."""
     out = Path(out)
-    if not out.is_dir():
-        found = "a file" if out.exists() else "nothing"
+    if not (out.is_dir() and _is_generation(out)):
+        found = (
+            "a file" if out.is_file() else "a folder without them" if out.exists() else "nothing"
+        )
         raise DataError("not a generation folder (run `cc-motiongen generate` first)", file=out,
-                        expected="a folder written by `cc-motiongen generate`",
+                        expected=f"a folder with {MANIFEST_NAME} and {', '.join(DATA_NAMES)}",
                         found=found)  # fmt: skip
     manifest.verify_folder(out, REQUIRED, DataError)
     result = _result_doc(out / RESULT_NAME)
