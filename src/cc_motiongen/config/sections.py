@@ -9,8 +9,9 @@ from __future__ import annotations
 
 from typing import Literal
 
-from pydantic import BaseModel, ConfigDict, Field, model_validator
+from pydantic import Field, model_validator
 
+from cc_motiongen.config.strict import Section
 from cc_motiongen.types import AudioFeatures, MotionDim
 
 MEL_BANDS = 128
@@ -21,12 +22,6 @@ BASE_SCALAR_SERIES = 3  # rms, spectral centroid, onset strength
 Device = Literal["auto", "cpu", "cuda", "mps"]
 # One vocabulary for training and sampling; cc_motiongen.device says what each means on a device.
 Precision = Literal["float32", "bfloat16", "float16", "auto"]
-
-
-class Section(BaseModel):
-    """Base of every configuration section: frozen, no unknown keys."""
-
-    model_config = ConfigDict(frozen=True, extra="forbid")
 
 
 class MotionConfig(Section):
