@@ -21,14 +21,18 @@ PACKAGE = Path(__file__).resolve().parents[1] / "src" / "cc_motiongen"
 # docs/architecture.md states it, from the bottom up (None: the top, which may import anything).
 # A unit missing here is an error: a new package takes its place in the layers, here and in the
 # document, when it is made.
-_FLOOR = {"errors", "types", "results", "atomic"}
+_FLOOR = {"errors", "types", "results", "atomic", "manifest", "paths", "values"}
 LAYERS: dict[str, set[str] | None] = {
     "errors": set(),
     "types": {"errors"},
     "results": {"errors", "types"},
     "atomic": {"errors", "types"},
-    "config": {"errors", "types"},
-    "device": {"config", "errors", "types"},
+    "manifest": {"errors", "atomic"},
+    "paths": {"errors"},
+    "values": {"errors"},
+    "config": {"errors", "types", "values", "paths"},
+    "device_probe": {"atomic", "errors"},
+    "device": {"config", "errors", "types", "device_probe"},
     "data": _FLOOR | {"config"},
     "model": _FLOOR | {"config", "device", "data"},
     "validation": _FLOOR | {"config", "data"},
