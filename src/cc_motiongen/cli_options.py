@@ -9,6 +9,9 @@ from typing import Annotated
 
 import typer
 
+from cc_motiongen.errors import ConfigError
+from cc_motiongen.values import finite, frame_rate
+
 FeaturesOption = Annotated[
     Path | None,
     typer.Option(
@@ -23,7 +26,11 @@ AudioOption = Annotated[
 ]
 MotionFpsOption = Annotated[
     float | None,
-    typer.Option("--fps", help="Motion frame rate (default: the track's motion_fps, else 30)."),
+    typer.Option(
+        "--fps",
+        callback=frame_rate,
+        help="Motion frame rate (default: the track's motion_fps, else 30).",
+    ),
 ]
 JsonOption = Annotated[bool, typer.Option("--json", help="Print one strict JSON object.")]
 
@@ -42,9 +49,14 @@ StepsOption = Annotated[
 ]
 GuidanceOption = Annotated[
     float | None,
-    typer.Option("--guidance", help="Guidance scale (default sampling.guidance_scale)."),
+    typer.Option(
+        "--guidance", callback=finite, help="Guidance scale (default sampling.guidance_scale)."
+    ),
 ]
-EtaOption = Annotated[float | None, typer.Option("--eta", help="DDIM eta (default sampling.eta).")]
+EtaOption = Annotated[
+    float | None,
+    typer.Option("--eta", callback=finite, help="DDIM eta (default sampling.eta)."),
+]
 SeedOption = Annotated[
     int | None, typer.Option("--seed", help="Base seed; candidate k uses seed + k.")
 ]
@@ -65,7 +77,7 @@ MaxCandidatesOption = Annotated[
 DEMO_OUT = Path("demo-out")
 DemoOutOption = Annotated[Path, typer.Option("--out", help="Folder for the music and the report.")]
 
-# ---------------------------------------------------------------- generate --edit (issue 19)
+# ---------------------------------------------------------------- generate --edit
 EditOption = Annotated[
     Path | None,
     typer.Option(
@@ -75,10 +87,12 @@ EditOption = Annotated[
     ),
 ]
 FromOption = Annotated[
-    float | None, typer.Option("--from", help="Start of the stretch to edit, seconds.")
+    float | None,
+    typer.Option("--from", callback=finite, help="Start of the stretch to edit, seconds."),
 ]
 ToOption = Annotated[
-    float | None, typer.Option("--to", help="End of the stretch to edit, seconds (exclusive).")
+    float | None,
+    typer.Option("--to", callback=finite, help="End of the stretch to edit, seconds (exclusive)."),
 ]
 KeepChannelsOption = Annotated[
     str | None,
@@ -92,7 +106,7 @@ PathOption = Annotated[
     typer.Option("--path", help="A root path (F, 3) .npy the stretch follows (with --edit)."),
 ]
 
-# ---------------------------------------------------------------- generate --audio-dir (issue 20)
+# ---------------------------------------------------------------- generate --audio-dir
 GenerateOutOption = Annotated[
     str,
     typer.Option(
@@ -110,7 +124,7 @@ AudioDirOption = Annotated[
     ),
 ]
 
-# ---------------------------------------------------------------- train (issue 7)
+# ---------------------------------------------------------------- train
 TrainOutOption = Annotated[
     str,
     typer.Option(
@@ -138,4 +152,34 @@ MaxStepsOption = Annotated[
 ]
 ExportOnlyOption = Annotated[
     bool, typer.Option("--export-only", help="Only write RUN/model from the latest checkpoint.")
+]
+
+# ---------------------------------------------------------------- synth-data, encode-bvh
+
+
+def check_tracks(tracks: int, audio: str | None) -> None:
+    """``synth-data --tracks 0`` writes real-music tracks only: without ``--audio``, nothing."""
+    if tracks == 0 and audio is None:
+        raise ConfigError("--tracks 0 writes nothing without --audio", key="--tracks",
+                          expected=">= 1, or 0 with --audio MUSIC", found=tracks)  # fmt: skip
+
+
+DurationOption = Annotated[
+    float,
+    typer.Option("--duration", min=4.0, callback=finite, help="Approximate seconds per track."),
+]
+OffsetOption = Annotated[
+    float,
+    typer.Option(
+        "--offset", callback=finite, help="Song time (s) at which each take's first frame plays."
+    ),
+]
+TakeFpsOption = Annotated[
+    float, typer.Option("--fps", callback=frame_rate, help="Motion frames per second, 1-240.")
+]
+UnitScaleOption = Annotated[
+    float | None,
+    typer.Option(
+        "--unit-scale", min=0.0, callback=finite, help="Metres per BVH unit (default: detected)."
+    ),
 ]

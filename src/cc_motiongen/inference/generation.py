@@ -1,4 +1,4 @@
-"""``cc-motiongen generate``: model and condition in, a generation folder out (paper 11, 14.3).
+"""``cc-motiongen generate``: model and condition in, a generation folder out.
 
 :func:`generate_to_folder` is thin: it resolves the model (:func:`resolve_model`, the one place
 the bundled model plugs in), builds the sampler, generates one stored phrase
@@ -18,7 +18,13 @@ from pydantic import ValidationError
 
 from cc_motiongen.config import SamplingConfig, Settings
 from cc_motiongen.errors import CheckpointError, ConfigError
-from cc_motiongen.output.folder import write_generation
+from cc_motiongen.output.folder import (
+    check_generation_target,
+    load_generation,
+    staged_generation,
+    write_generation,
+)
+from cc_motiongen.paths import check_input_file
 from cc_motiongen.report.render import render_report
 from cc_motiongen.results import GenerationResult
 from cc_motiongen.types import AudioCondition
@@ -88,39 +94,10 @@ def with_refine(settings: Settings, enabled: bool | None) -> Settings:
     return settings.model_copy(update={"refine": refine})
 
 
-def generate_to_folder(
-    out: str | Path,
-    settings: Settings,
-    *,
-    model: str | Path | None,
-    features: str | Path | None = None,
-    audio: str | Path | None = None,
-    store_all: bool = False,
-    refine: bool | None = None,
-    report: bool = True,
-    edit: EditRequest | None = None,
-    loaded: LoadedModel | None = None,
-    **overrides: Any,
-) -> GenerationResult:
-    """``cc-motiongen generate``: load the model, generate one stored phrase (``features``) or
-    a whole audio file (``audio``), or a stretch of an earlier song (``edit``), write the
-    generation folder and its report. ``overrides`` are SamplingConfig fields (None = config);
-    ``refine`` overrides ``refine.enabled``. ``loaded``: ``model`` already loaded (by
-    :func:`load_generation_model`; the catalogue loads it once per rank), used as it is."""
-    result, _ = generate_and_decode(
-        out,
-        settings,
-        model=model,
-        features=features,
-        audio=audio,
-        store_all=store_all,
-        refine=refine,
-        report=report,
-        edit=edit,
-        loaded=loaded,
-        **overrides,
-    )
-    return result
+def generate_to_folder(out: str | Path, settings: Settings, **options: Any) -> GenerationResult:
+    """``cc-motiongen generate``: :func:`generate_and_decode` (its options) without the decoded
+    motion it also returns."""
+    return generate_and_decode(out, settings, **options)[0]
 
 
 def generate_and_decode(
@@ -135,21 +112,34 @@ def generate_and_decode(
     report: bool = True,
     edit: EditRequest | None = None,
     loaded: LoadedModel | None = None,
+    staged: bool = True,
+    audio_as: str | Path | None = None,
     **overrides: Any,
 ) -> tuple[GenerationResult, DecodedMotion]:
-    """:func:`generate_to_folder`, also returning the returned motion decoded (once: the body's
-    BAS in result.json, the report's player and, for the demo, the BVH and MP4 all use it)."""
+    """``cc-motiongen generate``: load the model, generate one stored phrase (``features``) or
+    a whole audio file (``audio``), or a stretch of an earlier song (``edit``), write the
+    generation folder and its report. ``overrides`` are SamplingConfig fields (None = config);
+    ``refine`` overrides ``refine.enabled``. ``loaded``: ``model`` already loaded (by
+    :func:`load_generation_model`; the catalogue loads it once per rank), used as it is.
+    ``staged=False``: ``out`` is the caller's own fresh staging folder (the demo's), written
+    directly; else the folder is staged and swapped in whole. ``audio_as``: the song's path as
+    result.json records it (the demo's music, which moves with its staged folder). The returned
+    motion is decoded once (``render.decode``, as ``export --bvh`` decodes ``best.npy``): the
+    body's Beat Alignment Score in result.json (``inference.on_beat``), the report's player and
+    the demo's BVH and MP4 all use that decoding, which is returned beside the result."""
     if (features is None) == (audio is None):
         raise ConfigError("give exactly one of --features PHRASE.audio.npz or --audio FILE")
     if edit is not None:
         _check_edit(edit, out, audio)
+    if staged:
+        check_generation_target(out)  # before any work: a generation is never lost to its folder
+    sampling = sampling_with(settings.sampling, **overrides, return_all=True)
     if loaded is None:
         loaded = load_generation_model(model, settings.device)
     from cc_motiongen.inference.sampler import SpeculativeSampler
 
     settings = with_refine(settings, refine)
     # return_all: the record lists every candidate; store_all decides which motions are kept
-    sampling = sampling_with(settings.sampling, **overrides, return_all=True)
     sampler = SpeculativeSampler.from_model(loaded, settings)
     extra: dict[str, Any] = {}
     if features is not None:
@@ -161,7 +151,7 @@ def generate_and_decode(
         assert audio is not None  # exactly one of the two, checked above
         result, condition = _generate_song(sampler, audio, settings, sampling)
     info: dict[str, Any] = {
-        "input": {"features": _text(features), "audio": _text(audio)},
+        "input": input_record(features, audio, audio_as),
         "model": {"path": str(loaded.source or model), "step": loaded.step},
         # the timesteps: the model's spacing unless the settings set one (from_model)
         "sampling": {
@@ -177,10 +167,49 @@ def generate_and_decode(
     best = result.best.motion.astype("float32")  # as best.npy holds it (export decodes that)
     decoded = decode_motion(best, sampler.fps, source=str(out))
     result = with_body_beats(result, decoded, condition)
-    write_generation(out, result, condition, store_all=store_all, info=info)
-    if report:  # the demo renders it after writing BVH and MP4 from the same decoding
-        render_report(out, decoded=decoded)
+    if not staged:
+        _write_folder(Path(out), result, condition, store_all, info, report, decoded)
+        return result, decoded
+    with staged_generation(out) as staging:  # replaces an earlier folder as a whole
+        _write_folder(staging, result, condition, store_all, info, report, decoded)
     return result, decoded
+
+
+def _write_folder(
+    folder: Path,
+    result: GenerationResult,
+    condition: AudioCondition,
+    store_all: bool,
+    info: dict[str, Any],
+    report: bool,
+    decoded: DecodedMotion,
+) -> None:
+    write_generation(folder, result, condition, store_all=store_all, info=info)
+    if report:  # the demo renders it after writing BVH and MP4 from the same decoding
+        render_report(folder, decoded=decoded)
+
+
+def input_record(
+    features: str | Path | None, audio: str | Path | None, audio_as: str | Path | None = None
+) -> dict[str, Any]:
+    """result.json's ``input``: the file generated from (recorded as ``audio_as`` when given)
+    and its SHA-256 (an edit checks that it regenerates the same song)."""
+    return {
+        "features": _text(features),
+        "audio": _text(audio_as or audio),
+        "audio_sha256": None if audio is None else file_sha256(Path(audio)),
+    }
+
+
+def file_sha256(path: Path) -> str:
+    """The SHA-256 of a file, read in blocks (a song may be long)."""
+    import hashlib
+
+    digest = hashlib.sha256()
+    with path.open("rb") as handle:
+        for block in iter(lambda: handle.read(1 << 20), b""):
+            digest.update(block)
+    return digest.hexdigest()
 
 
 def _generate_phrase(
@@ -235,6 +264,10 @@ def _check_edit(edit: EditRequest, out: str | Path, audio: str | Path | None) ->
     if Path(out).resolve() == edit.source.resolve():
         raise ConfigError("--out must differ from --edit (the earlier result is never changed)",
                           key="--out", found=str(out))  # fmt: skip
+    from cc_motiongen.inference.edit import check_previous_song
+
+    song = input_record(None, check_input_file(Path(audio), "audio file"))
+    check_previous_song(load_generation(edit.source), edit.source, song)  # before any work
 
 
 def _generate_edit(
@@ -246,11 +279,12 @@ def _generate_edit(
 ) -> tuple[GenerationResult, AudioCondition, dict[str, Any]]:
     """The song analysed again, the earlier result read, the stretch regenerated."""
     from cc_motiongen.data.features import analyze_audio
-    from cc_motiongen.inference.edit import edit_song
-    from cc_motiongen.output.folder import load_generation
+    from cc_motiongen.inference.edit import check_previous_grid, edit_song
 
-    previous = load_generation(edit.source).best
-    done = edit_song(sampler, analyze_audio(audio, settings.audio), sampling, previous, edit)
+    previous = load_generation(edit.source)  # refused unless it matches its manifest
+    analysis = analyze_audio(audio, settings.audio)
+    check_previous_grid(previous, edit.source, sampler.fps, analysis)
+    done = edit_song(sampler, analysis, sampling, previous.best, edit)
     return done.result, done.condition, done.record
 
 
