@@ -1,4 +1,4 @@
-"""The phrase history a context model is conditioned on (paper 6.4; docs/context.md).
+"""The phrase history a context model is conditioned on (docs/context.md).
 
 For phrase ``i`` of a track the ContextTransformer sees:
 
@@ -27,7 +27,7 @@ import numpy as np
 from cc_motiongen.errors import ShapeError
 
 POSITION_SCALE = 16  # phrase indices past this count as this one
-STYLES = ("every_beat", "every_other", "off_beat")  # data.synth_motion.ACCENT_STYLES
+STYLES = ("every_beat", "every_other", "double_time")  # data.synth_motion.ACCENT_STYLES
 SECTIONS = ("intro", "verse", "chorus", "break", "bridge", "outro")  # data.synthetic + common
 
 

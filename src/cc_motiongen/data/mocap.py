@@ -1,4 +1,4 @@
-"""BVH motion capture -> 25-channel motion latents: a reference upstream encoder (DESIGN 4, 8).
+"""BVH motion capture -> 25-channel motion latents: a reference upstream encoder.
 
 The encoding (``docs/inputs.md`` states it as the contract other encoders must meet):
 
@@ -49,6 +49,7 @@ from cc_motiongen.data.latents import (
     sign_continuous,
 )
 from cc_motiongen.data.retarget import mirror_cmu, to_cmu
+from cc_motiongen.data.retime import BeatWarp, beat_warp
 from cc_motiongen.data.writer import PhraseRecord, write_track
 from cc_motiongen.errors import DataError
 from cc_motiongen.types import AudioFeatures, time_derivative
@@ -80,6 +81,7 @@ class TakeSignals:
     stability: np.ndarray  # (F,)
     mean_speed: np.ndarray  # (F,) mean joint speed, m/s (for kinematic beats)
     fps: float
+    joints: np.ndarray  # (F, J, 3) world joints and end sites, metres (after the low-pass)
 
 
 def _chain_lengths(take: BvhTake) -> np.ndarray:
@@ -111,14 +113,21 @@ def _stability(joints: np.ndarray, lower: np.ndarray) -> np.ndarray:
     return 1.0 / (1.0 + (d / STABILITY_SCALE_M) ** 2)
 
 
-def take_signals(take: BvhTake, fps: float, unit_scale: float | None = None) -> TakeSignals:
-    """Everything the latent needs, at ``fps``, from a parsed take."""
+def take_signals(
+    take: BvhTake, fps: float, unit_scale: float | None = None, warp: BeatWarp | None = None
+) -> TakeSignals:
+    """Everything the latent needs, at ``fps``, from a parsed take; with ``warp``, the take
+    played through it (frame time ``u`` shows the take at ``warp.take_time(u)``)."""
     scale = unit_scale or detect_unit_scale(take)
     joints, root_q = forward_kinematics(take, scale)
-    times = np.arange(int(np.floor(take.duration * fps - 1e-9)) + 1) / fps
-    times = times[times <= (take.frames.shape[0] - 1) * take.frame_time]
-    joints = _smooth_resample(joints, take.fps, times)
-    quat = quat_normalize(_smooth_resample(sign_continuous(root_q), take.fps, times))
+    last = (take.frames.shape[0] - 1) * take.frame_time
+    end = take.duration if warp is None else warp.output_time(last)
+    times = np.arange(int(np.floor(end * fps - 1e-9)) + 1) / fps
+    shown = times if warp is None else np.clip(warp.take_time(times), 0.0, last)
+    keep = shown <= last
+    times, shown = times[keep], shown[keep]
+    joints = _smooth_resample(joints, take.fps, shown)
+    quat = quat_normalize(_smooth_resample(sign_continuous(root_q), take.fps, shown))
     is_end = np.array([j.end_site for j in take.joints])
     chain = _chain_lengths(take) * scale
     reach = np.linalg.norm(joints - joints[:, :1], axis=2)  # (F, J)
@@ -126,8 +135,7 @@ def take_signals(take: BvhTake, fps: float, unit_scale: float | None = None) -> 
     speed2 = np.sum(
         time_derivative(joints.reshape(times.size, -1), fps).reshape(joints.shape) ** 2, 2
     )
-    rest = rest_pose(take)
-    lower = rest[:, 1] < rest[0, 1] - 0.5 * (rest[0, 1] - rest[:, 1].min())
+    lower = lower_joints(take)
     return TakeSignals(
         times=times,
         position=joints[:, 0] - joints[0, 0],
@@ -137,6 +145,7 @@ def take_signals(take: BvhTake, fps: float, unit_scale: float | None = None) -> 
         stability=_stability(joints, lower),
         mean_speed=np.sqrt(speed2).mean(axis=1),
         fps=fps,
+        joints=joints,
     )
 
 
@@ -224,10 +233,16 @@ def encode_take(
     offset: float = 0.0,
     unit_scale: float | None = None,
     bars_per_phrase: int | None = None,
+    retime: bool = False,
 ) -> list[EncodedPhrase]:
     """Encode a take into phrases: kinematic bars, or the song's phrases when ``song`` is given
-    (take time t plays at song time ``t + offset``)."""
+    (take time t plays at song time ``t + offset``). ``retime`` (with a song) plays the take
+    through :func:`~cc_motiongen.data.retime.beat_warp` first, so its kinematic beats fall on
+    the song's beats; without it the take keeps its own timing (a recording it was danced to)."""
     signals = take_signals(take, fps, unit_scale)
+    if retime and song is not None:
+        warp = beat_warp(kinematic_beats(signals), song.beat_times - offset)
+        signals = take_signals(take, fps, unit_scale, warp)
     duration = signals.times[-1] + 1.0 / fps
     bars = bars_per_phrase or audio.bars_per_phrase
     if song is None:
@@ -296,11 +311,36 @@ def record_of(phrase: EncodedPhrase) -> PhraseRecord:
 
 
 def read_take(
-    path: str | Path, skeleton: str = "auto", unit_scale: float | None = None
+    path: str | Path, fps: float, skeleton: str = "auto", unit_scale: float | None = None
 ) -> tuple[BvhTake, float | None]:
-    """A BVH file on the CMU skeleton (retargeted through its joint map, ``data/retarget.py``)
-    and the unit scale to read it with."""
-    return to_cmu(parse_bvh(path), skeleton, unit_scale)
+    """A BVH file on the CMU skeleton (checked as read, then retargeted through its joint map,
+    ``data/retarget.py``) and the unit scale to read it with."""
+    return to_cmu(check_take(parse_bvh(path), fps), skeleton, unit_scale)
+
+
+def lower_joints(take: BvhTake) -> np.ndarray:
+    """``(J,)`` mask of the joints that stand below the root in the rest pose (legs, feet):
+    the support the stability channel measures against."""
+    rest = rest_pose(take)
+    return rest[:, 1] < rest[0, 1] - 0.5 * (rest[0, 1] - rest[:, 1].min())
+
+
+def check_take(take: BvhTake, fps: float) -> BvhTake:
+    """A take the encoder can read: enough frames at ``fps`` for one phrase, and a skeleton
+    with joints below its root. Errors name the file."""
+    frames = int(np.floor((take.frames.shape[0] - 1) * take.frame_time * fps + 1e-9)) + 1
+    if frames < MIN_PHRASE_FRAMES:
+        raise DataError("the take is too short to encode", file=take.source,
+                        expected=f">= {MIN_PHRASE_FRAMES} frames at {fps:g} fps",
+                        found=f"{take.frames.shape[0]} frames in the file, {frames} at "
+                        f"{fps:g} fps")  # fmt: skip
+    if not lower_joints(take).any():
+        names = ", ".join(j.name for j in take.joints[:6])
+        raise DataError("the skeleton has no joints below its root (legs and feet), which "
+                        "the stability channel stands on", file=take.source,
+                        expected="a full-body skeleton (e.g. the CMU hierarchy)",
+                        found=f"{len(take.joints)} joints: {names}")  # fmt: skip
+    return take
 
 
 def encode_bvh(
@@ -316,13 +356,14 @@ def encode_bvh(
     track_id: str | None = None,
     skeleton: str = "auto",
     mirrored: bool = False,
+    retime: bool = False,
     read: tuple[BvhTake, float | None] | None = None,
 ) -> Path:
     """Encode one BVH file (any humanoid skeleton with a joint map) and write it as a track
     (with audio when ``song`` is given); ``mirrored``: its left-right reflection, as the track
-    ``<id>_mirror``. ``read``: what :func:`read_take` gave for ``path`` (a take re-timed to many
-    songs is parsed and retargeted once)."""
-    take, unit_scale = read if read is not None else read_take(path, skeleton, unit_scale)
+    ``<id>_mirror``. ``read``: what :func:`read_take` gave for ``path`` at ``fps`` (a take
+    re-timed to many songs is parsed and retargeted once)."""
+    take, unit_scale = read if read is not None else read_take(path, fps, skeleton, unit_scale)
     track_id = track_id or track_id_from_path(path)
     if mirrored:
         take, track_id = mirror_cmu(take), f"{track_id}_mirror"
@@ -334,6 +375,7 @@ def encode_bvh(
         offset=offset,
         unit_scale=unit_scale,
         bars_per_phrase=bars_per_phrase,
+        retime=retime,
     )
     if not phrases:
         raise DataError("take is too short for one phrase", file=path, found=f"{take.duration} s")

@@ -1,4 +1,4 @@
-"""The built-in generator's motion on real music: ``synth-data --audio DIR`` (issue 17).
+"""The built-in generator's motion on real music: ``synth-data --audio DIR``.
 
 Each audio file of a folder, a single file or a ``gs://`` prefix (read through
 :mod:`cc_motiongen.data.storage`, copied to a temporary folder first) is analysed by the real
@@ -9,9 +9,10 @@ synthesised music. The track is written in the on-disk format (``writer.write_tr
 ``real-<name>``, beside synthesised tracks in the same corpus folder.
 
 With ``mocap`` (a folder of BVH takes), every take is also encoded re-timed to each track's
-tracked beats (``mocap.encode_bvh`` with the song, as the calibration pairs them) and written as
-``mocap-<take>-<name>``: further ground truth on real music. Files too short or silent for the
-front end are skipped, each with the reason.
+tracked beats (``mocap.encode_bvh`` with the song and ``retime``: the take played through a time
+warp that puts its kinematic beats, the dips of its speed, on the track's beats, ``data.retime``)
+and written as ``mocap-<take>-<name>``: further ground truth on real music. Files too short or
+silent for the front end are skipped, each with the reason.
 """
 
 from __future__ import annotations
@@ -25,13 +26,13 @@ from pathlib import Path
 from tqdm import tqdm
 
 from cc_motiongen.config import AudioConfig, MotionConfig, Settings
+from cc_motiongen.data.bvh import BvhTake
 from cc_motiongen.data.features import (
     SongAnalysis,
     analyze_audio,
     phrase_records,
     track_id_from_path,
 )
-from cc_motiongen.data.bvh import BvhTake
 from cc_motiongen.data.mocap import encode_bvh, read_take
 from cc_motiongen.data.storage import open_filesystem
 from cc_motiongen.data.synth_motion import ACCENT_STYLES, synth_motion
@@ -156,7 +157,7 @@ def _mocap_tracks(
         track_id = f"mocap-{track_id_from_path(take)}-{name}"
         try:
             if take not in read:
-                read[take] = read_take(take)
+                read[take] = read_take(take, motion.fps)
             folders.append(
                 encode_bvh(
                     take,
@@ -165,6 +166,7 @@ def _mocap_tracks(
                     fps=motion.fps,
                     song=analysis,
                     track_id=track_id,
+                    retime=True,
                     read=read[take],
                 )
             )

@@ -9,6 +9,7 @@ returns the document that ``evaluation.json`` holds (schema in docs/evaluation.m
 from __future__ import annotations
 
 import itertools
+import math
 import time
 from collections.abc import Sequence
 from dataclasses import dataclass
@@ -20,8 +21,9 @@ from cc_motiongen.checkpoint.exported import LoadedModel, load_model
 from cc_motiongen.config import Settings
 from cc_motiongen.device import capabilities, resolve_device
 from cc_motiongen.errors import ConfigError
+from cc_motiongen.evaluation.body import BodyContext, build_body_context
 from cc_motiongen.evaluation.cells import ABLATIONS, Cell, Selectors
-from cc_motiongen.evaluation.reference import build_reference
+from cc_motiongen.evaluation.reference import build_reference, mocap_at
 from cc_motiongen.evaluation.runner import SetContext, evaluate_set
 from cc_motiongen.evaluation.sets import (
     HELD_OUT_SEED,
@@ -66,11 +68,12 @@ class Grid:
             not (grid.candidates and grid.steps and grid.guidance)
             or min(grid.candidates + grid.steps) < 1
             or min(grid.guidance) < 0
+            or not all(math.isfinite(g) for g in grid.guidance)
         ):
             raise ConfigError(
                 "grid values out of range",
                 key="--grid",
-                expected=">= 1 candidates and steps, guidance >= 0, none empty",
+                expected=">= 1 candidates and steps, finite guidance >= 0, none empty",
                 found=text,
             )
         return grid
@@ -102,6 +105,7 @@ class EvaluateOptions:
     progress: bool = True
     command: str = "cc-motiongen evaluate"
     tracks: tuple[str, ...] | None = None  # restrict --data to these tracks (a CV fold)
+    body: bool = True  # decode and measure the body (evaluation/body.py, evaluation/proxy.py)
 
 
 def base_cell(grid: Grid, settings: Settings) -> Cell:
@@ -150,6 +154,7 @@ def context_for(
     opts: EvaluateOptions,
     scale: FeatureScale,
     reference: dict[str, Any],
+    body: BodyContext | None = None,
     reference_motions: tuple[Any, ...] = (),
 ) -> SetContext:
     return SetContext(
@@ -160,7 +165,8 @@ def context_for(
         reference,
         opts.phrase_batch,
         opts.progress,
-        reference_motions,
+        body,
+        reference_motions=reference_motions,
     )
 
 
@@ -176,11 +182,13 @@ def run_evaluation(opts: EvaluateOptions, settings: Settings) -> dict[str, Any]:
     reference = scale.z(ref.motions, ref.fps)
     base = base_cell(opts.grid, settings)
     cells = all_cells(opts.grid, opts.ablations, base)
-    ctx = context_for(loaded, settings, opts, scale, reference, ref.motions)
+    fps = loaded.settings.motion.fps
+    body = build_body_context(fps, mocap_at(fps)) if opts.body else None
+    ctx = context_for(loaded, settings, opts, scale, reference, body, ref.motions)
     records = {eset.name: evaluate_set(ctx, eset, cells, base) for eset in sets}
     for name, folder in opts.compare:
         other = load_model(resolve_model(folder), device=device)
-        octx = context_for(other, settings, opts, scale, reference, ref.motions)
+        octx = context_for(other, settings, opts, scale, reference, body, ref.motions)
         for eset in sets:
             record = evaluate_set(octx, eset, [base], base)["cells"][0]
             records[eset.name]["cells"].append(record | {"ablation": f"model:{name}"})
@@ -206,6 +214,7 @@ def run_evaluation(opts: EvaluateOptions, settings: Settings) -> dict[str, Any]:
         "seeds": list(opts.seeds),
         "bas": {"sigma_s": sampler.bas_sigma, "fps": sampler.fps},
         "reference": {"description": ref.description, "n_phrases": len(ref.motions)},
+        "body_reference": None if body is None else body.reference.description,
         "sets": records,
         "wall_s": round(time.perf_counter() - start, 1),
     }

@@ -1,4 +1,5 @@
-"""Beat and accent utilities, and the literature's Beat Alignment Score (paper 11.5; DESIGN 7).
+"""Beat and accent utilities, and the literature's Beat Alignment Score
+(Li et al. 2021, AI Choreographer).
 
 Everything here works on whole batches ``(N, F)`` with NumPy comparisons along the time axis:
 peaks and minima are boolean masks, and the distance from a time to the nearest event of every
@@ -88,6 +89,17 @@ def local_maxima(x: np.ndarray, half_window: int, prominence: float) -> np.ndarr
     peak[..., 0] = False
     peak[..., -1] = False
     return peak
+
+
+def momentum_accents(momentum: np.ndarray, half_window: int, prominence: float) -> np.ndarray:
+    """``(N, F)`` accents of the momentum channel: its prominent dips (window minima that lie
+    ``prominence`` x std below the window's maximum, as :func:`local_maxima` of ``-momentum``).
+
+    Momentum is the body's kinetic energy per kilogram (the capture encoder's mean over joints of
+    ``|v|^2 / 2``), so its dips are where the body's speed dips: the kinematic beats, where a
+    viewer sees the beat (a hit, a stop, a change of direction; Kim et al., 2003; AIST++).
+    """
+    return local_maxima(-np.asarray(momentum), half_window, prominence)
 
 
 def local_minima(x: np.ndarray) -> np.ndarray:
