@@ -6,10 +6,8 @@
 # tests/evaluation/test_ablation_configs.py checks that this file differs from bundled.yaml in that
 # key alone.
 diffusion:
-  # x0 prediction: with eps prediction the x0 estimate at near-zero SNR amplifies the eps
-  # error ~34x at the first DDIM steps; an under-trained eps model then locks the sample at
-  # ~3x the data's std (measured), while an x0 model's estimate stays bounded.
-  prediction: x0
+  # v prediction: the x0 estimate is anchored to the input (configs/bundled.yaml says why).
+  prediction: v
 unet:
   base_channels: 32
   channel_mults: [1, 2, 4]
@@ -21,12 +19,10 @@ training:
   lr: 0.0008
   warmup_steps: 100
   cond_dropout: 0.1
-  ema_decay: 0.995
+  ema_decay: 0.99
   seed: 0
-  loss_velocity: 0.2
-  loss_acceleration: 0.2
 run:
-  max_steps: 1200
+  max_steps: 1400
   checkpoint_every: 250
   val_every: 250
   sample_every: 100000
@@ -35,3 +31,4 @@ data:
   cache: memory
   target_frames: 128
   energy_scale: 0.2
+  phrase_frame: floor

@@ -19,7 +19,8 @@ from typing import Any
 
 from cc_motiongen.evaluation.page import MAIN_METRICS
 
-ROWS = MAIN_METRICS  # the evaluation page's headline metrics, in the contract's order
+CHANNEL_RATIOS = tuple(f"channel_median_ratio.{c}" for c in ("tension", "momentum", "stability"))
+ROWS = (*MAIN_METRICS, *CHANNEL_RATIOS)  # the page's headline metrics, the channel ratios
 GRID_ROWS = ("raw_pass_rate", "musicality", "bas_music_to_motion", "fid_k")
 
 

@@ -5,6 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from cc_motiongen.config import Settings, settings_from_dict, settings_to_dict
 from cc_motiongen.data.floor_frame import (
     FloorFrame,
     frame_at,
@@ -72,3 +73,11 @@ def test_round_trip_and_frames() -> None:
 def test_bad_shape_is_a_typed_error() -> None:
     with pytest.raises(ShapeError, match="floor frame"):
         in_own_floor(np.zeros((10, 24), np.float32))
+
+
+def test_a_model_stored_before_the_floor_frame_was_trained_in_the_world() -> None:
+    stored = settings_to_dict(Settings())
+    del stored["data"]["phrase_frame"]
+    assert settings_from_dict(stored).data.phrase_frame == "world"
+    assert Settings().data.phrase_frame == "floor"  # new training runs
+    assert settings_from_dict(settings_to_dict(Settings())).data.phrase_frame == "floor"

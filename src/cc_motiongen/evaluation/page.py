@@ -91,6 +91,8 @@ MAIN_METRICS = (
     "div_k",
     "div_g",
     "div_k_candidates",
+    "root_speed_ratio",
+    "turn_rate_ratio",
     *BODY_METRICS,
 )
 PROXY_KEYS = ("musicality_vs_body_bas", "jerk_vs_body_jitter", "sanity_vs_body")

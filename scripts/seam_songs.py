@@ -1,0 +1,67 @@
+"""Do songs whose phrases pass raw stitch without refinement? Built-in music at unseen seeds.
+
+    python scripts/seam_songs.py [--model MODEL] [--songs 10] [--seconds 30] [--seed 9100]
+
+Synthesises ``--songs`` pieces of the built-in music (``data.synthetic.synth_music``, seeds from
+``--seed``, tempi spread over 90-150 bpm), generates each as a song with the model and the
+default sampling settings (``inference.song.generate_song``), and prints per song: phrases, how
+many had a candidate passing raw, whether the stitched song passed as stitched or needed the
+song-level refinement at its seams, and which checks failed there; then the count of songs
+whose phrases all passed raw and were stitched without refinement.
+"""
+
+from __future__ import annotations
+
+import argparse
+
+import torch
+
+from cc_motiongen.checkpoint.exported import load_model
+from cc_motiongen.config import load_settings
+from cc_motiongen.data.features import analyze_signal
+from cc_motiongen.data.synthetic import synth_music
+from cc_motiongen.inference.generation import resolve_model
+from cc_motiongen.inference.sampler import SpeculativeSampler
+from cc_motiongen.inference.song import generate_song
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--model", default=None)
+    parser.add_argument("--songs", type=int, default=10)
+    parser.add_argument("--seconds", type=float, default=30.0)
+    parser.add_argument("--seed", type=int, default=9100)
+    args = parser.parse_args()
+    torch.set_num_threads(2)
+    settings = load_settings()
+    loaded = load_model(resolve_model(args.model))
+    sampler = SpeculativeSampler.from_model(loaded, settings)
+    clean = eligible = 0
+    for k in range(args.songs):
+        tempo = 90.0 + 60.0 * k / max(args.songs - 1, 1)
+        audio, _ = synth_music(args.seed + k, tempo, args.seconds, settings.audio.sample_rate)
+        analysis = analyze_signal(audio, settings.audio, source=f"synth-{args.seed + k}")
+        song = generate_song(sampler, analysis, settings.sampling).result
+        raw = [p.result.metrics.raw_passed > 0 for p in song.phrases]
+        stitched = song.refinement is None
+        failed = [c.name for c in song.best.sanity.checks if c.passed is False]
+        seam = ""
+        if not stitched:
+            before = song.refinement.violations_before
+            kept = "kept" if song.refinement.accepted else "not kept"
+            seam = f"refined at its seams ({kept}; before: {', '.join(sorted(before))})"
+        all_raw = all(raw)
+        eligible += all_raw
+        clean += all_raw and stitched
+        print(
+            f"song {k} ({tempo:.0f} bpm): {len(raw)} phrases, {sum(raw)} passed raw; "
+            + ("stitched as drawn" if stitched else seam)
+            + (f"; returned motion fails {failed}" if failed else "")
+        )
+    print(
+        f"{clean} of {eligible} songs whose phrases all passed raw were stitched without refinement"
+    )
+
+
+if __name__ == "__main__":
+    main()
