@@ -125,3 +125,19 @@ def test_sealing_records_a_rewritten_result(earlier: Path) -> None:
         load_generation(earlier)
     seal_generation(earlier)
     assert load_generation(earlier).result["input"]["audio"] == "gs://bucket/song.ogg"
+
+
+def test_the_current_folder_and_the_root_are_never_swapped_away(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    from cc_motiongen.errors import ConfigError
+    from cc_motiongen.output.folder import check_generation_target
+
+    inside = tmp_path / "out" / "inner"
+    inside.mkdir(parents=True)
+    monkeypatch.chdir(inside)
+    for out in (".", "..", "/"):
+        with pytest.raises(ConfigError, match="replaced whole") as info:
+            check_generation_target(out)
+        assert info.value.key == "--out"
+    assert check_generation_target("../../other") == tmp_path / "other"  # absolute, beside

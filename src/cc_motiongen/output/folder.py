@@ -37,6 +37,7 @@ from __future__ import annotations
 import io
 import json
 import math
+import os
 import shutil
 import sys
 import zipfile
@@ -271,8 +272,14 @@ def seal_generation(out: str | Path) -> Path:
 def check_generation_target(out: str | Path, key: str = "--out") -> Path:
     """``out`` as the place of a new generation folder, checked before any work: a writable
     folder path that is absent, empty or an earlier generation folder (never a folder of
-    other files, which the swap would delete)."""
-    out = check_output_folder(out, key)
+    other files, which the swap would delete), returned absolute (``--out .`` names the
+    current folder, which has a parent to stage beside)."""
+    out = Path(os.path.abspath(check_output_folder(out, key)))
+    if not out.name or (out.exists() and Path.cwd().resolve().is_relative_to(out.resolve())):
+        raise ConfigError("a generation folder is replaced whole: not the root, nor the "
+                          "folder a command runs in", file=out, key=key,
+                          expected="a named folder outside the current one",
+                          found=f"the current folder is {Path.cwd()}")  # fmt: skip
     if out.is_dir() and any(out.iterdir()) and not _is_generation(out):
         raise ConfigError(
             "the output folder holds other files; a generation replaces its folder as a whole",
