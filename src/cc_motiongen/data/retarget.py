@@ -7,9 +7,11 @@ Head's end site kept), which the encoder and the exporters read as any CMU take:
 * every mapped CMU joint j takes its source joint's **world rotation** times a constant
   calibration ``C_j``: ``W_cmu(j, t) = W_src(j, t) C_j``, so the source's twist (forearm, head,
   foot) survives frame by frame, and the bone to j's next mapped joint points exactly as the
-  source's does. ``C_j`` is fixed at the frame where that bone is closest to its CMU rest
-  direction, after turning the body to the CMU rest facing (the twist reference): there the CMU
-  joint is the smallest swing from rest onto the source bone. The root aligns two vectors
+  source's does. ``C_j`` is fixed at one calibration frame for all joints, the one closest to
+  the CMU rest pose after turning the body to the CMU rest facing (the twist reference): there
+  each CMU joint is the smallest swing from rest onto the source bone, so relative twists agree;
+  a joint whose bone ends at an end site or an unmapped joint (head, wrists, toes) is at rest on
+  its parent there. The root aligns two vectors
   (up the spine, and from the right hip to the left one);
 * CMU joints without a counterpart (``LHipJoint``, fingers, thumbs) are held at rest;
 * the root's path is scaled by the ratio of leg lengths (hip to ankle, CMU / source).
@@ -64,15 +66,24 @@ def retarget(take: BvhTake, jmap: JointMap, scale: float) -> BvhTake:
     src = {cmu: index[name] for cmu, name in jmap.joints.items()}
     rest = _rest_positions(target)
     facing = _facing(src_pos, src, rest, target)
+    bones = {
+        j: _bone_paths(target, j, src, src_pos, rest)
+        for j, joint in enumerate(target.joints)
+        if joint.name in src and not joint.end_site
+    }
+    k = _calibration_frame({j: b for j, b in bones.items() if b is not None}, facing, target)
     world: list[Rotation] = []
     for j, joint in enumerate(target.joints):
-        if joint.end_site:
-            world.append(world[joint.parent])
-        elif joint.name in src:
-            calib = _calibration(take, target, j, src, src_pos, src_rot, rest, facing)
-            world.append(src_rot[src[joint.name]] * calib)
+        if j in bones:
+            s = src[joint.name]
+            path = bones[j]
+            if path is None:  # a leaf of the map: at rest on its parent at the calibration frame
+                want = world[joint.parent][k]
+            else:
+                want = _calibrated(target, j, path, src, src_pos, rest, facing, k)
+            world.append(src_rot[s] * (src_rot[s][k].inv() * want))
         else:
-            world.append(world[joint.parent])  # held at rest
+            world.append(world[joint.parent])  # end sites, and joints held at rest
     ratio = _leg_length(rest, target, {n: i for i, n in _names(target)}) / _leg_length(
         src_pos[0], take, src
     )
@@ -119,37 +130,56 @@ def _primary_child(target: BvhTake, j: int) -> int:
     return children[0]
 
 
-def _calibration(
-    take: BvhTake,
+def _bone_paths(
     target: BvhTake,
     j: int,
     src: dict[str, int],
     src_pos: np.ndarray,
-    src_rot: list[Rotation],
+    rest: np.ndarray,
+) -> tuple[np.ndarray, np.ndarray] | None:
+    """CMU joint j's rest bone ``(3,)`` and the source's bone over the frames ``(F, 3)``; None
+    for a leaf of the map (its bone ends at an end site or at a joint the map leaves out)."""
+    child = _mapped_descendant(target, j, src, rest)
+    if target.joints[child].name not in src or target.joints[child].end_site:
+        return None
+    bone = src_pos[:, src[target.joints[child].name]] - src_pos[:, src[target.joints[j].name]]
+    return rest[child] - rest[j], bone
+
+
+def _calibration_frame(
+    bones: dict[int, tuple[np.ndarray, np.ndarray]], facing: Rotation, target: BvhTake
+) -> int:
+    """The frame whose pose, turned to the CMU rest facing, is closest to the CMU rest pose
+    (mean cosine of the bones): the one frame every joint is calibrated at."""
+    total = np.zeros(len(facing))
+    for j, (d_rest, bone) in bones.items():
+        if target.joints[j].parent < 0:
+            continue
+        local = facing.inv().apply(bone)
+        total += local @ d_rest / (np.linalg.norm(local, axis=1) * np.linalg.norm(d_rest) + 1e-12)
+    return int(np.argmax(total))
+
+
+def _calibrated(
+    target: BvhTake,
+    j: int,
+    bone: tuple[np.ndarray, np.ndarray],
+    src: dict[str, int],
+    src_pos: np.ndarray,
     rest: np.ndarray,
     facing: Rotation,
+    k: int,
 ) -> Rotation:
-    """``C_j``: the constant rotation from the source joint's frame to the CMU joint's."""
-    name = target.joints[j].name
-    s = src[name]
-    child = _mapped_descendant(target, j, src, rest)
-    d_rest = rest[child] - rest[j]
-    if target.joints[child].name in src and not target.joints[child].end_site:
-        bone = src_pos[:, src[target.joints[child].name]] - src_pos[:, s]
-    else:  # a leaf of the map: the source bone along its own children
-        bone = src_rot[s].apply(_leaf_axis(take, s))
-    if name == "Hips":
+    """The CMU joint's world rotation at the calibration frame k: the smallest swing from its
+    rest (turned to the body's facing) onto the source bone; the root aligns the spine and the
+    hip-to-hip line."""
+    d_rest, path = bone
+    if target.joints[j].parent < 0:
         names = {n: i for i, n in _names(target)}
         side_rest = rest[names["LeftHip"]] - rest[names["RightHip"]]
-        side = src_pos[:, src["LeftHip"]] - src_pos[:, src["RightHip"]]
-        k = 0
-        want = _frame(bone[k], side[k]) @ _frame(d_rest, side_rest).T
-        return src_rot[s][k].inv() * Rotation.from_matrix(want)
-    local = facing.inv().apply(bone)
-    cos = local @ d_rest / (np.linalg.norm(local, axis=1) * np.linalg.norm(d_rest) + 1e-12)
-    k = int(np.argmax(cos))
-    want = facing[k] * _swing(d_rest, local[k])
-    return src_rot[s][k].inv() * want
+        side = src_pos[k, src["LeftHip"]] - src_pos[k, src["RightHip"]]
+        return Rotation.from_matrix(_frame(path[k], side) @ _frame(d_rest, side_rest).T)
+    return facing[k] * _swing(d_rest, facing[k].inv().apply(path[k]))
 
 
 def _mapped_descendant(target: BvhTake, j: int, src: dict[str, int], rest: np.ndarray) -> int:
@@ -165,14 +195,6 @@ def _mapped_descendant(target: BvhTake, j: int, src: dict[str, int], rest: np.nd
         if far and len(grand) != 1:
             return child
         child = _primary_child(target, child)
-
-
-def _leaf_axis(take: BvhTake, s: int) -> np.ndarray:
-    """A source joint's bone axis from its children's offsets (its own frame)."""
-    offsets = [j.offset for j in take.joints if j.parent == s]
-    axis = np.sum(offsets, axis=0) if offsets else np.zeros(3)
-    norm = np.linalg.norm(axis)
-    return axis / norm if norm > 1e-9 else np.array([0.0, 1.0, 0.0])
 
 
 def _frame(primary: np.ndarray, secondary: np.ndarray) -> np.ndarray:
