@@ -4,8 +4,8 @@
 
 On a generation folder (``make demo`` writes ``demo-out/``): the report without the player (PNG
 and page), the player given the decoding (the demo's way: Ogg encoding and payload only), the
-player decoding with ``PLAYER_STEPS`` (``generate``'s and ``report``'s way) next to decoding with
-the BVH's 120 steps, and the page's size with and without the player. Times are the best of
+player decoding itself (``generate``'s and ``report``'s way) next to the decoding alone, and the
+page's size with and without the player. Times are the best of
 ``--repeat`` runs, as ratios to the report without the player.
 """
 
@@ -19,10 +19,10 @@ from pathlib import Path
 
 from cc_motiongen.device import capabilities
 from cc_motiongen.output.folder import load_generation
-from cc_motiongen.render.decode import SOLVE_STEPS, decode_motion
+from cc_motiongen.render.decode import decode_motion
 from cc_motiongen.report.figure import render_png
 from cc_motiongen.report.page import render_html
-from cc_motiongen.report.player import PLAYER_STEPS, player_html, player_parts
+from cc_motiongen.report.player import player_html, player_parts
 
 
 def best_of(repeat: int, work: Callable[[], object]) -> float:
@@ -42,7 +42,7 @@ def main() -> None:
     print(json.dumps({"kind": "device", "device": capabilities("cpu").describe()}))
     data = load_generation(args.out)
     png = render_png(data)
-    decoded = decode_motion(data.best, data.fps)  # warm: imports, prior
+    decoded = decode_motion(data.best, data.fps)  # warm: imports, database
     plain = best_of(args.repeat, lambda: render_html(data, render_png(data)))
     given = best_of(args.repeat, lambda: player_html(player_parts(args.out, data, decoded), data))
     preview = best_of(args.repeat, lambda: player_parts(args.out, data))
@@ -57,8 +57,8 @@ def main() -> None:
         "frames": int(data.best.shape[0]),
         "report_without_player_s": round(plain, 3),
         "player_given_decoding_s": round(given, 3),
-        f"player_decoding_{PLAYER_STEPS}_steps_s": round(preview, 3),
-        f"decode_{SOLVE_STEPS}_steps_s": round(full, 3),
+        "player_decoding_s": round(preview, 3),
+        "decode_s": round(full, 3),
         "ratio_given": round(given / plain, 3),
         "ratio_preview": round(preview / plain, 3),
         **{k: round(v, 1) for k, v in sizes.items()},

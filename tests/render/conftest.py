@@ -32,4 +32,4 @@ def cmu_latent() -> np.ndarray:
 def cmu_decoded(cmu_latent: np.ndarray):  # type: ignore[no-untyped-def]
     from cc_motiongen.render.decode import decode_motion
 
-    return decode_motion(cmu_latent, 30.0)
+    return decode_motion(cmu_latent, 30.0, exclude=("131_03",))  # its own take left out

@@ -130,7 +130,7 @@ def pages(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Path]:
     phrase = phrase_folder(tmp_path_factory.mktemp("phrase"))
     song = song_folder(tmp_path_factory.mktemp("song"))
     for out in (phrase, song):
-        render_report(out, steps=10)  # the player is under test here, not the decoder
+        render_report(out)
     return {"phrase": phrase / "report.html", "song": song / "report.html"}
 
 

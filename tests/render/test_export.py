@@ -106,7 +106,7 @@ def _latent(cmu_latent: np.ndarray) -> np.ndarray:
 )
 def test_bad_latents_are_refused_naming_file_and_finding(cmu_latent, make, words) -> None:
     with pytest.raises(CCMGError) as err:
-        decode_motion(make(_latent(cmu_latent)), 30.0, source="best.npy", steps=1)
+        decode_motion(make(_latent(cmu_latent)), 30.0, source="best.npy")
     assert words in str(err.value)
     assert "best.npy" in str(err.value)
 

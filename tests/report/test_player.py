@@ -26,7 +26,6 @@ from cc_motiongen.report.render import render_report
 from cc_motiongen.report.summary import PHRASE_HEADER
 
 CREDIT = "http://mocap.cs.cmu.edu/"
-STEPS = 5  # the page is under test here, not the decoder
 
 
 class Links(HTMLParser):
@@ -70,14 +69,14 @@ def joints_of(motion: dict[str, Any]) -> np.ndarray:
 @pytest.fixture(scope="module")
 def phrase(tmp_path_factory: pytest.TempPathFactory) -> Path:
     out = phrase_folder(tmp_path_factory.mktemp("phrase"))
-    render_report(out, steps=STEPS)
+    render_report(out)
     return out
 
 
 @pytest.fixture(scope="module")
 def song(tmp_path_factory: pytest.TempPathFactory) -> Path:
     out = song_folder(tmp_path_factory.mktemp("song"))
-    render_report(out, steps=STEPS)
+    render_report(out)
     return out
 
 
@@ -111,8 +110,8 @@ def test_the_music_is_inline_ogg_as_long_as_the_motion(phrase: Path) -> None:
 def test_the_page_draws_the_decoding_it_is_given(tmp_path: Path) -> None:
     out = phrase_folder(tmp_path / "given")
     data = load_generation(out)
-    decoded = decode_motion(data.best, data.fps, steps=2)
-    render_report(out, decoded=decoded, steps=STEPS)
+    decoded = decode_motion(data.best, data.fps)
+    render_report(out, decoded=decoded)
     motion = player_data(page_of(out))["motions"][0]
     assert motion["label"] == "returned motion (best.npy)"
     assert motion["frames"] == decoded.frames == data.best.shape[0]
@@ -146,7 +145,7 @@ def test_a_candidate_that_cannot_be_decoded_is_named_not_drawn(phrase: Path) -> 
         "motion": data.arrays["motion"][order],
         "motion_index": data.arrays["motion_index"][order],
     }
-    shown, notes = shown_motions(phrase, replace(data, arrays=arrays), None, steps=1)
+    shown, notes = shown_motions(phrase, replace(data, arrays=arrays), None)
     index = int(data.arrays["motion_index"][nan_row])
     assert len(shown) == SHOWN_CANDIDATES
     assert len(notes) == 1 and notes[0].startswith(f"candidate {index} (rank ")
@@ -155,14 +154,14 @@ def test_a_candidate_that_cannot_be_decoded_is_named_not_drawn(phrase: Path) -> 
 
 def test_without_a_song_file_the_player_plays_silently_and_says_so(tmp_path: Path) -> None:
     out = stub_generation(tmp_path / "features")
-    render_report(out, steps=STEPS)
+    render_report(out)
     page = page_of(out)
     assert '<audio id="cc-audio"' not in page and "window.ccPlayer" in page
     assert "playing silently (generated from features: no song file)" in page
     doc = json.loads((out / "result.json").read_text())
     doc["input"] = {"features": None, "audio": str(tmp_path / "gone.wav")}
     (out / "result.json").write_text(json.dumps(doc))
-    render_report(out, steps=STEPS)
+    render_report(out)
     assert f"the music file {tmp_path / 'gone.wav'} is not found" in page_of(out)
 
 

@@ -1,7 +1,7 @@
-"""cc_motiongen.render: seeing the dance (issue 18).
+"""cc_motiongen.render: seeing the dance.
 
-The decoder latent -> skeleton, the inverse of ``data/mocap.py``'s encoder (``decode``), BVH
-export (``bvh_out``), the MP4 video (``video``) and the report's player (``player``). The pose
-prior it draws on is ``assets/pose_prior.npz`` (``skeleton``), built once by
-``scripts/build_pose_prior.py`` from the CMU takes.
+The decoder latent -> skeleton by motion matching on dance capture (``decode``, ``matching``,
+``ik``), BVH export (``bvh_out``), the MP4 video (``video``) and the body measures a viewer
+would notice (``body_measures``). The capture it draws on is ``assets/motion_database.npz``
+(``database``), built by ``scripts/build_motion_database.py`` from ``../shared/data``.
 """

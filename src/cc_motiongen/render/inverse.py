@@ -1,9 +1,11 @@
-"""The proof of inverse (issue 18, part 2): decode, write BVH, read it back with the package's
-parser, encode with ``data/mocap.py``'s own signals, and compare with the latent.
+"""The proof of inverse, where the latent decides: decode, write BVH, read it back with the
+package's parser, encode with ``data/mocap.py``'s own signals, and compare with the latent.
 
-The encoder low-passes every joint path and the root orientation (Gaussian, sigma 1/30 s) and
-subtracts the first frame's root position, so the root channels are compared with z passed
-through that same filter; velocity and angular velocity are the contract's derivatives of both.
+The decoder takes the root's horizontal position and heading (yaw) from the latent exactly; its
+height and tilt come from the capture. The encoder low-passes every joint path and the root
+orientation (Gaussian, sigma 1/30 s) and subtracts the first frame's root position, so the
+horizontal path and the heading are compared with z passed through that same filter, and the
+horizontal velocity is the contract's derivative of both.
 Tension, momentum and stability are compared frame by frame as relative errors, the denominator
 floored (``REL_FLOOR``) so a near-zero target does not turn a micro-difference into 1000 %.
 """
@@ -16,10 +18,11 @@ import numpy as np
 from scipy.ndimage import gaussian_filter1d
 
 from cc_motiongen.data.bvh import parse_bvh_text
-from cc_motiongen.data.latents import angular_velocity, quat_normalize, sign_continuous
+from cc_motiongen.data.latents import quat_normalize, sign_continuous
 from cc_motiongen.data.mocap import SMOOTH_S, kinematic_beats, take_signals
 from cc_motiongen.render.bvh_out import bvh_text
 from cc_motiongen.render.decode import DecodedMotion
+from cc_motiongen.render.quat import heading
 from cc_motiongen.types import MotionDim, time_derivative
 
 REL_FLOOR = {"tension": 0.05, "momentum": 0.01, "stability": 0.05}
@@ -29,10 +32,9 @@ CONTACT_M = 0.02  # a foot joint this close to the floor is in contact
 @dataclass(frozen=True)
 class InverseReport:
     frames: int
-    position_mm: float  # max |root - filtered z root|
-    orientation_deg: float  # max angle between the orientations
-    velocity_mm_s: float
-    angular_velocity_deg_s: float
+    position_mm: float  # max horizontal |root - filtered z root|
+    yaw_deg: float  # max difference of the headings
+    velocity_mm_s: float  # max horizontal velocity difference
     relative: dict[str, tuple[float, float]]  # channel -> (median, 95th percentile)
     beats_on_wraps: float  # share of z's phase wraps with a kinematic beat within one frame
     bone_length_change_m: float
@@ -84,8 +86,8 @@ def inverse_report(z: np.ndarray, motion: DecodedMotion) -> InverseReport:
     sig = take_signals(take, fps)
     pos, q = filtered(z, fps)
     n = min(sig.times.size, z.shape[0])
-    dots = np.abs(np.sum(sig.quaternion[:n] * q[:n], axis=1)).clip(0, 1)
-    omega = angular_velocity(sig.quaternion[:n], fps) - angular_velocity(q[:n], fps)
+    yaw = np.angle(np.exp(1j * (heading(sig.quaternion[:n]) - heading(q[:n]))))
+    flat = [0, 2]
     relative = {}
     for name, channel in (
         ("tension", MotionDim.TENSION),
@@ -98,10 +100,10 @@ def inverse_report(z: np.ndarray, motion: DecodedMotion) -> InverseReport:
     change, lowest, skating = _skeleton_figures(motion)
     return InverseReport(
         frames=int(sig.times.size),
-        position_mm=1000 * float(np.abs(sig.position[:n] - pos[:n]).max()),
-        orientation_deg=float(np.degrees(2 * np.arccos(dots)).max()),
-        velocity_mm_s=1000 * float(np.abs(time_derivative(sig.position[:n] - pos[:n], fps)).max()),
-        angular_velocity_deg_s=float(np.degrees(np.abs(omega)).max()),
+        position_mm=1000 * float(np.abs(sig.position[:n, flat] - pos[:n, flat]).max()),
+        yaw_deg=float(np.degrees(np.abs(yaw)).max()),
+        velocity_mm_s=1000
+        * float(np.abs(time_derivative(sig.position[:n, flat] - pos[:n, flat], fps)).max()),
         relative=relative,
         beats_on_wraps=_beats_on_wraps(z, kinematic_beats(sig), fps),
         bone_length_change_m=change,

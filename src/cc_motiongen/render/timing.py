@@ -9,7 +9,6 @@ from __future__ import annotations
 from dataclasses import replace
 
 import numpy as np
-import torch
 from scipy.spatial.transform import Rotation, Slerp
 
 from cc_motiongen.render.checks import check_fps
@@ -34,8 +33,7 @@ def resample_motion(motion: DecodedMotion, fps: float) -> DecodedMotion:
         ],
         axis=1,
     )
-    with torch.no_grad():
-        joints = fk_numpy(motion.skeleton, position, root.as_matrix(), local)
+    joints = fk_numpy(motion.skeleton, position, root.as_matrix(), local)
     return replace(
         motion,
         fps=fps,

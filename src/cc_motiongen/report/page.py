@@ -38,8 +38,9 @@ img{max-width:100%}
 .credit{color:#757575;font-size:.85em}
 """
 CREDIT = (
-    '<p class="credit">The skeleton and its pose prior: CMU Graphics Lab Motion Capture '
-    'Database, <a href="http://mocap.cs.cmu.edu/">mocap.cs.cmu.edu</a> (NSF EIA-0196217).</p>'
+    '<p class="credit">The skeleton and the dance capture it moves by: CMU Graphics Lab '
+    'Motion Capture Database, <a href="http://mocap.cs.cmu.edu/">mocap.cs.cmu.edu</a> '
+    "(NSF EIA-0196217).</p>"
 )
 
 

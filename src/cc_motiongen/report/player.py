@@ -15,9 +15,9 @@ music add ~110 kB of base64) and cut or padded to the motion's duration, so the 
 element lasts exactly as long as the motion. A generation from stored features has no music:
 the player runs on its own clock, silently, and says so.
 
-Decoding costs seconds (``render.decode``, 120 Adam steps): the report decodes with
-:data:`PLAYER_STEPS` unless given the decoded motion (the demo passes the one it wrote to
-``dance.bvh``). The player code is ``assets/player/player.js`` and ``player.css``.
+The motions are decoded by ``render.decode`` (motion matching, a fraction of a second) unless
+the caller gives the decoded motion (the demo passes the one it wrote to ``dance.bvh``). The
+player code is ``assets/player/player.js`` and ``player.css``.
 """
 
 from __future__ import annotations
@@ -39,7 +39,6 @@ from cc_motiongen.output.folder import BEST_NAME, CANDIDATES_NAME, ReportData
 if TYPE_CHECKING:  # torch-heavy: imported when the player is built
     from cc_motiongen.render.decode import DecodedMotion
 
-PLAYER_STEPS = 40  # the decoder's Adam steps for the page's preview (the BVH/MP4 use 120)
 SHOWN_CANDIDATES = 4  # the returned motion and at most three stored candidates
 AUDIO_RATE = 22050
 VORBIS_LEVEL = 0.7  # soundfile's compression_level: libsndfile's Vorbis quality 0.3
@@ -66,23 +65,21 @@ class PlayerParts:
 # ---------------------------------------------------------------- motions
 
 
-def _decode(z: np.ndarray, fps: float, source: str, steps: int) -> DecodedMotion:
+def _decode(z: np.ndarray, fps: float, source: str) -> DecodedMotion:
     from cc_motiongen.render.decode import decode_motion
 
-    return decode_motion(z, fps, source=source, steps=steps)
+    return decode_motion(z, fps, source=source)
 
 
 def shown_motions(
-    out: Path, data: ReportData, best: DecodedMotion | None, steps: int = PLAYER_STEPS
+    out: Path, data: ReportData, best: DecodedMotion | None
 ) -> tuple[list[Shown], list[str]]:
-    """The returned motion (``best`` when given, else decoded with ``steps``) and up to
+    """The returned motion (``best`` when given, else decoded here) and up to
     :data:`SHOWN_CANDIDATES` - 1 other stored candidates; notes for any not decodable."""
     notes: list[str] = []
     shown: list[Shown] = []
     try:
-        motion = (
-            best if best is not None else _decode(data.best, data.fps, str(out / BEST_NAME), steps)
-        )
+        motion = best if best is not None else _decode(data.best, data.fps, str(out / BEST_NAME))
         shown.append(Shown("returned motion (best.npy)", motion))
     except CCMGError as exc:
         notes.append(f"the returned motion cannot be drawn: {exc.message}")
@@ -97,7 +94,7 @@ def shown_motions(
         label = f"candidate {int(index)} (rank {rank}, {verdict})"
         try:
             source = f"{out / CANDIDATES_NAME}[motion][{k}]"
-            shown.append(Shown(label, _decode(stored[k], data.fps, source, steps)))
+            shown.append(Shown(label, _decode(stored[k], data.fps, source)))
         except CCMGError as exc:
             notes.append(f"{label} cannot be drawn: {exc.message}")
     return shown, notes
@@ -161,11 +158,9 @@ def ogg_audio(path: Path, duration: float) -> bytes:
     return buffer.getvalue()
 
 
-def player_parts(
-    out: Path, data: ReportData, best: DecodedMotion | None = None, steps: int = PLAYER_STEPS
-) -> PlayerParts:
+def player_parts(out: Path, data: ReportData, best: DecodedMotion | None = None) -> PlayerParts:
     """Everything the player embeds (see the module)."""
-    shown, notes = shown_motions(out, data, best, steps)
+    shown, notes = shown_motions(out, data, best)
     audio = None
     music = music_file(out, data.result)
     if shown and music is not None:

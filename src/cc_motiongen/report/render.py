@@ -1,7 +1,7 @@
 """(Re-)render ``report.png`` and ``report.html`` of a generation folder from its files, so
 ``cc-motiongen report OUT`` redraws both at any time. The page's dance player decodes the
-returned motion (and a few stored candidates) with ``PLAYER_STEPS`` solver steps, unless the
-caller passes the decoding it already has (the demo: the one of ``dance.bvh``)."""
+returned motion (and a few stored candidates), unless the caller passes the decoding it already
+has (the demo: the one of ``dance.bvh``)."""
 
 from __future__ import annotations
 
@@ -12,21 +12,19 @@ from cc_motiongen.atomic import write_atomic
 from cc_motiongen.output.folder import HTML_NAME, PNG_NAME, load_generation
 from cc_motiongen.report.figure import render_png
 from cc_motiongen.report.page import render_html
-from cc_motiongen.report.player import PLAYER_STEPS, player_html, player_parts
+from cc_motiongen.report.player import player_html, player_parts
 
 if TYPE_CHECKING:
     from cc_motiongen.render.decode import DecodedMotion
 
 
-def render_report(
-    out: str | Path, *, decoded: DecodedMotion | None = None, steps: int = PLAYER_STEPS
-) -> tuple[Path, Path]:
+def render_report(out: str | Path, *, decoded: DecodedMotion | None = None) -> tuple[Path, Path]:
     """Write ``report.png`` and ``report.html`` into the generation folder ``out``;
-    ``decoded``: the returned motion already decoded (else decoded here with ``steps``)."""
+    ``decoded``: the returned motion already decoded (else decoded here)."""
     out = Path(out)
     data = load_generation(out)
     png = render_png(data)
-    player = player_html(player_parts(out, data, decoded, steps), data)
+    player = player_html(player_parts(out, data, decoded), data)
     write_atomic(out / PNG_NAME, png)
     write_atomic(out / HTML_NAME, render_html(data, png, player).encode("utf-8"))
     return out / PNG_NAME, out / HTML_NAME
