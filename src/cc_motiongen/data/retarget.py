@@ -10,8 +10,8 @@ Head's end site kept), which the encoder and the exporters read as any CMU take:
   source's does. ``C_j`` is fixed at one calibration frame for all joints, the one closest to
   the CMU rest pose after turning the body to the CMU rest facing (the twist reference): there
   each CMU joint is the smallest swing from rest onto the source bone, so relative twists agree;
-  a joint whose bone ends at an end site or an unmapped joint (head, wrists, toes) is at rest on
-  its parent there. The root aligns two vectors
+  a joint whose bone ends at an end site or an unmapped joint (head, wrists, toes) is at CMU's
+  rest there, turned to the body's facing (head upright, toes flat, hands along the arm). The root aligns two vectors
   (up the spine, and from the right hip to the left one);
 * CMU joints without a counterpart (``LHipJoint``, fingers, thumbs) are held at rest;
 * the root's path is scaled by the ratio of leg lengths (hip to ankle, CMU / source).
@@ -77,8 +77,8 @@ def retarget(take: BvhTake, jmap: JointMap, scale: float) -> BvhTake:
         if j in bones:
             s = src[joint.name]
             path = bones[j]
-            if path is None:  # a leaf of the map: at rest on its parent at the calibration frame
-                want = world[joint.parent][k]
+            if path is None:  # a leaf of the map: CMU's rest, turned to the body's facing
+                want = facing[k]
             else:
                 want = _calibrated(target, j, path, src, src_pos, rest, facing, k)
             world.append(src_rot[s] * (src_rot[s][k].inv() * want))

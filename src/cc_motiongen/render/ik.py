@@ -8,8 +8,8 @@ keeps the capture's orientation and a supporting foot pivots about its ball (pir
 leg reaches it by the analytic two-bone solution: the knee bends to the hip-ankle distance, then
 the thigh turns onto the target, keeping the knee's bending plane. A contact is released, and
 blended back to the animation over ``RELEASE_S``, when the animation's ball drifts ``DRIFT_M``
-from the lock or the contact ends. Where a leg would over-stretch the hips drop, by at most
-``MAX_DROP_M``; what is still out of reach is reached for as far as the leg goes.
+from the lock, the contact ends, or the leg would over-stretch even with the hips dropped (they
+drop by at most ``MAX_DROP_M``).
 """
 
 from __future__ import annotations
@@ -28,7 +28,7 @@ LEGS = (
 FOOT_JOINTS = ("LeftAnkle", "LeftToe", "LeftToe_end", "RightAnkle", "RightToe", "RightToe_end")
 LOW_ANKLE_M, LOW_TOE_M = 0.08, 0.05  # a foot this low is planted too (Lodge's contact test)
 RELEASE_S = 0.2
-DRIFT_M = 0.15
+DRIFT_M = 0.5
 MAX_DROP_M = 0.03
 REACH = 0.999  # of the leg's full length
 
@@ -130,6 +130,35 @@ def _drop(
     return np.where(weight > 0, np.maximum(need, 0.0), 0.0)
 
 
+def _plan(
+    pos: np.ndarray, legs: list[list[int]], planted: np.ndarray, fps: float
+) -> tuple[list[np.ndarray], list[np.ndarray], np.ndarray, np.ndarray]:
+    """Lock weights and ankle targets per leg, the hips' drop ``(F,)`` and the frames ``(F, 2)``
+    where a locked ankle stays out of reach even so."""
+    weights, targets, lengths = [], [], []
+    for f, (h, k, a, t) in enumerate(legs):
+        w, lock = lock_weights(planted[:, f], pos[:, t], fps)
+        toe = w[:, None] * lock + (1 - w[:, None]) * pos[:, t]
+        weights.append(w)
+        targets.append(toe + pos[:, a] - pos[:, t])
+        lengths.append(
+            np.linalg.norm(pos[:, k] - pos[:, h], axis=1)
+            + np.linalg.norm(pos[:, a] - pos[:, k], axis=1)
+        )
+    drop = np.zeros(pos.shape[0])
+    for (h, _, _, _), w, target, length in zip(legs, weights, targets, lengths, strict=True):
+        drop = np.maximum(drop, _drop(pos[:, h], target, length, w))
+    drop = np.minimum(drop, MAX_DROP_M)
+    drop = np.minimum(gaussian_filter1d(maximum_filter1d(drop, 5), 1.5), MAX_DROP_M)
+    far = np.zeros(planted.shape, dtype=bool)
+    for f, ((h, _, _, _), w, target, length) in enumerate(
+        zip(legs, weights, targets, lengths, strict=True)
+    ):
+        hip = pos[:, h] - drop[:, None] * np.array([0.0, 1.0, 0.0])
+        far[:, f] = (w > 0) & (np.linalg.norm(target - hip, axis=1) > REACH * length)
+    return weights, targets, drop, far
+
+
 def lock_feet(
     sk: Skeleton,
     root_pos: np.ndarray,
@@ -145,21 +174,12 @@ def lock_feet(
     root_pos = root_pos + lift[:, None] * np.array([0.0, 1.0, 0.0])
     pos = pos + lift[:, None, None] * np.array([0.0, 1.0, 0.0])
     legs = [[sk.index(n) for n in leg] for leg in LEGS]
-    weights, targets = [], []
+    planted = contact.copy()
     for f, (_, _, a, t) in enumerate(legs):
-        low = (pos[:, a, 1] < LOW_ANKLE_M) & (pos[:, t, 1] < LOW_TOE_M)
-        w, lock = lock_weights(contact[:, f] | low, pos[:, t], fps)
-        toe = w[:, None] * lock + (1 - w[:, None]) * pos[:, t]
-        weights.append(w)
-        targets.append(toe + pos[:, a] - pos[:, t])
-    drop = np.zeros(pos.shape[0])
-    for (h, k, a, _), w, target in zip(legs, weights, targets, strict=True):
-        length = np.linalg.norm(pos[:, k] - pos[:, h], axis=1) + np.linalg.norm(
-            pos[:, a] - pos[:, k], axis=1
-        )
-        drop = np.maximum(drop, _drop(pos[:, h], target, length, w))
-    drop = np.minimum(drop, MAX_DROP_M)
-    drop = np.minimum(gaussian_filter1d(maximum_filter1d(drop, 5), 1.5), MAX_DROP_M)
+        planted[:, f] |= (pos[:, a, 1] < LOW_ANKLE_M) & (pos[:, t, 1] < LOW_TOE_M)
+    weights, targets, drop, far = _plan(pos, legs, planted, fps)
+    if far.any():  # a leg that would over-stretch lets go (and eases back) instead
+        weights, targets, drop, far = _plan(pos, legs, planted & ~far, fps)
     root_pos = root_pos - drop[:, None] * np.array([0.0, 1.0, 0.0])
     pos, world = fk_matrices(sk, root_pos, root_rot, local)
     local = local.copy()
