@@ -10,8 +10,10 @@ Head's end site kept), which the encoder and the exporters read as any CMU take:
   source's does. ``C_j`` is fixed at one calibration frame for all joints, the one closest to
   the CMU rest pose after turning the body to the CMU rest facing (the twist reference): there
   each CMU joint is the smallest swing from rest onto the source bone, so relative twists agree;
-  a joint whose bone ends at an end site or an unmapped joint (head, wrists, toes) is at CMU's
-  rest there, turned to the body's facing (head upright, toes flat, hands along the arm). The root aligns two vectors
+  a joint whose bone ends at an end site or an unmapped joint (head, wrists, toes) has no bone
+  to point: its calibration puts it, on average over the take, at CMU's rest on its parent (the
+  head on average upright on the neck, the hand along the forearm, the toes in line with the
+  foot), and it turns from there as the source's does. The root aligns two vectors
   (up the spine, and from the right hip to the left one);
 * CMU joints without a counterpart (``LHipJoint``, fingers, thumbs) are held at rest;
 * the root's path is scaled by the ratio of leg lengths (hip to ankle, CMU / source).
@@ -77,11 +79,12 @@ def retarget(take: BvhTake, jmap: JointMap, scale: float) -> BvhTake:
         if j in bones:
             s = src[joint.name]
             path = bones[j]
-            if path is None:  # a leaf of the map: CMU's rest, turned to the body's facing
-                want = facing[k]
+            if path is None:  # a leaf of the map: on average at rest on its parent
+                calib = (world[joint.parent].inv() * src_rot[s]).mean().inv()
             else:
                 want = _calibrated(target, j, path, src, src_pos, rest, facing, k)
-            world.append(src_rot[s] * (src_rot[s][k].inv() * want))
+                calib = src_rot[s][k].inv() * want
+            world.append(src_rot[s] * calib)
         else:
             world.append(world[joint.parent])  # end sites, and joints held at rest
     ratio = _leg_length(rest, target, {n: i for i, n in _names(target)}) / _leg_length(
