@@ -31,6 +31,7 @@ RELEASE_S = 0.2
 DRIFT_M = 0.5
 MAX_DROP_M = 0.03
 REACH = 0.999  # of the leg's full length
+RELEASE_TRIES = 8
 
 
 @dataclass(frozen=True)
@@ -151,12 +152,31 @@ def _plan(
     drop = np.minimum(drop, MAX_DROP_M)
     drop = np.minimum(gaussian_filter1d(maximum_filter1d(drop, 5), 1.5), MAX_DROP_M)
     far = np.zeros(planted.shape, dtype=bool)
-    for f, ((h, _, _, _), w, target, length) in enumerate(
+    down = drop[:, None] * np.array([0.0, 1.0, 0.0])
+    for f, ((h, _, a, _), w, target, length) in enumerate(
         zip(legs, weights, targets, lengths, strict=True)
     ):
-        hip = pos[:, h] - drop[:, None] * np.array([0.0, 1.0, 0.0])
+        hip = pos[:, h] - down
         far[:, f] = (w > 0) & (np.linalg.norm(target - hip, axis=1) > REACH * length)
+        if far[:, f].any():  # ease toward the free foot (under the dropped hips) within reach
+            i = far[:, f]
+            s = _reachable(pos[i, a] - down[i], target[i], hip[i], REACH * length[i])
+            target[i] = pos[i, a] - down[i] + s[:, None] * (target[i] - pos[i, a] + down[i])
+            w[i] *= s
     return weights, targets, drop, far
+
+
+def _reachable(
+    free: np.ndarray, target: np.ndarray, hip: np.ndarray, reach: np.ndarray
+) -> np.ndarray:
+    """``(K,)`` the largest s in [0, 1] with ``|free + s (target - free) - hip| <= reach``
+    (``free`` is within reach)."""
+    d, e = target - free, free - hip
+    a = np.maximum(np.sum(d * d, 1), 1e-12)
+    b = 2 * np.sum(d * e, 1)
+    c = np.sum(e * e, 1) - reach**2
+    root = (-b + np.sqrt(np.maximum(b * b - 4 * a * c, 0.0))) / (2 * a)
+    return np.clip(root * 0.999, 0.0, 1.0)
 
 
 def lock_feet(
@@ -178,8 +198,11 @@ def lock_feet(
     for f, (_, _, a, t) in enumerate(legs):
         planted[:, f] |= (pos[:, a, 1] < LOW_ANKLE_M) & (pos[:, t, 1] < LOW_TOE_M)
     weights, targets, drop, far = _plan(pos, legs, planted, fps)
-    if far.any():  # a leg that would over-stretch lets go (and eases back) instead
-        weights, targets, drop, far = _plan(pos, legs, planted & ~far, fps)
+    for _ in range(RELEASE_TRIES):  # a leg that would over-stretch lets go (eases back) instead
+        if not far.any():
+            break
+        planted &= ~far
+        weights, targets, drop, far = _plan(pos, legs, planted, fps)
     root_pos = root_pos - drop[:, None] * np.array([0.0, 1.0, 0.0])
     pos, world = fk_matrices(sk, root_pos, root_rot, local)
     local = local.copy()
