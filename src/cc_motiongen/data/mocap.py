@@ -1,4 +1,4 @@
-"""BVH motion capture -> 25-channel motion latents: a reference upstream encoder (DESIGN 4, 8).
+"""BVH motion capture -> 25-channel motion latents: a reference upstream encoder.
 
 The encoding (``docs/inputs.md`` states it as the contract other encoders must meet):
 
@@ -126,8 +126,7 @@ def take_signals(take: BvhTake, fps: float, unit_scale: float | None = None) -> 
     speed2 = np.sum(
         time_derivative(joints.reshape(times.size, -1), fps).reshape(joints.shape) ** 2, 2
     )
-    rest = rest_pose(take)
-    lower = rest[:, 1] < rest[0, 1] - 0.5 * (rest[0, 1] - rest[:, 1].min())
+    lower = lower_joints(take)
     return TakeSignals(
         times=times,
         position=joints[:, 0] - joints[0, 0],
@@ -296,11 +295,36 @@ def record_of(phrase: EncodedPhrase) -> PhraseRecord:
 
 
 def read_take(
-    path: str | Path, skeleton: str = "auto", unit_scale: float | None = None
+    path: str | Path, fps: float, skeleton: str = "auto", unit_scale: float | None = None
 ) -> tuple[BvhTake, float | None]:
-    """A BVH file on the CMU skeleton (retargeted through its joint map, ``data/retarget.py``)
-    and the unit scale to read it with."""
-    return to_cmu(parse_bvh(path), skeleton, unit_scale)
+    """A BVH file on the CMU skeleton (checked as read, then retargeted through its joint map,
+    ``data/retarget.py``) and the unit scale to read it with."""
+    return to_cmu(check_take(parse_bvh(path), fps), skeleton, unit_scale)
+
+
+def lower_joints(take: BvhTake) -> np.ndarray:
+    """``(J,)`` mask of the joints that stand below the root in the rest pose (legs, feet):
+    the support the stability channel measures against."""
+    rest = rest_pose(take)
+    return rest[:, 1] < rest[0, 1] - 0.5 * (rest[0, 1] - rest[:, 1].min())
+
+
+def check_take(take: BvhTake, fps: float) -> BvhTake:
+    """A take the encoder can read: enough frames at ``fps`` for one phrase, and a skeleton
+    with joints below its root. Errors name the file."""
+    frames = int(np.floor((take.frames.shape[0] - 1) * take.frame_time * fps + 1e-9)) + 1
+    if frames < MIN_PHRASE_FRAMES:
+        raise DataError("the take is too short to encode", file=take.source,
+                        expected=f">= {MIN_PHRASE_FRAMES} frames at {fps:g} fps",
+                        found=f"{take.frames.shape[0]} frames in the file, {frames} at "
+                        f"{fps:g} fps")  # fmt: skip
+    if not lower_joints(take).any():
+        names = ", ".join(j.name for j in take.joints[:6])
+        raise DataError("the skeleton has no joints below its root (legs and feet), which "
+                        "the stability channel stands on", file=take.source,
+                        expected="a full-body skeleton (e.g. the CMU hierarchy)",
+                        found=f"{len(take.joints)} joints: {names}")  # fmt: skip
+    return take
 
 
 def encode_bvh(
@@ -320,7 +344,7 @@ def encode_bvh(
     """Encode one BVH file (any humanoid skeleton with a joint map) and write it as a track
     (with audio when ``song`` is given); ``mirrored``: its left-right reflection, as the track
     ``<id>_mirror``."""
-    take, unit_scale = read_take(path, skeleton, unit_scale)
+    take, unit_scale = read_take(path, fps, skeleton, unit_scale)
     track_id = track_id or track_id_from_path(path)
     if mirrored:
         take, track_id = mirror_cmu(take), f"{track_id}_mirror"
