@@ -62,7 +62,7 @@ def test_a_planted_foot_stays_within_a_centimetre(cmu_decoded) -> None:
             path = motion.joints[:, sk.index(toe), :]
             held = (lock[1:, f] > 0.999) & (lock[:-1, f] > 0.999)
             step = np.linalg.norm(np.diff(path[:, [0, 2]], axis=0), axis=1)[held]
-            assert np.percentile(step, 95) < 0.001 and step.max() < 0.01  # per frame
+            assert step.max() < 0.002  # per frame
             # over a whole contact the ball stays where it touched down
             edges = np.flatnonzero(np.diff(np.r_[0, (lock[:, f] > 0.999).astype(int), 0]))
             for a, b in zip(edges[::2], edges[1::2], strict=True):

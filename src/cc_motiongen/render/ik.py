@@ -101,7 +101,9 @@ def two_bone(
     want = np.arccos(np.clip((l1**2 + l2**2 - d**2) / (2 * l1 * l2), -1, 1))
     axis = np.cross(a, b)
     straight = np.linalg.norm(axis, axis=1) < 1e-6
-    axis = np.where(straight[:, None], hinge, axis)
+    along = _unit(b)
+    square = hinge - np.sum(hinge * along, 1, keepdims=True) * along  # at right angles to the leg
+    axis = np.where(straight[:, None], square, axis)
     r_knee = _rotation(_unit(axis), want - now)
     ankle1 = knee + np.einsum("fij,fj->fi", r_knee, b)
     u, v = _unit(ankle1 - hip), _unit(target - hip)
