@@ -66,7 +66,7 @@ def takes(data: Path) -> list[Path]:
 
 def capture_rows(path: Path) -> list[dict[str, object]]:
     sk = cmu()
-    take, scale = read_take(path)
+    take, scale = read_take(path, 30.0)
     frames = take_frames(path.stem, take, scale)
     capture, _ = fk_matrices(
         sk, frames.root, quat.to_matrix(frames.root_q), quat.to_matrix(frames.local)
@@ -139,7 +139,7 @@ def main() -> None:
     for row in rows:
         print(json.dumps(row))
     latents = [np.load(f / "best.npy") for f in args.generated] or [
-        take_frames(p.stem, *read_take(p)).z for p in takes(args.data)[:4]
+        take_frames(p.stem, *read_take(p, 30.0)).z for p in takes(args.data)[:4]
     ]
     z = np.concatenate(latents)[:900].astype(np.float64)
     seconds = decode_time(z)

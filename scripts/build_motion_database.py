@@ -50,7 +50,7 @@ def main() -> None:
         raise SystemExit(f"no .bvh files in {args.data}/mocap-dance or {args.data}/mocap")
     takes = []
     for path in files:
-        take, scale = read_take(path)
+        take, scale = read_take(path, 30.0)
         takes.append(take_frames(path.stem, take, scale))
         takes.append(take_frames(f"{path.stem}_mirror", mirror_cmu(take), scale))
         print(f"{path.name}: {takes[-1].local.shape[0]} frames at 30 fps (and its mirror)")

@@ -28,7 +28,7 @@ def joints_of(spec: str) -> tuple[np.ndarray, float]:
         from cc_motiongen.data.mocap import read_take
         from cc_motiongen.render.database import take_frames
 
-        take, scale = read_take(spec[4:])
+        take, scale = read_take(spec[4:], 30.0)
         tf = take_frames(Path(spec[4:]).stem, take, scale)
         pos, _ = fk_matrices(cmu(), tf.root, quat.to_matrix(tf.root_q), quat.to_matrix(tf.local))
         return pos, 30.0
