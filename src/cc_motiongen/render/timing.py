@@ -41,4 +41,5 @@ def resample_motion(motion: DecodedMotion, fps: float) -> DecodedMotion:
         root_quaternion=root.as_quat(scalar_first=True),
         local=local,
         joints=joints,
+        foot_lock=None,  # per frame of the decoding's own rate
     )
