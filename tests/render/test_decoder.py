@@ -88,6 +88,7 @@ def test_head_and_limbs_stay_in_the_captures_ranges_under_a_wild_latent() -> Non
     bones = np.linalg.norm(motion.joints[:, 1:] - motion.joints[:, sk.parents[1:]], axis=2)
     assert np.abs(bones - np.linalg.norm(sk.offsets[1:], axis=1)).max() < 1e-9
     assert motion.joints[..., 1].min() > -0.005  # nothing under the floor
+    assert motion.stats is not None and motion.stats.max_drop_m <= 0.03 + 1e-9
 
 
 def test_segments_are_warped_within_range_and_land_on_the_beats(cmu_latent) -> None:

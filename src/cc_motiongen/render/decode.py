@@ -50,6 +50,7 @@ class DecodeStats:
     searches: int
     switches: int
     height_dropped: float  # share of frames whose hips were lowered for a leg
+    max_drop_m: float  # the most they were lowered (at most ik.MAX_DROP_M)
     out_of_reach: float  # share of foot-frames a locked ankle could not be reached
     locked: float  # share of foot-frames locked
     mean_warp: float  # mean playback rate
@@ -185,6 +186,7 @@ def decode_motion(
         searches=schedule.searches,
         switches=schedule.switches,
         height_dropped=float(np.mean(lock.drop > 1e-4)),
+        max_drop_m=float(max(lock.drop.max(), 0.0)),
         out_of_reach=lock.out_of_reach / (2 * z.shape[0]),
         locked=float(np.mean(lock.locked > 0.999)),
         mean_warp=float(schedule.warp.mean()),
