@@ -15,7 +15,7 @@ from cc_motiongen.evaluation.body_features import (
 )
 from cc_motiongen.evaluation.proxy import matthews, proxy_estimates, rank_correlation
 from cc_motiongen.evaluation.stats import kernel_distance
-from cc_motiongen.render.skeleton import Skeleton, fk_numpy, load_prior
+from cc_motiongen.render.skeleton import Skeleton, cmu, fk_numpy
 from cc_motiongen.render.smpl import CMU_FOR_SMPL24, SMPL24_NAMES, smpl24_indices, smpl24_joints
 
 FPS = 30.0
@@ -23,7 +23,7 @@ FPS = 30.0
 
 @pytest.fixture(scope="module")
 def skeleton() -> Skeleton:
-    return load_prior().skeleton
+    return cmu()
 
 
 @pytest.fixture(scope="module")

@@ -114,7 +114,7 @@ def test_body_beats_are_recorded_for_the_song_and_each_phrase_on_its_own_beats(
     written result.json and report carry them."""
     from cc_motiongen.inference.on_beat import with_body_beats
     from cc_motiongen.render.decode import DecodedMotion
-    from cc_motiongen.render.skeleton import load_prior
+    from cc_motiongen.render.skeleton import cmu
 
     result, condition = song[0].result, song[0].condition
     fps = result.fps
@@ -126,7 +126,7 @@ def test_body_beats_are_recorded_for_the_song_and_each_phrase_on_its_own_beats(
     x = 0.6 * t - 0.8 * period * np.sin(2 * np.pi * (t - first_beat - offset) / period) / (
         4 * np.pi
     )
-    sk = load_prior().skeleton
+    sk = cmu()
     joints = np.zeros((frames, len(sk.names), 3))
     joints[..., 0] = x[:, None] + np.arange(len(sk.names))[None, :] * 0.01
     decoded = DecodedMotion(sk, fps, joints[:, 0], np.tile([1.0, 0, 0, 0], (frames, 1)),
