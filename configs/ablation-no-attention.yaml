@@ -22,7 +22,7 @@ training:
   ema_decay: 0.99
   seed: 0
 run:
-  max_steps: 1400
+  max_steps: 1000
   checkpoint_every: 250
   val_every: 250
   sample_every: 100000

@@ -27,7 +27,7 @@ training:
   # model's estimate, which holds the input's noise at low SNR, their derivative residuals start
   # ~1000x the diffusion loss and drown it (docs/training.md, "Where the dancer is").
 run:
-  max_steps: 1400
+  max_steps: 1000
   checkpoint_every: 250
   val_every: 250
   sample_every: 100000
