@@ -1,4 +1,4 @@
-# Ablation "no-attention": configs/bundled.yaml with one change, unet.attention_levels
+# Ablation "no-attention" (paper 15): configs/bundled.yaml with one change, unet.attention_levels
 # [2] -> [] (the U-Net has no self-attention at any level). Trained like the bundled model:
 #   bash scripts/train_bundled.sh runs/bundled   # writes the corpus runs/bundled/corpus
 #   cc-motiongen train --data runs/bundled/corpus --out runs/no-attention --config configs/ablation-no-attention.yaml
@@ -6,8 +6,10 @@
 # tests/evaluation/test_ablation_configs.py checks that this file differs from bundled.yaml in that
 # key alone.
 diffusion:
-  # v prediction: the x0 estimate is anchored to the input (configs/bundled.yaml says why).
-  prediction: v
+  # x0 prediction: with eps prediction the x0 estimate at near-zero SNR amplifies the eps
+  # error ~34x at the first DDIM steps; an under-trained eps model then locks the sample at
+  # ~3x the data's std (measured), while an x0 model's estimate stays bounded.
+  prediction: x0
 unet:
   base_channels: 32
   channel_mults: [1, 2, 4]
@@ -19,10 +21,12 @@ training:
   lr: 0.0008
   warmup_steps: 100
   cond_dropout: 0.1
-  ema_decay: 0.99
+  ema_decay: 0.995
   seed: 0
+  loss_velocity: 0.2
+  loss_acceleration: 0.2
 run:
-  max_steps: 1000
+  max_steps: 1200
   checkpoint_every: 250
   val_every: 250
   sample_every: 100000
@@ -31,4 +35,3 @@ data:
   cache: memory
   target_frames: 128
   energy_scale: 0.2
-  phrase_frame: floor

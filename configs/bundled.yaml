@@ -4,12 +4,10 @@
 # Small on purpose: it trains on a 2-core CPU and samples a phrase grid of 128 frames, which the
 # sampler resamples to motion.fps (see README, "The bundled model").
 diffusion:
-  # v prediction (x0 = sqrt(a) x_t - sqrt(1 - a) v): the x0 estimate is anchored to the input.
-  # The U-Net ends in a GroupNorm, which cannot pass its input's level on: an x0-predicting model
-  # ignored where the dancer stood (its estimate moved 0.014 m per metre the input phrase moved,
-  # docs/training.md, "Where the dancer is"); with eps prediction the estimate at near-zero SNR
-  # amplifies the eps error ~34x at the first DDIM steps, while a v model's stays bounded.
-  prediction: v
+  # x0 prediction: with eps prediction the x0 estimate at near-zero SNR amplifies the eps
+  # error ~34x at the first DDIM steps; an under-trained eps model then locks the sample at
+  # ~3x the data's std (measured), while an x0 model's estimate stays bounded.
+  prediction: x0
 unet:
   base_channels: 32
   channel_mults: [1, 2, 4]
@@ -21,13 +19,15 @@ training:
   lr: 0.0008
   warmup_steps: 100
   cond_dropout: 0.1
-  ema_decay: 0.99
+  ema_decay: 0.995
   seed: 0
-  # The structure-aware losses (velocity/acceleration of the x0 estimate) are off: on a v
-  # model's estimate, which holds the input's noise at low SNR, their derivative residuals start
-  # ~1000x the diffusion loss and drown it (docs/training.md, "Where the dancer is").
+  # Structure-aware losses on the predicted clean motion (velocity and acceleration of the
+  # predicted x0 against the data's): chosen by `cc-motiongen evaluate` over 0 vs 0.2, kernel 3
+  # vs 5 and 1200 vs 2400 steps (README, "The bundled model").
+  loss_velocity: 0.2
+  loss_acceleration: 0.2
 run:
-  max_steps: 1000
+  max_steps: 1200
   checkpoint_every: 250
   val_every: 250
   sample_every: 100000
@@ -36,5 +36,3 @@ data:
   cache: memory
   target_frames: 128
   energy_scale: 0.2
-  # each training phrase in the floor frame of its first frame (data/floor_frame.py)
-  phrase_frame: floor

@@ -79,5 +79,5 @@ def test_a_model_stored_before_the_floor_frame_was_trained_in_the_world() -> Non
     stored = settings_to_dict(Settings())
     del stored["data"]["phrase_frame"]
     assert settings_from_dict(stored).data.phrase_frame == "world"
-    assert Settings().data.phrase_frame == "floor"  # new training runs
-    assert settings_from_dict(settings_to_dict(Settings())).data.phrase_frame == "floor"
+    floor = Settings(data={"phrase_frame": "floor"})
+    assert settings_from_dict(settings_to_dict(floor)).data.phrase_frame == "floor"

@@ -1,7 +1,7 @@
 """``scripts/train_bundled.sh``, the one command that trains the bundled model, run
 for real on a tiny shared-data folder: one loop to train on, one held-out recording that must
-never enter the corpus, one CMU take of each mocap folder (subject 131; subject 05 on the CC_Base skeleton), 2
-synthesised tracks and 2 optimizer steps."""
+never enter the corpus, one CMU take of each mocap folder (subject 131; subject 05 on the
+CC_Base skeleton), 2 synthesised tracks and 2 optimizer steps."""
 
 from __future__ import annotations
 

@@ -391,7 +391,7 @@ class DataConfig(Section):
     max_metadata_bytes: int = Field(16 * 2**20, gt=0)
     norm_min_std: float = Field(1e-6, gt=0, description="channels with a smaller std keep std 1")
     phrase_frame: Literal["floor", "world"] = Field(
-        "floor",
+        "world",
         description="floor: each training phrase in the floor frame of its first frame (root at "
         "the origin facing +z, data/floor_frame.py); world: as stored",
     )

@@ -46,6 +46,11 @@ class FloorFrame:
     origin: tuple[float, float]
     heading: float
 
+    @property
+    def is_identity(self) -> bool:
+        """The world frame itself (moving into it changes nothing)."""
+        return self.origin == (0.0, 0.0) and self.heading == 0.0
+
 
 def heading_of(q: np.ndarray) -> float:
     """Yaw (rad) of the body's forward axis ``R(q) e_z`` about y, of one ``(4,)`` (w, x, y, z)."""

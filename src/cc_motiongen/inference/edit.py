@@ -209,8 +209,10 @@ def edit_song(
                            f0 / fps, analysis)  # fmt: skip
     if context is not None:
         condition = replace(condition, context=context[1])
-    frame = frame_at(target[w0:w1], 0)  # the model draws in the window's floor frame
-    window = to_floor(target[w0:w1], frame)
+    # a floor-frame model draws in the window's floor frame; a world model where it is
+    floor = sampler.phrase_frame == "floor"
+    frame = frame_at(target[w0:w1], 0) if floor else FloorFrame((0.0, 0.0), 0.0)
+    window = to_floor(target[w0:w1], frame) if floor else target[w0:w1]
     inpaint = edit_inpaint(sampler, window, f0 - w0, f1 - w0, held, tempo=condition.tempo)
     drawn = sampler.generate(condition, w1 - w0, sampling, inpaint)
     song, chosen = _splice_best(sampler, drawn, target, (f0, f1, w0), held, analysis, frame)
@@ -257,7 +259,7 @@ def _splice_best(
     order = [drawn.best, *(c for c in drawn.candidates if c.index != drawn.best.index)]
     songs = np.stack([target] * len(order))
     for k, candidate in enumerate(order):
-        placed = from_floor(candidate.motion, frame)
+        placed = candidate.motion if frame.is_identity else from_floor(candidate.motion, frame)
         drawn_motion = coherent(placed, 0, len(placed), sampler.fps, [])
         songs[k, f0:f1] = crossfade(target[f0:f1], drawn_motion[f0 - w0 : f1 - w0])
         songs[k][f0:f1, held] = target[f0:f1, held]

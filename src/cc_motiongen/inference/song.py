@@ -244,15 +244,13 @@ def _phrase(
         condition = replace(condition, context=context)
     song = np.concatenate(pieces) if pieces else None
     previous = song[-overlap:] if song is not None and overlap else None
-    # the model draws in a phrase's floor frame (data/floor_frame.py): the held frames are
-    # moved into theirs, and the phrase is placed back where they are (or, with no held frames,
-    # at the pose of the song's last frame)
-    frame = (
-        None
-        if song is None
-        else frame_at(song if previous is None else previous, -1 if previous is None else 0)
-    )
-    left = None if previous is None or frame is None else to_floor(previous, frame)
+    # a model trained in the floor frame (data/floor_frame.py) draws in a phrase's: the held
+    # frames are moved into theirs, and the phrase is placed back where they are (or, with no
+    # held frames, at the pose of the song's last frame); a world model draws where it is
+    frame = None
+    if song is not None and sampler.phrase_frame == "floor":
+        frame = frame_at(song if previous is None else previous, -1 if previous is None else 0)
+    left = previous if previous is None or frame is None else to_floor(previous, frame)
     inpaint = seam_inpaint(sampler, frames, left, tempo=condition.tempo)
     result = sampler.generate(condition, frames, phrase_sampling(sampling, i), inpaint)
     motion = result.best.motion if frame is None else from_floor(result.best.motion, frame)

@@ -11,11 +11,11 @@ schedule keeps one inpainted side per seam and draws half the song at a time:
    The piece it adds to the song is its own frames only, so every seam is inpainted from the odd
    side.
 
-Every phrase is drawn in its floor frame (``data/floor_frame.py``), an odd one in that of its held
-frames, and the pieces are then placed one after the other (:func:`placed`). A model trained in
-the floor frame (``data.phrase_frame: floor``) does not know where phrase ``i + 1`` will stand
+A model trained in the floor frame (``data.phrase_frame: floor``, ``data/floor_frame.py``) draws
+every phrase in its floor frame, an odd one in that of its held frames, and the pieces are then
+placed one after the other (:func:`placed`); it does not know where phrase ``i + 1`` will stand
 before phrase ``i`` is drawn, so its odd phrases are inpainted at their start only, and an even
-phrase begins at the pose where the odd one before it ended.
+phrase begins at the pose where the odd one before it ended. A world model is drawn as above.
 
 Within a pass, segments are drawn in groups of one output span (hence one draw grid and one
 in-loop projection, ``SpeculativeSampler.x0_hook``; the tempo is the song's): a group takes every
@@ -154,14 +154,18 @@ def draw_two_pass(
             left = right = None
             if parity and overlap:  # odd: the neighbours' pieces are drawn
                 before = pieces[i - 1]
-                left = in_own_floor(before[len(before) - min(overlap, first, len(before)) :])
+                left = before[len(before) - min(overlap, first, len(before)) :]
+                left = left if world else in_own_floor(left)
                 right = pieces[i + 1][:overlap] if i + 1 < len(ranges) and world else None
             segments.append(Segment(i, first, last - first, left, right))
         done = draw_segments(sampler, analysis, sampling, segments)
         for segment, result in zip(segments, done, strict=True):
             results[segment.index] = result
             pieces[segment.index] = segment.piece(result.best.motion)
-    return [(results[i], piece) for i, piece in enumerate(placed(pieces, len(ranges), overlap))]
+    ordered = (
+        [pieces[i] for i in range(len(ranges))] if world else placed(pieces, len(ranges), overlap)
+    )
+    return [(results[i], piece) for i, piece in enumerate(ordered)]
 
 
 def placed(pieces: dict[int, np.ndarray], count: int, overlap: int) -> list[np.ndarray]:
