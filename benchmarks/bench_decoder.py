@@ -5,7 +5,7 @@
 For every capture take (the dance takes and the subject-131 takes): its own latent (the
 encoder's) decoded with that take and its mirror left out of the database, beside the capture
 itself; and for each generation folder given (``cc-motiongen generate --audio SONG``), its
-``best.npy`` decoded. Each row: the body measures (``render/body_measures.py``: sliding share
+``best.npy`` decoded. Each row: the body measures (``validation/body_beats.py``: sliding share
 of contact frames and toe speed in contact, head angle p95/max, median wrist distance, hands
 above shoulders, jitter, hip speed, turn rate), for the takes the mean joint position error
 against the capture, and the inverse figures (``render/inverse.py``: horizontal root path and
@@ -25,11 +25,11 @@ import numpy as np
 from cc_motiongen.data.mocap import read_take
 from cc_motiongen.device import capabilities
 from cc_motiongen.render import quat
-from cc_motiongen.render.body_measures import BodyMeasures, measure_body
 from cc_motiongen.render.database import take_frames
 from cc_motiongen.render.decode import DecodedMotion, decode_motion
 from cc_motiongen.render.inverse import inverse_report
 from cc_motiongen.render.skeleton import cmu, fk_matrices
+from cc_motiongen.validation.body_beats import BodyMeasures, measure_body
 
 DATA = Path(__file__).resolve().parents[1].parent / "shared" / "data"
 COLUMNS = (

@@ -12,7 +12,6 @@ import pytest
 
 from cc_motiongen.errors import DataError
 from cc_motiongen.render import quat
-from cc_motiongen.render.body_measures import head_angle, measure_body
 from cc_motiongen.render.bvh_out import write_bvh
 from cc_motiongen.render.database import (
     CHECKSUM_NAME,
@@ -25,6 +24,7 @@ from cc_motiongen.render.decode import decode_motion
 from cc_motiongen.render.match_features import root_yaw
 from cc_motiongen.render.matching import WARP, match
 from cc_motiongen.types import MotionDim
+from cc_motiongen.validation.body_beats import head_angle, measure_body
 
 
 def wild_latent(frames: int = 300, fps: float = 30.0) -> np.ndarray:

@@ -7,7 +7,10 @@ Per frame n of N (takes back to back, ``take_start`` gives their bounds):
 * ``root_height (N,)`` the hips above the floor (the take's floor: the 5th percentile of its
   lowest foot joint), ``root_tilt (N, 4)`` the root's rotation with its heading removed;
 * ``contact (N, 2)`` left/right foot on the floor (toe height and speed, with hysteresis);
-* ``beat_count (N,)`` the take's kinematic beats counted (its unwrapped phase);
+* ``beat_count (N,)`` the take's kinematic beats counted (0 on its first, linear between):
+  the minima of its mean joint speed over SMPL's 24 joints by ``data/motion_beats.py``, the
+  rule the body measures score a decoded body by, so the beats the decoder's time warp places
+  are the speed minima a viewer sees (not the encoder's phase, whose beats are sparser);
 * ``latent (N, 19)`` and ``pose (N, 13)`` the matching features (``match_features.py``) with
   the mean and std that standardise them;
 * ``limits (R, 3)`` per joint its swing limit and twist range (radians, fitted on the capture),
@@ -47,6 +50,7 @@ CONTACT_OFF = (0.07, 0.9)  # either beyond: lift off
 MIN_CONTACT_FRAMES = 3
 LIMIT_PERCENTILE = 99.5
 LIMIT_MARGIN = np.radians(5.0)
+PACE_S = 1.5  # a frame's beat pace is read over this much of its take ahead
 
 
 @dataclass(frozen=True)
@@ -79,6 +83,14 @@ class MotionDatabase:
     def take_end(self) -> np.ndarray:
         """``(N,)`` the index of each frame's take's last frame."""
         return self.take_start[1:][self.take_of] - 1
+
+    @cached_property
+    def beat_pace(self) -> np.ndarray:
+        """``(N,)`` the capture's kinematic beats per second over the next ``PACE_S`` of its
+        take (what a time warp must bring to the latent's tempo)."""
+        n = np.arange(self.frames)
+        end = np.minimum(self.take_end, n + round(PACE_S * self.fps))
+        return (self.beat_count[end] - self.beat_count) * self.fps / np.maximum(end - n, 1)
 
     @cached_property
     def standard(self) -> tuple[np.ndarray, np.ndarray]:
@@ -189,6 +201,22 @@ def bone_axes(sk: Skeleton) -> np.ndarray:
     return axes
 
 
+def capture_beat_count(sk: Skeleton, joints: np.ndarray) -> np.ndarray:
+    """``(F,)`` a take's kinematic beats counted at its frames, from its world joints."""
+    from cc_motiongen.data.motion_beats import beat_count, body_kinematic_beats
+    from cc_motiongen.render.smpl import smpl24_joints
+
+    beats = body_kinematic_beats(smpl24_joints(joints, sk), FPS)
+    if beats.size < 2:
+        raise DataError(
+            "a capture take has fewer than two kinematic beats",
+            key="beat_count",
+            expected=">= 2",
+            found=beats.size,
+        )
+    return beat_count(np.arange(joints.shape[0]) / FPS, beats)
+
+
 def build_database(takes: list[TakeFrames]) -> MotionDatabase:
     """The database of these takes (each already mirrored as the caller wants)."""
     sk = cmu()
@@ -200,8 +228,7 @@ def build_database(takes: list[TakeFrames]) -> MotionDatabase:
         lat.append(latent_features(t.z, FPS))
         pose.append(pose_features(t.root, yaw, ankles, FPS))
         contact.append(np.stack([contacts(pos[:, sk.index(toe)], FPS) for _, toe in FEET], 1))
-        phase = t.z[:, 22].astype(np.float64)
-        beats.append(np.unwrap(2 * np.pi * phase) / (2 * np.pi))
+        beats.append(capture_beat_count(sk, pos))
         tilt.append(quat.mul(quat.from_yaw(-quat.heading(t.root_q)), t.root_q))
         height.append(t.root[:, 1])
     local = np.concatenate([t.local for t in takes])

@@ -32,6 +32,7 @@ BLEND_S = 0.25
 WARP = (0.8, 1.25)
 MIN_AHEAD_S = 1.2  # a candidate must have this much of its take left
 NEAR_S = 0.5  # frames this close to the playing one count as continuing
+PACE_WEIGHT = 20.0  # cost per squared warp factor (in log, over log WARP) beyond WARP
 
 
 @dataclass(frozen=True)
@@ -68,22 +69,59 @@ def _costs(
     return np.where(valid, cost, np.inf)
 
 
-def _rate(db: MotionDatabase, start: float, frames: int, cycles: float, ratio: float) -> float:
-    """The playback rate over the next ``frames`` output frames that makes the capture advance
-    ``cycles`` beats, inside ``WARP``; 1 when airborne or out of beats."""
+def phase_gap(x: np.ndarray | float) -> np.ndarray | float:
+    """A difference of beat counts wrapped into ``[-0.5, 0.5)`` beats."""
+    return np.mod(np.asarray(x) + 0.5, 1.0) - 0.5
+
+
+def _aligned(count: float, phase: float) -> float:
+    """The capture beat count nearest ``count`` equal to the latent's unwrapped ``phase``
+    modulo one beat: the capture's beats on the latent's."""
+    return count + float(phase_gap(phase - count))
+
+
+def pace_cost(db: MotionDatabase, latent_pace: float) -> np.ndarray:
+    """``(N,)`` what a candidate costs for the warp its pace would need beyond ``WARP`` to
+    follow ``latent_pace`` (the latent's beats per second): 0 for a capture that can be brought
+    to the latent's beats, growing with the squared shortfall (in log, over log ``WARP``)."""
+    ask = np.abs(np.log(np.maximum(db.beat_pace, 1e-6) / max(latent_pace, 1e-6)))
+    excess = np.maximum(ask - np.log(WARP[1]), 0.0) / np.log(WARP[1])
+    return PACE_WEIGHT * excess**2
+
+
+def _rate(db: MotionDatabase, start: float, frames: int, goal_phase: float, ratio: float) -> float:
+    """The playback rate over the next ``frames`` output frames that brings the capture's beat
+    count to the latent's beat position ``goal_phase`` (its unwrapped phase ``frames`` ahead)
+    at their end (``_aligned``, nearest the count the capture's own pace would reach), so the
+    capture's kinematic beats land on the latent's beats and an offset left by a switch is
+    caught up, not kept. Inside ``WARP``; 1 when airborne or out of beats."""
     i0 = int(start)
     span = max(1, round(frames * ratio))
     end = min(int(db.take_end[i0]), i0 + round(span * WARP[1]) + 1)
-    if end <= i0 + 1 or cycles <= 0:
+    if end <= i0 + 1:
         return 1.0
     if not db.contact[i0 : i0 + span + 1].any(axis=1).all():
         return 1.0  # never warp a flight
     beats = db.beat_count[i0 : end + 1]
-    goal = np.interp(start, np.arange(i0, end + 1), beats) + cycles
+    now = float(np.interp(start, np.arange(i0, end + 1), beats))
+    ahead = now + frames * ratio * float(np.median(np.diff(beats)))  # the capture's own pace
+    goal = _aligned(ahead, goal_phase)
     if goal > beats[-1]:
         return 1.0
+    if goal <= now:
+        return WARP[0]
     target = i0 + float(np.interp(goal, beats, np.arange(beats.size)))
     return float(np.clip((target - start) / (frames * ratio), *WARP))
+
+
+def on_phase(db: MotionDatabase, frame: int, phase: float) -> float:
+    """The fractional database frame nearest ``frame``, in its take, whose beat count is aligned
+    with the latent's unwrapped ``phase`` (``_aligned``): a new segment starts at the latent's
+    position in the beat (at most half a capture beat from the frame the search found)."""
+    lo, hi = int(db.take_start[db.take_of[frame]]), int(db.take_end[frame])
+    beats = db.beat_count[lo : hi + 1]
+    goal = float(np.clip(_aligned(beats[frame - lo], phase), beats[0], beats[-1]))
+    return min(lo + float(np.interp(goal, beats, np.arange(beats.size))), float(hi))
 
 
 def match(db: MotionDatabase, z: np.ndarray, fps: float, exclude: tuple[str, ...] = ()) -> Schedule:
@@ -104,14 +142,18 @@ def match(db: MotionDatabase, z: np.ndarray, fps: float, exclude: tuple[str, ...
     weight = np.ones(frames)
     warp = np.ones(frames)
     blend = max(2, round(BLEND_S * fps))
-    pos = float(np.argmin(_costs(db, query[0], None, valid)))
+    pace = np.gradient(unwrapped) * fps  # the latent's beats per second
+    fit = pace_cost if tempo else lambda _db, _p: 0.0
+    pos = float(np.argmin(_costs(db, query[0], None, valid) + fit(db, float(pace[0]))))
+    if tempo:
+        pos = on_phase(db, int(pos), unwrapped[0])
     last_switch, switches, rate = -blend, 0, 1.0
     bounds = np.append(stops, frames)
     for k, (a, b) in enumerate(itertools.pairwise(bounds)):
         if k > 0:
             playing = round(pos)
             ends = db.take_end[playing] - playing < (b - a + blend) * ratio * WARP[1]
-            cost = _costs(db, query[a], db.standard[1][playing], ~banned)
+            cost = _costs(db, query[a], db.standard[1][playing], ~banned) + fit(db, pace[a])
             stay = np.inf if ends else cost[playing]
             near = (db.take_of == db.take_of[playing]) & (
                 np.abs(np.arange(db.frames) - playing) < NEAR_S * db.fps
@@ -122,6 +164,8 @@ def match(db: MotionDatabase, z: np.ndarray, fps: float, exclude: tuple[str, ...
             if ends or (better and a - last_switch >= blend):
                 old, old_rate = pos, rate
                 pos, last_switch, switches = float(best), a, switches + 1
+                if tempo:
+                    pos = on_phase(db, best, unwrapped[a])
                 n = min(blend, frames - a)
                 steps = np.arange(n)
                 previous[a : a + n] = np.minimum(
@@ -129,8 +173,8 @@ def match(db: MotionDatabase, z: np.ndarray, fps: float, exclude: tuple[str, ...
                 )
                 t = (steps + 1) / (blend + 1)
                 weight[a : a + n] = t * t * (3 - 2 * t)
-        cycles = unwrapped[min(b, frames - 1)] - unwrapped[a] if tempo else 0.0
-        rate = _rate(db, pos, b - a, cycles, ratio) if tempo else 1.0
+        goal = unwrapped[min(b, frames - 1)]
+        rate = _rate(db, pos, b - a, goal, ratio) if tempo else 1.0
         steps = np.arange(b - a)
         current[a:b] = np.minimum(pos + steps * rate * ratio, db.take_end[int(pos)])
         warp[a:b] = rate

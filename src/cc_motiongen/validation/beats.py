@@ -26,22 +26,15 @@ from typing import Literal, get_args
 import numpy as np
 from scipy.ndimage import gaussian_filter1d, maximum_filter1d, minimum_filter1d
 
+from cc_motiongen.data.motion_beats import KINEMATIC_SMOOTH_S, check_fps, local_minima
 from cc_motiongen.errors import DataError, ShapeError
 from cc_motiongen.types import AudioCondition, BeatAlignment, MotionDim, time_derivative
 
 Direction = Literal["music_to_motion", "motion_to_music"]
 DIRECTIONS: tuple[str, ...] = get_args(Direction)
-KINEMATIC_SMOOTH_S = 5.0 / 60.0  # AIST++/Bailando: gaussian_filter(speed, 5) at 60 fps
 
 
 # ---------------------------------------------------------------- validation of arguments
-
-
-def check_fps(fps: float) -> float:
-    """A finite positive frame rate, or a DataError naming it."""
-    if not np.isfinite(fps) or fps <= 0:
-        raise DataError("frame rate must be finite and positive", key="fps", found=fps)
-    return float(fps)
 
 
 def check_motion_batch(
@@ -100,13 +93,6 @@ def momentum_accents(momentum: np.ndarray, half_window: int, prominence: float) 
     viewer sees the beat (a hit, a stop, a change of direction; Kim et al., 2003; AIST++).
     """
     return local_maxima(-np.asarray(momentum), half_window, prominence)
-
-
-def local_minima(x: np.ndarray) -> np.ndarray:
-    """Strict local minima of ``(N, F)`` (``scipy.signal.argrelextrema(x, np.less)``)."""
-    low = np.zeros(x.shape, dtype=bool)
-    low[..., 1:-1] = (x[..., 1:-1] < x[..., :-2]) & (x[..., 1:-1] < x[..., 2:])
-    return low
 
 
 def nearest_distance(query: np.ndarray, events: np.ndarray) -> np.ndarray:

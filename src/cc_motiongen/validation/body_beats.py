@@ -7,9 +7,10 @@ skeleton). Times are seconds: frame ``i`` is at ``i / fps``.
 
 * **Kinematic beats** (Kim et al., "Rhythmic motion synthesis based on motion beat analysis",
   SIGGRAPH 2003; AIST++, Li et al. 2021; Bailando, Siyao et al. 2022): the local minima of the
-  mean joint speed after a Gaussian of ``KINEMATIC_SMOOTH_S`` (5 frames at 60 fps): a hit, a
-  stop, a change of direction. The latent's own BAS (``beats.bas_batch``) uses the same rule on
-  the root's speed.
+  mean joint speed after a Gaussian of 5 frames at 60 fps (``data/motion_beats.py``, the one
+  definition, which the decoder's database counts its capture's beats by too): a hit, a stop,
+  a change of direction. The latent's own BAS (``beats.bas_batch``) uses the same rule on the
+  root's speed.
 * **Body BAS**: ``mean exp(-d^2 / 2 sigma^2)`` over the music's beats to the nearest kinematic
   beat (``music_to_motion``, Bailando) and over the kinematic beats to the nearest music beat
   (``motion_to_music``, AIST++'s BeatAlign), ``beats.beat_alignment_score``.
@@ -29,6 +30,10 @@ skeleton). Times are seconds: frame ``i`` is at ``i / fps``.
   leaves of the joint paths, the high-frequency shake a viewer sees; **segment angles** (the
   head against the upper torso) and **floor penetration** (how far the lowest joint sinks
   below y = 0).
+* **The decoder's body figures** (``measure_body``, joints found by CMU name, ``Head_end`` the
+  Head's end site): the skate ratio and the toes' mean speed in contact, the head against the
+  upper torso (p95, max), the median wrist distance, the share of frames with a wrist above its
+  shoulder, jitter, the hips' median horizontal speed and turn rate.
 """
 
 from __future__ import annotations
@@ -38,17 +43,37 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.ndimage import gaussian_filter1d
 
-from cc_motiongen.errors import ShapeError
-from cc_motiongen.types import time_derivative
-from cc_motiongen.validation.beats import (
-    KINEMATIC_SMOOTH_S,
-    beat_alignment_score,
+from cc_motiongen.data.motion_beats import (
+    body_kinematic_beats,
     check_fps,
+    check_joints,
+    mean_joint_speed,
+)
+from cc_motiongen.errors import ShapeError
+from cc_motiongen.validation.beats import (
+    beat_alignment_score,
     check_times,
     gaussian_match,
-    local_minima,
     nearest_distance,
 )
+
+__all__ = [
+    "BodyBeats",
+    "BodyMeasures",
+    "FootSkate",
+    "at_foot_rate",
+    "body_beats",
+    "body_kinematic_beats",
+    "chance_level",
+    "check_joints",
+    "floor_penetration",
+    "foot_skate",
+    "jitter",
+    "mean_joint_speed",
+    "measure_body",
+    "physical_foot_contact",
+    "segment_angles",
+]
 
 CHANCE_SHIFTS = 1000
 CHANCE_SEED = 0
@@ -72,38 +97,6 @@ class BodyBeats:
     chance: float  # the random-shift level of music_to_motion
     beats_per_s: float  # how dense the kinematic beats are
     sigma_s: float
-
-
-def check_joints(joints: np.ndarray, min_frames: int = 3) -> np.ndarray:
-    """``(F, J, 3)`` finite float64 world positions with at least ``min_frames`` frames."""
-    joints = np.asarray(joints, dtype=np.float64)
-    if joints.ndim != 3 or joints.shape[2] != 3 or joints.shape[0] < min_frames:
-        raise ShapeError(
-            "joint paths must be (F, J, 3) metres",
-            key="joints",
-            expected=f"(F >= {min_frames}, J, 3)",
-            found=joints.shape,
-        )
-    if not np.isfinite(joints).all():
-        raise ShapeError("joint paths must be finite", key="joints", found="non-finite values")
-    return joints
-
-
-def mean_joint_speed(joints: np.ndarray, fps: float) -> np.ndarray:
-    """``(F,)`` mean over joints of the speed (m/s), by the latent contract's derivative."""
-    joints = check_joints(joints)
-    velocity = time_derivative(joints.reshape(joints.shape[0], -1), check_fps(fps))
-    return np.linalg.norm(velocity.reshape(joints.shape), axis=-1).mean(axis=1)
-
-
-def body_kinematic_beats(
-    joints: np.ndarray, fps: float, smooth_s: float = KINEMATIC_SMOOTH_S
-) -> np.ndarray:
-    """Times (s) of the local minima of the smoothed mean joint speed."""
-    speed = mean_joint_speed(joints, fps)
-    if smooth_s * fps > 0:
-        speed = gaussian_filter1d(speed, smooth_s * fps, mode="reflect")
-    return np.flatnonzero(local_minima(speed[None])[0]) / fps
 
 
 def chance_level(
@@ -235,3 +228,86 @@ def segment_angles(joints: np.ndarray, a: tuple[int, int], b: tuple[int, int]) -
 def floor_penetration(joints: np.ndarray) -> float:
     """Metres the lowest joint goes below the floor (y = 0) at worst; 0 when never."""
     return float(max(0.0, -check_joints(joints, 1)[..., UP].min()))
+
+
+# ---------------------------------------------------------------- a CMU body's figures
+
+
+@dataclass(frozen=True)
+class BodyMeasures:
+    """What a viewer sees of a decoded CMU body that the latent's figures do not say."""
+
+    sliding: float  # Lodge's skate ratio: sliding share of contact frames
+    contact_speed: float  # m/s, toes' mean horizontal speed on contact frames (at 30 fps)
+    head_p95: float  # degrees, head against the upper torso
+    head_max: float
+    wrist_distance: float  # m, median
+    hands_up: float  # share of frames with a wrist above its shoulder
+    jitter: float  # m/s^2
+    hip_speed: float  # m/s, median horizontal
+    turn_rate: float  # deg/s, median |d heading / dt|
+
+
+def _named(names: list[str] | tuple[str, ...], *wanted: str) -> tuple[int, ...]:
+    missing = [n for n in wanted if n not in names]
+    if missing:
+        raise ShapeError("joints missing from the skeleton", key="names", expected=missing)
+    return tuple(list(names).index(n) for n in wanted)
+
+
+def head_angle(joints: np.ndarray, names: list[str] | tuple[str, ...]) -> np.ndarray:
+    """``(F,)`` degrees between the upper torso (Chest -> Neck) and the head (Head -> its end)."""
+    chest, neck, head, end = _named(names, "Chest", "Neck", "Head", "Head_end")
+    return segment_angles(joints, (head, end), (chest, neck))
+
+
+def contact_speed(
+    joints: np.ndarray, fps: float, ankles: tuple[int, int], toes: tuple[int, int]
+) -> float:
+    """Mean horizontal toe speed (m/s) over the contact frames of Lodge's test, at 30 fps."""
+    p = at_foot_rate(joints, fps)
+    speeds = []
+    for ankle, toe in zip(ankles, toes, strict=True):
+        down = (p[:-1, ankle, UP] < CONTACT_ANKLE_M) & (p[:-1, toe, UP] < CONTACT_TOE_M)
+        step = np.linalg.norm(np.diff(p[:, toe][:, list(HORIZONTAL)], axis=0), axis=1)
+        speeds.append(step[down] * FOOT_FPS)
+    joined = np.concatenate(speeds)
+    return float(joined.mean()) if joined.size else 0.0
+
+
+def hips(joints: np.ndarray, names: list[str] | tuple[str, ...], fps: float) -> tuple[float, float]:
+    """(median horizontal hip speed m/s, median turn rate deg/s; heading from the hip line)."""
+    left, right = _named(names, "LeftHip", "RightHip")
+    root = joints[:, 0]
+    speed = np.linalg.norm(np.gradient(root[:, list(HORIZONTAL)], axis=0), axis=1) * fps
+    side = joints[:, left] - joints[:, right]
+    heading = np.unwrap(np.arctan2(-side[:, 2], side[:, 0]))
+    turn = np.abs(np.gradient(heading)) * fps
+    return float(np.median(speed)), float(np.degrees(np.median(turn)))
+
+
+def measure_body(
+    joints: np.ndarray, names: list[str] | tuple[str, ...], fps: float
+) -> BodyMeasures:
+    """Every figure of a CMU body (joints ``(F, J, 3)`` named ``names``) at ``fps``."""
+    joints = check_joints(joints)
+    ankles = _named(names, "LeftAnkle", "RightAnkle")
+    toes = _named(names, "LeftToe", "RightToe")
+    lw, rw, ls, rs = (
+        joints[:, k]
+        for k in _named(names, "LeftWrist", "RightWrist", "LeftShoulder", "RightShoulder")
+    )
+    up = (lw[:, UP] > ls[:, UP]) | (rw[:, UP] > rs[:, UP])
+    head = head_angle(joints, names)
+    speed, turn = hips(joints, names, fps)
+    return BodyMeasures(
+        sliding=foot_skate(joints, fps, ankles, toes).ratio,
+        contact_speed=contact_speed(joints, fps, ankles, toes),
+        head_p95=float(np.percentile(head, 95)),
+        head_max=float(head.max()),
+        wrist_distance=float(np.median(np.linalg.norm(lw - rw, axis=1))),
+        hands_up=float(up.mean()),
+        jitter=jitter(joints, fps),
+        hip_speed=speed,
+        turn_rate=turn,
+    )
