@@ -101,6 +101,21 @@ def test_segments_are_warped_within_range_and_land_on_the_beats(cmu_latent) -> N
     assert not np.isin(used, left_out).any()
 
 
+def test_the_captures_beats_as_played_follow_the_latents_phase() -> None:
+    """The capture's kinematic beats counted (``beat_count``), read where the schedule plays,
+    sit on the latent's phase modulo one beat: a median miss under 0.15 beat on the frames
+    without a blend (a schedule that only matched the latent's tempo missed by 0.3, about what
+    a random offset gives, 0.25)."""
+    db = load_database()
+    z = wild_latent(600).astype(np.float64)
+    schedule = match(db, z, 30.0)
+    played = np.interp(schedule.current, np.arange(db.frames), db.beat_count)
+    latent = np.unwrap(2 * np.pi * z[:, MotionDim.PHASE]) / (2 * np.pi)
+    miss = np.abs(np.mod(played - latent + 0.5, 1.0) - 0.5)[schedule.weight >= 1]
+    assert np.median(miss) < 0.15, np.median(miss)
+    assert WARP[0] - 1e-9 <= schedule.warp.min() and schedule.warp.max() <= WARP[1] + 1e-9
+
+
 def test_two_songs_give_two_dances() -> None:
     a = wild_latent()
     b = a.copy()

@@ -111,31 +111,24 @@ def test_bad_joint_arrays_are_refused() -> None:
         body_beats(bad, FPS, np.array([0.1]))
 
 
-def body_the_latent_describes(z: np.ndarray, fps: float = 30.0) -> np.ndarray:
-    """``(F, 24, 3)`` the body a decoder that follows the latent would give: every joint rides
-    on the root (the latent's position) at a fixed offset and moves along its own direction at
-    the limbs' speed the momentum channel states, ``sqrt(2 (m - |v_root|^2 / 2))`` (momentum is
-    the body's kinetic energy per kilogram, docs/inputs.md)."""
-    from cc_motiongen.types import MotionDim
+def decoded_body(z: np.ndarray, fps: float = 30.0) -> np.ndarray:
+    """``(F, 24, 3)`` SMPL's 24 joints of the body the decoder gives for latent ``z``."""
+    from cc_motiongen.render.decode import decode_motion
+    from cc_motiongen.render.smpl import smpl24_joints
 
-    root = z[:, MotionDim.POSITION].astype(np.float64)
-    v_root = np.linalg.norm(z[:, MotionDim.VELOCITY], axis=1)
-    limbs = np.sqrt(2.0 * np.maximum(z[:, MotionDim.MOMENTUM] - 0.5 * v_root**2, 0.0))
-    travel = np.cumsum(limbs) / fps
-    rng = np.random.default_rng(0)
-    offsets, directions = rng.normal(0, 0.3, (24, 3)), rng.normal(size=(24, 3))
-    directions /= np.linalg.norm(directions, axis=1, keepdims=True)
-    return root[:, None] + offsets[None] + travel[:, None, None] * directions[None]
+    motion = decode_motion(z, fps)
+    return smpl24_joints(motion.joints, motion.skeleton)
 
 
-def test_the_builtin_corpus_describes_a_body_on_the_beat(builtin_corpus) -> None:
-    """Ground truth of three tracks (three accent styles): the body its latent describes slows
-    on the beats, at least 0.1 above the chance level, in both directions. (Decoded by the
-    motion-matching decoder of this tree the same phrases score below chance: its speed dips
-    lag the latent's phase wraps by about 0.1 s; docs/evaluation.md.)"""
+def test_the_decoded_ground_truth_of_the_builtin_corpus_is_on_the_beat(builtin_corpus) -> None:
+    """Ground truth of three tracks (three accent styles), decoded: the body's speed minima fall
+    on the music's beats, on average at least 0.1 above the chance level of the same beats
+    shifted at random (the decoder's time warp puts the capture's kinematic beats on the
+    latent's). Each phrase alone may fall short: a capture's pace cannot always be warped to
+    the latent's within 0.8-1.25x."""
     full = [p for p in builtin_corpus if p.motion is not None and p.duration >= 6.0]
     picked = [next(p for p in full if p.track_id == f"synth-{k:04d}") for k in range(3)]
-    for phrase in picked:
-        body = body_beats(body_the_latent_describes(phrase.motion), 30.0, phrase.beat_times)
-        assert body.music_to_motion >= body.chance + 0.1, (phrase.track_id, body)
-        assert body.motion_to_music >= body.chance + 0.1, (phrase.track_id, body)
+    scores = [body_beats(decoded_body(p.motion), 30.0, p.beat_times) for p in picked]
+    above = [s.music_to_motion - s.chance for s in scores]
+    assert np.mean(above) >= 0.1, scores
+    assert np.mean([s.motion_to_music - s.chance for s in scores]) >= 0.1, scores

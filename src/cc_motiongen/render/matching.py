@@ -7,11 +7,14 @@ best matches the pose playing now (the latent's features clipped to the range th
 covers, 2nd-98th percentile: a tension no body in it reaches asks for the lowest it has, and
 does not drown every other feature). Continuing the segment playing now costs nothing extra;
 a switch must beat it by ``SWITCH_MARGIN`` and ``SWITCH_SHARE`` of it, and come at least
-``BLEND_S`` after the last one, so the body does not blend all the time. Each segment is
-time-warped, within ``WARP`` and never while both feet are off the floor, so that the
-capture's beats (its unwrapped phase, from its kinematic beats) advance as the latent's do: the
-capture's beats land on the latent's. A switch cross-fades from the old segment, which plays on,
-to the new over ``BLEND_S``.
+``BLEND_S`` after the last one, so the body does not blend all the time; a candidate whose
+beat pace could not be warped to the latent's tempo within ``WARP`` pays for the shortfall
+(``pace_cost``). Each segment is time-warped, within ``WARP`` and never while both feet are
+off the floor, so that the capture's kinematic beats (``db.beat_count``, counted by the rule
+the body is scored by: minima of the mean joint speed) land on the latent's beats: every half
+beat the rate brings the capture's count to the latent's unwrapped phase modulo one beat, and
+a new segment starts on the latent's position in the beat (``on_phase``). A switch
+cross-fades from the old segment, which plays on, to the new over ``BLEND_S``.
 """
 
 from __future__ import annotations
@@ -143,8 +146,11 @@ def match(db: MotionDatabase, z: np.ndarray, fps: float, exclude: tuple[str, ...
     warp = np.ones(frames)
     blend = max(2, round(BLEND_S * fps))
     pace = np.gradient(unwrapped) * fps  # the latent's beats per second
-    fit = pace_cost if tempo else lambda _db, _p: 0.0
-    pos = float(np.argmin(_costs(db, query[0], None, valid) + fit(db, float(pace[0]))))
+
+    def fit(k: int) -> np.ndarray | float:  # the pace a candidate at output frame k must keep
+        return pace_cost(db, float(pace[k])) if tempo else 0.0
+
+    pos = float(np.argmin(_costs(db, query[0], None, valid) + fit(0)))
     if tempo:
         pos = on_phase(db, int(pos), unwrapped[0])
     last_switch, switches, rate = -blend, 0, 1.0
@@ -153,7 +159,7 @@ def match(db: MotionDatabase, z: np.ndarray, fps: float, exclude: tuple[str, ...
         if k > 0:
             playing = round(pos)
             ends = db.take_end[playing] - playing < (b - a + blend) * ratio * WARP[1]
-            cost = _costs(db, query[a], db.standard[1][playing], ~banned) + fit(db, pace[a])
+            cost = _costs(db, query[a], db.standard[1][playing], ~banned) + fit(a)
             stay = np.inf if ends else cost[playing]
             near = (db.take_of == db.take_of[playing]) & (
                 np.abs(np.arange(db.frames) - playing) < NEAR_S * db.fps
