@@ -115,9 +115,10 @@ def measure_all(device_type: str, precisions: Sequence[str]) -> dict[str, float]
     rows, channels, frames = CONV_SHAPE
     with torch.random.fork_rng(devices=[]):
         torch.manual_seed(0)
-        block = ProbeBlock(channels, HEADS, GROUPS).to(
-            device_type, memory_format=torch.channels_last
-        )
+        block = ProbeBlock(channels, HEADS, GROUPS).to(device_type)
+    for param in block.parameters():  # the convolutions' weights channels-last, as the input
+        if param.ndim == 4:
+            param.data = param.data.contiguous(memory_format=torch.channels_last)
     x = torch.randn(rows, channels, 1, frames, generator=generator)
     x = x.to(device_type, memory_format=torch.channels_last)
 
