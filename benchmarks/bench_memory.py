@@ -22,6 +22,7 @@ stitched song does. Omit them (``--defaults``) to run the settings' own.
 from __future__ import annotations
 
 import argparse
+import itertools
 import json
 import os
 import subprocess
@@ -45,8 +46,8 @@ def parse_args() -> argparse.Namespace:
     parser.add_argument("--candidates", type=int, default=2)
     parser.add_argument("--steps", type=int, default=4)
     parser.add_argument("--defaults", action="store_true", help="the settings' candidates/steps")
-    parser.add_argument("--sources", type=Path, nargs="+",
-                        default=[(SHARED / "music").resolve(), (SHARED / "loops").resolve()])  # fmt: skip
+    sources = [(SHARED / "music").resolve(), (SHARED / "loops").resolve()]
+    parser.add_argument("--sources", type=Path, nargs="+", default=sources)
     parser.add_argument("--keep", type=Path, default=None, help="leave the songs' folders here")
     return parser.parse_args()
 
@@ -107,7 +108,7 @@ def main() -> None:
             print(json.dumps(line), flush=True)
     steps = [
         round((b["peak_rss_mb"] - a["peak_rss_mb"]) / (b["minutes"] - a["minutes"]), 1)
-        for a, b in zip(lines, lines[1:])
+        for a, b in itertools.pairwise(lines)
     ]
     ratio = round(lines[-1]["peak_rss_mb"] / lines[0]["peak_rss_mb"], 3)
     print(json.dumps({"linear": {"mb_per_minute_steps": steps, "peak_ratio_last_first": ratio,
