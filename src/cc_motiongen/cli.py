@@ -1,4 +1,4 @@
-"""Command-line interface (typer): one command per verb (DESIGN section 2).
+"""Command-line interface (typer): one command per verb.
 
 Every command takes ``--config FILE``. Package errors are printed as one line and exit with
 status 2; ``--debug`` shows the traceback instead.
@@ -22,6 +22,7 @@ from cc_motiongen.cli_options import (
     AudioOption,
     CountOption,
     DemoOutOption,
+    DurationOption,
     EditOption,
     EtaOption,
     ExportOnlyOption,
@@ -36,19 +37,24 @@ from cc_motiongen.cli_options import (
     MinPassingOption,
     ModelOption,
     MotionFpsOption,
+    OffsetOption,
     PathOption,
     RefineOption,
     ResumeOption,
     SeedOption,
     SmokeOption,
     StepsOption,
+    TakeFpsOption,
     ToOption,
     TrainDataOption,
     TrainOutOption,
+    UnitScaleOption,
+    check_tracks,
 )
 from cc_motiongen.config import Settings, load_settings, settings_to_dict
 from cc_motiongen.errors import CCMGError
 from cc_motiongen.evaluation.command import evaluate_command
+from cc_motiongen.paths import check_output_folder, check_output_place
 from cc_motiongen.render.commands import export_command, render_command
 
 app = typer.Typer(
@@ -112,7 +118,7 @@ def main() -> None:
 # ---------------------------------------------------------------- commands
 # Each command below is thin: it parses options, resolves settings and calls the module that
 # does the work (imported inside the command so that --help stays fast).
-# score (issue 6), generate and report (issue 9), demo (issue 10): option types in cli_options.
+# score, generate, report and demo: option types in cli_options.
 
 
 @app.command("score")
@@ -169,7 +175,7 @@ def generate_command(
                                    num_candidates=candidates, steps=steps, guidance_scale=guidance,
                                    eta=eta, seed=seed, min_passing=min_passing,
                                    max_candidates=max_candidates)  # fmt: skip
-    if audio_dir is not None:  # issue 20: inference/catalogue.py
+    if audio_dir is not None:  # a catalogue of songs: inference/catalogue.py
         raise typer.Exit(_catalogue(audio_dir, out, settings_for(config), (features, audio, edit),
                                     options))  # fmt: skip
     request = edit_request(edit, start, end, keep_channels, path)
@@ -190,6 +196,7 @@ def _catalogue(
     from cc_motiongen.training.distributed import distributed
 
     catalogue.check_catalogue_options(*given)
+    check_output_place(out)  # before any song
     with distributed(catalogue.group_config(settings), "cpu") as shard:  # gloo: barriers only
         outcomes = catalogue.run_catalogue(source, out, settings, shard, echo=typer.echo, **options)
     if shard.rank == 0:
@@ -208,7 +215,7 @@ def report_command(
     typer.echo(f"wrote {png} and {html_page}")
 
 
-# ---------------------------------------------------------------- train (issue 7)
+# ---------------------------------------------------------------- train
 
 
 class _ResumeCommand(typer.core.TyperCommand):
@@ -273,6 +280,7 @@ def featurize_command(
     from cc_motiongen.data.features import featurize
 
     settings = settings_for(config)
+    check_output_folder(out)
     folder = featurize(
         audio_file,
         out,
@@ -293,9 +301,7 @@ def synth_data_command(
     out: Annotated[Path, typer.Option("--out", help="Corpus folder to write.")],
     tracks: Annotated[int, typer.Option("--tracks", min=0, help="Synthesised tracks.")] = 64,
     seed: Annotated[int, typer.Option("--seed", min=0, help="Corpus seed.")] = 0,
-    duration: Annotated[
-        float, typer.Option("--duration", min=4.0, help="Approximate seconds per track.")
-    ] = 30.0,
+    duration: DurationOption = 30.0,
     wav: Annotated[
         bool, typer.Option("--wav", help="Also write each track's music as WAV.")
     ] = False,
@@ -312,6 +318,8 @@ def synth_data_command(
     from cc_motiongen.data.synthetic import synth_corpus
 
     settings = settings_for(config)
+    check_tracks(tracks, audio)
+    check_output_folder(out)
     if audio is not None or mocap is not None:
         typer.echo(synth_real_command(audio, out, settings, seed=seed, mocap=mocap))
     folders = synth_corpus(
@@ -333,49 +341,57 @@ def encode_bvh_command(
     audio: Annotated[
         Path | None, typer.Option("--audio", help="A song to pair with the takes (training pairs).")
     ] = None,
-    offset: Annotated[
-        float,
-        typer.Option("--offset", help="Song time (s) at which each take's first frame plays."),
-    ] = 0.0,
-    fps: Annotated[float, typer.Option("--fps", min=1.0, help="Motion frames per second.")] = 30.0,
-    unit_scale: Annotated[
-        float | None,
-        typer.Option("--unit-scale", min=0.0, help="Metres per BVH unit (default: detected)."),
-    ] = None,
+    offset: OffsetOption = 0.0,
+    fps: TakeFpsOption = 30.0,
+    unit_scale: UnitScaleOption = None,
     bars_per_phrase: Annotated[
         int | None,
         typer.Option("--bars-per-phrase", min=1, help="Bars per phrase [audio.bars_per_phrase]."),
     ] = None,
+    skeleton: Annotated[
+        str,
+        typer.Option(
+            "--skeleton", help="Joint map: auto, cmu, cc_base or mixamo (auto: by the names)."
+        ),
+    ] = "auto",
+    mirror: Annotated[
+        bool, typer.Option("--mirror", help="Also write each take's left-right mirror.")
+    ] = False,
     config: ConfigOption = None,
 ) -> None:
-    """Encode BVH takes into 25-channel latents; with --audio, write them as music pairs."""
+    """Encode BVH takes (any humanoid skeleton, retargeted onto CMU's) into 25-channel latents;
+    with --audio, write them as music pairs."""
     from cc_motiongen.data.features import analyze_audio
     from cc_motiongen.data.mocap import encode_bvh
 
     settings = settings_for(config)
+    check_output_folder(out)
     song = analyze_audio(audio, settings.audio) if audio is not None else None
     for file in files:
-        folder = encode_bvh(
-            file,
-            out,
-            audio=settings.audio,
-            fps=fps,
-            song=song,
-            offset=offset,
-            unit_scale=unit_scale,
-            bars_per_phrase=bars_per_phrase,
-        )
-        typer.echo(f"wrote {folder}")
+        for mirrored in (False, True) if mirror else (False,):
+            folder = encode_bvh(
+                file,
+                out,
+                audio=settings.audio,
+                fps=fps,
+                song=song,
+                offset=offset,
+                unit_scale=unit_scale,
+                bars_per_phrase=bars_per_phrase,
+                skeleton=skeleton,
+                mirrored=mirrored,
+            )
+            typer.echo(f"wrote {folder}")
     if song is None:
         typer.echo(
             "note: motion-only tracks (no .audio.npz); pass --audio SONG to write training pairs"
         )
 
 
-app.command("export")(export_command)  # issue 18: bodies in render/commands.py
+app.command("export")(export_command)  # bodies in render/commands.py
 app.command("render")(render_command)
 
-# ---------------------------------------------------------------- demo (issue 10)
+# ---------------------------------------------------------------- demo
 
 
 app.command("evaluate")(evaluate_command)

@@ -1,4 +1,4 @@
-"""The settings root and how it is read (paper 12.1; DESIGN section 2; STYLE point 7).
+"""The settings root and how it is read: typed, validated once at the edge.
 
 :class:`Settings` reads, in increasing priority: defaults, a YAML/JSON file (``CCMG_CONFIG_FILE``
 or ``--config``), environment variables (``CCMG_`` prefix, ``__`` between levels, e.g.
@@ -36,6 +36,7 @@ from cc_motiongen.config.sections import (
     UNetConfig,
 )
 from cc_motiongen.errors import ConfigError
+from cc_motiongen.paths import check_input_file
 
 ENV_PREFIX = "CCMG_"
 ENV_DELIMITER = "__"
@@ -77,8 +78,7 @@ class FileSource(PydanticBaseSettingsSource):
 
 def read_config_file(path: Path) -> dict[str, Any]:
     """Parse a YAML or JSON config file into a dict, with errors naming the file."""
-    if not path.is_file():
-        raise ConfigError("config file not found", file=path)
+    check_input_file(path, "config file", ConfigError, "a YAML or JSON settings file")
     text = path.read_text(encoding="utf-8")
     try:
         doc = json.loads(text) if path.suffix == ".json" else yaml.safe_load(text)
@@ -155,7 +155,7 @@ class Settings(BaseSettings):
         if clip is not None and clip > self.sanity.max_abs:
             raise ValueError(
                 f"diffusion.clip_value ({clip}) exceeds sanity.max_abs ({self.sanity.max_abs}); "
-                "the sampler's clamp must lie inside the sanity bound (paper 9.5)"
+                "the sampler's clamp must lie inside the sanity bound"
             )
         return self
 
@@ -224,7 +224,10 @@ def _explain(exc: ValidationError, source: str) -> ConfigError:
             lines.append(f"unknown key '{key}' (allowed here: {allowed})")
         else:
             lines.append(f"{key or 'settings'}: {err['msg']} (got {err.get('input')!r})")
-    return ConfigError(f"invalid configuration from {source}: " + "; ".join(lines), key=first_key)
+    first = exc.errors()[0]
+    expected = "a known key" if first["type"] == "extra_forbidden" else first["msg"]
+    return ConfigError(f"invalid configuration from {source}: " + "; ".join(lines), key=first_key,
+                       expected=expected, found=repr(first.get("input")))  # fmt: skip
 
 
 def _check_env_typos() -> None:

@@ -1,4 +1,4 @@
-"""The BVH motion-capture format: parsing, forward kinematics, units (DESIGN section 8).
+"""The BVH motion-capture format: parsing, forward kinematics, units.
 
 ``parse_bvh`` reads the hierarchy (offsets, channels in their listed order, end sites) and the
 frames; ``forward_kinematics`` composes each joint's local rotation (Euler angles in the file's
@@ -18,6 +18,7 @@ import numpy as np
 from scipy.spatial.transform import Rotation
 
 from cc_motiongen.errors import DataError
+from cc_motiongen.paths import check_input_file
 
 UNIT_CANDIDATES = {  # metres per file unit
     "m": 1.0,
@@ -155,9 +156,7 @@ def parse_bvh_text(text: str, source: str = "<text>") -> BvhTake:
 
 
 def parse_bvh(path: str | Path) -> BvhTake:
-    path = Path(path)
-    if not path.is_file():
-        raise DataError("BVH file not found", file=path)
+    path = check_input_file(path, "BVH file", expected="a .bvh motion-capture file")
     return parse_bvh_text(path.read_text(encoding="utf-8", errors="replace"), str(path))
 
 
@@ -187,9 +186,9 @@ def _local_transforms(take: BvhTake) -> tuple[list[Rotation | None], list[np.nda
     return rotations, translations
 
 
-def forward_kinematics(take: BvhTake, scale: float) -> tuple[np.ndarray, np.ndarray]:
-    """World positions ``(F, J, 3)`` in metres (joints and end sites, file order) and the
-    root's world orientation ``(F, 4)`` (w, x, y, z)."""
+def world_transforms(take: BvhTake, scale: float) -> tuple[np.ndarray, list[Rotation]]:
+    """World positions ``(F, J, 3)`` in metres (joints and end sites, file order) and each
+    joint's world rotation over the frames."""
     rotations, translations = _local_transforms(take)
     frames = take.frames.shape[0]
     world_rot: list[Rotation] = []
@@ -204,8 +203,14 @@ def forward_kinematics(take: BvhTake, scale: float) -> tuple[np.ndarray, np.ndar
         parent_rot = world_rot[joint.parent]
         positions[:, j] = positions[:, joint.parent] + parent_rot.apply(translations[j])
         world_rot.append(parent_rot * local)
-    root_quat = world_rot[0].as_quat(scalar_first=True)
-    return positions * scale, root_quat
+    return positions * scale, world_rot
+
+
+def forward_kinematics(take: BvhTake, scale: float) -> tuple[np.ndarray, np.ndarray]:
+    """World positions ``(F, J, 3)`` in metres (joints and end sites, file order) and the
+    root's world orientation ``(F, 4)`` (w, x, y, z)."""
+    positions, world_rot = world_transforms(take, scale)
+    return positions, world_rot[0].as_quat(scalar_first=True)
 
 
 def rest_pose(take: BvhTake) -> np.ndarray:
