@@ -132,6 +132,17 @@ def test_only_a_sealed_folder_whose_files_match_is_complete(tmp_path: Path) -> N
     assert not record_matches(b'{"catalogue": {"files": {}}}', sizes, "r")  # lists no file
 
 
+def test_a_killed_songs_leftovers_are_removed_and_no_other_songs(tmp_path: Path) -> None:
+    left = [".tmp-a", ".tmp-.tmp-a", ".old-a", ".old-.tmp-a"]  # staged, staged within, aside
+    kept = ["a", ".tmp-ba", ".tmp-a.b", "b"]  # the song's folder, other songs' staging
+    for name in left + kept:
+        (tmp_path / name).mkdir()
+        (tmp_path / name / "best.npy").write_bytes(b"x")
+    Destination(str(tmp_path)).discard_staging("a")
+    assert sorted(p.name for p in tmp_path.iterdir()) == sorted(kept)
+    Destination(str(tmp_path / "absent")).discard_staging("a")  # no OUT yet: nothing to do
+
+
 # ---------------------------------------------------------------- real catalogues
 
 

@@ -174,7 +174,7 @@ def generate_song_folder(
 ) -> str:
     """One song staged, generated, sealed (result.json last) and committed; its verdict."""
     with local_song(song) as audio, destination.staging(stem) as staging:
-        result = generate_to_folder(staging, settings, audio=audio, **options)
+        result = generate_to_folder(staging, settings, audio=audio, staged=False, **options)
         seal(staging, song_name(song), song)
         destination.commit(staging, stem)
     return result.verdict.message

@@ -20,6 +20,7 @@ crash) is never done: it is generated again and replaced.
 
 from __future__ import annotations
 
+import re
 import shutil
 import tempfile
 from collections.abc import Iterator
@@ -30,6 +31,7 @@ from typing import Any
 
 from cc_motiongen.atomic import write_atomic
 from cc_motiongen.checkpoint.folder import (
+    RETIRED_PREFIX,
     STAGING_PREFIX,
     LocalStorage,
     file_entry,
@@ -223,10 +225,17 @@ class Destination:
             shutil.rmtree(staging, ignore_errors=True)  # gone already once committed
 
     def discard_staging(self, stem: str) -> None:
-        """Remove what a song's killed work left of its local staging folder ``OUT/.tmp-<stem>``
-        (a bucket's staging is under the worker's scratch folder, removed with it)."""
-        if not self.remote:
-            shutil.rmtree(Path(self.path) / (STAGING_PREFIX + stem), ignore_errors=True)
+        """Remove what a song's killed work left in ``OUT``: its staging folder ``.tmp-<stem>``
+        and any folder staged or moved aside within it (``.tmp-.tmp-<stem>``, ``.old-<stem>``:
+        the stem behind staging and retired prefixes). A bucket's staging is under the
+        worker's scratch folder, removed with it."""
+        if self.remote or not Path(self.path).is_dir():
+            return
+        prefixes = "|".join(re.escape(p) for p in (STAGING_PREFIX, RETIRED_PREFIX))
+        left = re.compile(f"(?:{prefixes})+{re.escape(stem)}")
+        for path in Path(self.path).iterdir():
+            if path.is_dir() and left.fullmatch(path.name):
+                shutil.rmtree(path, ignore_errors=True)
 
     def commit(self, staging: Path, stem: str) -> None:
         """Put a sealed staging folder in place as ``OUT/<stem>`` (result.json last on GCS)."""

@@ -113,7 +113,7 @@ def generate_to_folder(
     a whole audio file (``audio``), or a stretch of an earlier song (``edit``), write the
     generation folder and its report. ``overrides`` are SamplingConfig fields (None = config);
     ``refine`` overrides ``refine.enabled``. ``loaded``: ``model`` already loaded (by
-    :func:`load_generation_model`; the catalogue loads it once per rank), used as it is.
+    :func:`load_generation_model`; a catalogue's song process loads it once), used as it is.
     ``staged=False``: ``out`` is the caller's own fresh staging folder (the demo's), written
     directly; else the folder is staged and swapped in whole. ``audio_as``: the song's path as
     result.json records it (the demo's music, which moves with its staged folder)."""
