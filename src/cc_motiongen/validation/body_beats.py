@@ -291,8 +291,10 @@ def measure_body(
 ) -> BodyMeasures:
     """Every figure of a CMU body (joints ``(F, J, 3)`` named ``names``) at ``fps``."""
     joints = check_joints(joints)
-    ankles = _named(names, "LeftAnkle", "RightAnkle")
-    toes = _named(names, "LeftToe", "RightToe")
+    left_ankle, right_ankle, left_toe, right_toe = _named(
+        names, "LeftAnkle", "RightAnkle", "LeftToe", "RightToe"
+    )
+    ankles, toes = (left_ankle, right_ankle), (left_toe, right_toe)
     lw, rw, ls, rs = (
         joints[:, k]
         for k in _named(names, "LeftWrist", "RightWrist", "LeftShoulder", "RightShoulder")
