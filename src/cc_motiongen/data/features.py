@@ -1,6 +1,6 @@
 """Audio front end: decoding, the 163-channel features, beats and phrases (paper 4.3, 4.5).
 
-``analyze_audio(path, audio)`` decodes a WAV/OGG/FLAC/MP3 file (soundfile, librosa as a
+``analyze_audio(path, audio)`` decodes a WAV/OGG/FLAC/MP3 file (soundfile, audioread as a
 fallback), mixes it to mono, resamples it to ``audio.sample_rate`` and returns a
 :class:`SongAnalysis`: the features of the whole file (128 log-power mel bands, 12 chroma,
 20 MFCC, RMS, spectral centroid in Hz, onset strength, optional zero-crossing rate; one STFT,
@@ -19,12 +19,12 @@ import warnings
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 
-import librosa
 import numpy as np
 import soundfile as sf
 from tqdm.auto import tqdm
 
 from cc_motiongen.config import AudioConfig
+from cc_motiongen.data import spectral
 from cc_motiongen.data.tempo import BeatTrack, track_beats
 from cc_motiongen.data.writer import PhraseRecord, write_track
 from cc_motiongen.errors import AudioError
@@ -82,16 +82,14 @@ class SongAnalysis:
 
 
 def _decode(path: Path) -> tuple[np.ndarray, int]:
-    """Samples ``(N, channels)`` float32 and the file's rate; soundfile, then librosa."""
+    """Samples ``(N, channels)`` float32 and the file's rate; soundfile, then audioread."""
     try:
         data, rate = sf.read(path, dtype="float32", always_2d=True)
         return data, int(rate)
     except (sf.LibsndfileError, RuntimeError, TypeError):
         pass
     try:
-        with warnings.catch_warnings():  # librosa warns before its audioread fallback
-            warnings.simplefilter("ignore")
-            data, rate = librosa.load(path, sr=None, mono=False)
+        return _audioread(path)
     except Exception as exc:  # audioread raises a zoo of types; all mean "cannot decode"
         detail = f"{type(exc).__name__}: {exc}" if str(exc) else type(exc).__name__
         raise AudioError(
@@ -100,8 +98,17 @@ def _decode(path: Path) -> tuple[np.ndarray, int]:
             expected="a WAV, OGG, FLAC or MP3 file",
             found=path.suffix or "no extension",
         ) from exc
-    data = np.atleast_2d(np.asarray(data, dtype=np.float32))
-    return data.T, int(rate)
+
+
+def _audioread(path: Path) -> tuple[np.ndarray, int]:
+    """What libsndfile cannot read, through audioread's backends (interleaved int16)."""
+    import audioread
+
+    with audioread.audio_open(str(path)) as source:
+        pcm = b"".join(source)
+        channels, rate = int(source.channels), int(source.samplerate)
+    samples = np.frombuffer(pcm, dtype="<i2").astype(np.float32) / 32768.0
+    return samples.reshape(-1, channels), rate
 
 
 def validate_signal(y: np.ndarray, audio: AudioConfig, source: str | Path | None = None) -> None:
@@ -150,7 +157,7 @@ def load_audio(path: str | Path, audio: AudioConfig) -> np.ndarray:
             found=f"{bad} non-finite samples",
         )
     if rate != audio.sample_rate:
-        mono = librosa.resample(mono, orig_sr=rate, target_sr=audio.sample_rate)
+        mono = spectral.resample(mono, rate, audio.sample_rate)
     mono = np.ascontiguousarray(mono, dtype=np.float32)
     validate_signal(mono, audio, path)
     return mono
@@ -161,35 +168,25 @@ def load_audio(path: str | Path, audio: AudioConfig) -> np.ndarray:
 
 def compute_features(y: np.ndarray, audio: AudioConfig) -> AudioFeatures:
     """The stacked features of paper 4.3 from one STFT; every series has ``1 + N // hop``."""
-    magnitude = np.abs(librosa.stft(y, n_fft=audio.n_fft, hop_length=audio.hop_length))
+    sr, n_fft, hop = audio.sample_rate, audio.n_fft, audio.hop_length
+    magnitude = spectral.stft_magnitude(y, n_fft, hop)
     power = magnitude**2
-    sr = audio.sample_rate
-    log_mel = librosa.power_to_db(
-        librosa.feature.melspectrogram(S=power, sr=sr, n_fft=audio.n_fft, n_mels=audio.n_mels)
-    )
-    mfcc = librosa.feature.mfcc(S=log_mel, n_mfcc=audio.n_mfcc)
-    chroma = librosa.feature.chroma_stft(
-        S=power, sr=sr, n_fft=audio.n_fft, n_chroma=audio.n_chroma, tuning=A440_TUNING
-    )
-    rms = librosa.feature.rms(S=magnitude, frame_length=audio.n_fft)[0]
-    centroid = librosa.feature.spectral_centroid(S=magnitude, sr=sr, n_fft=audio.n_fft)[0]
-    onset = librosa.onset.onset_strength(
-        S=log_mel, sr=sr, n_fft=audio.n_fft, hop_length=audio.hop_length
-    )
-    zcr = None
-    if audio.include_zcr:
-        zcr = librosa.feature.zero_crossing_rate(
-            y, frame_length=audio.n_fft, hop_length=audio.hop_length
-        )[0]
-    frames = magnitude.shape[1]
+    log_mel = spectral.log_mel(power, sr, n_fft, audio.n_mels)
+    mfcc = spectral.mfcc(log_mel, audio.n_mfcc)
+    chroma = spectral.chroma(power, sr, n_fft, audio.n_chroma, A440_TUNING)
+    rms = spectral.rms(magnitude, n_fft)
+    centroid = spectral.spectral_centroid(magnitude, sr, n_fft)
+    onset = spectral.onset_strength(log_mel, n_fft, hop)
+    zcr = spectral.zero_crossing_rate(y, n_fft, hop) if audio.include_zcr else None
+    frames = magnitude.shape[0]
 
     def f32(series: np.ndarray) -> np.ndarray:
         return np.nan_to_num(np.asarray(series[:frames], dtype=np.float32))
 
     return AudioFeatures(
-        mel=f32(log_mel.T),
-        chroma=f32(chroma.T),
-        mfcc=f32(mfcc.T),
+        mel=f32(log_mel),
+        chroma=f32(chroma),
+        mfcc=f32(mfcc),
         rms=f32(rms),
         spectral_centroid=f32(centroid),
         onset_strength=f32(onset),

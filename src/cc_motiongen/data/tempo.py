@@ -14,7 +14,8 @@ can lock onto a periodicity that is not the beat (3:2 or 4:3 of it on syncopated
    [``prefer_min_bpm``, ``prefer_max_bpm``] (widened by ``octave_margin``) wins; when two are in
    it (only near 80 and 160), the faster wins only if its added beats are nearly as strong as the
    others (``octave_tie_ratio``); when none is in it, the one nearest the range;
-4. librosa's dynamic-programming beat tracker at that tempo (``beat_tightness``);
+4. the dynamic-programming beat tracker at that tempo (``beat_tightness``; Ellis 2007,
+   :mod:`cc_motiongen.data.beat_tracker`, the beats of librosa's ``beat_track``);
 5. the tempo refined by a least-squares line through the beat times against their beat numbers
    (skipped beats count as two), so its error is far below the envelope's frame step;
 6. the downbeat: of the ``beats_per_bar`` beat classes, the one with the strongest onsets (full
@@ -29,11 +30,11 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-import librosa
 import numpy as np
 from scipy.ndimage import maximum_filter1d
 
 from cc_motiongen.config import AudioConfig
+from cc_motiongen.data import beat_tracker, spectral
 
 COMB_MULTIPLES = (1, 2, 4, 8)  # beat, half bar, bar, two bars (4/4 throughout the project)
 COMB_SLACK_FRAMES = 1.5  # the comb reads the autocorrelation's maximum within +- this many lags
@@ -70,19 +71,11 @@ class OnsetEnvelopes:
 
 def onset_envelopes(y: np.ndarray, audio: AudioConfig) -> OnsetEnvelopes:
     """Spectral-flux onset strength of ``y`` (mono, at ``audio.sample_rate``)."""
-    mel = librosa.feature.melspectrogram(
-        y=y,
-        sr=audio.sample_rate,
-        n_fft=audio.beat_n_fft,
-        hop_length=audio.beat_hop_length,
-        n_mels=audio.n_mels,
-    )
-    log_mel = librosa.power_to_db(mel)
     sr, n_fft, hop = audio.sample_rate, audio.beat_n_fft, audio.beat_hop_length
-    full = librosa.onset.onset_strength(S=log_mel, sr=sr, n_fft=n_fft, hop_length=hop)
-    low = librosa.onset.onset_strength(
-        S=log_mel[: audio.downbeat_low_mels], sr=sr, n_fft=n_fft, hop_length=hop
-    )
+    power = spectral.stft_magnitude(y, n_fft, hop) ** 2
+    log_mel = spectral.log_mel(power, sr, n_fft, audio.n_mels)
+    full = spectral.onset_strength(log_mel, n_fft, hop)
+    low = spectral.onset_strength(log_mel[:, : audio.downbeat_low_mels], n_fft, hop)
     return OnsetEnvelopes(full, low, audio.sample_rate / audio.beat_hop_length)
 
 
@@ -242,15 +235,8 @@ def track_beats(y: np.ndarray, audio: AudioConfig) -> BeatTrack:
     envelopes = onset_envelopes(y, audio)
     comb, tempo, family = estimate_tempo(envelopes, audio)
     duration = y.size / audio.sample_rate
-    _, beats = librosa.beat.beat_track(
-        onset_envelope=envelopes.full,
-        sr=audio.sample_rate,
-        hop_length=audio.beat_hop_length,
-        bpm=tempo,
-        tightness=audio.beat_tightness,
-        trim=False,
-        units="time",
-    )
+    frames = beat_tracker.track(envelopes.full, envelopes.fps, tempo, audio.beat_tightness)
+    beats = frames * audio.beat_hop_length / audio.sample_rate
     beats = trim_weak_edges(envelopes, np.asarray(beats, dtype=np.float64))
     beats = beats[(beats - audio.beat_latency_s >= 0.0) & (beats < duration)]
     if beats.size < MIN_FIT_BEATS:
