@@ -52,3 +52,44 @@ def test_speech_like_syllables_have_no_steady_beat() -> None:
 def test_level_is_a_fraction(level: float) -> None:
     with pytest.raises(ValueError, match="min_beat_confidence"):
         AudioConfig(min_beat_confidence=level)
+
+
+def _seconds(n: float) -> np.ndarray:
+    return np.arange(int(n * AUDIO.sample_rate)) / AUDIO.sample_rate
+
+
+TONES = {  # no onsets: their envelopes are leakage and slow swells, whose comb reads high
+    "a 1 kHz tone": 0.3 * np.sin(2 * np.pi * 1000 * _seconds(20)),
+    "a 440 Hz tone": 0.3 * np.sin(2 * np.pi * 440 * _seconds(20)),
+    "a drone swelling every 5 s": 0.2
+    * sum(np.sin(2 * np.pi * f * _seconds(20)) for f in (110, 165, 220, 330))
+    * (1 + 0.1 * np.sin(2 * np.pi * 0.2 * _seconds(20))),
+    "a 5 Hz vibrato": 0.3
+    * np.sin(2 * np.pi * 440 * _seconds(20) + 3 * np.sin(10 * np.pi * _seconds(20))),
+}
+
+
+@pytest.mark.parametrize("name", sorted(TONES))
+def test_a_tone_or_a_drone_without_onsets_has_no_steady_beat(name: str) -> None:
+    song = analyze_signal(TONES[name].astype(np.float32), AUDIO, progress=False)
+    assert song.beat_confidence == 0.0  # the comb alone read 0.28-0.97 here
+    assert song.beat_confidence < AUDIO.min_beat_confidence
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_music_with_onsets_clears_the_onset_level(seed: int) -> None:
+    from cc_motiongen.data.synthetic import synth_music
+    from cc_motiongen.data.tempo import onset_envelopes
+
+    y, _ = synth_music(seed, 96.0 + 17 * seed, 20.0, AUDIO.sample_rate)
+    assert onset_envelopes(y, AUDIO).full.mean() > 1.5 * AUDIO.min_onset_db
+    assert track_beats(y, AUDIO).confidence >= AUDIO.min_beat_confidence
+
+
+def test_every_real_song_clears_the_onset_level() -> None:
+    from cc_motiongen.data.features import load_audio
+    from cc_motiongen.data.tempo import onset_envelopes
+
+    for path in sorted(shared_data("music").glob("*.ogg")):  # measured 0.54-0.70 dB
+        y = load_audio(path, AUDIO)[: 30 * AUDIO.sample_rate]
+        assert onset_envelopes(y, AUDIO).full.mean() > 1.5 * AUDIO.min_onset_db, path.name

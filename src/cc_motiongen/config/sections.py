@@ -74,6 +74,9 @@ class AudioConfig(Section):
     min_beat_confidence: float = Field(
         0.06, ge=0, le=1, description="below: no steady beat (music 0.085+, noise <= 0.042)"
     )
+    min_onset_db: float = Field(
+        0.3, ge=0, description="mean onset strength (dB) below: no onsets, no beat (tones 0.16-)"
+    )
     progress_min_s: float = Field(60.0, ge=0, description="show a progress bar above this length")
 
     @property

@@ -23,7 +23,11 @@ can lock onto a periodicity that is not the beat (3:2 or 4:3 of it on syncopated
 7. the beat confidence: the metrical comb of step 2 at the tracked tempo, i.e. the mean
    normalised onset autocorrelation at 1, 2, 4 and 8 beat periods, in [0, 1]. Loops and music
    read 0.085-0.78, noise and speech-like signals 0.02-0.04; below ``audio.min_beat_confidence``
-   (0.06) no steady beat was found (docs/data.md).
+   (0.06) no steady beat was found (docs/data.md). A signal without onsets has none whatever
+   its comb reads: a held tone or a drone's envelope is leakage and slow swells, periodic at
+   every lag, so its comb reads up to 0.97. Its onset strength gives it away: a mean spectral
+   flux of 0.16 dB or less (tones, drones, vibrato) where music reads 0.54 dB and more; below
+   ``audio.min_onset_db`` (0.3 dB) the confidence is 0.
 """
 
 from __future__ import annotations
@@ -159,9 +163,12 @@ def estimate_tempo(envelopes: OnsetEnvelopes, audio: AudioConfig) -> tuple[float
     return comb, tempo, family
 
 
-def beat_confidence(envelopes: OnsetEnvelopes, tempo: float) -> float:
+def beat_confidence(envelopes: OnsetEnvelopes, tempo: float, audio: AudioConfig) -> float:
     """The metrical comb at ``tempo`` (mean normalised onset autocorrelation at 1, 2, 4, 8 beat
-    periods), clipped to [0, 1]: how periodic the onsets are (module docstring, step 7)."""
+    periods), clipped to [0, 1]: how periodic the onsets are; 0 without onsets (mean onset
+    strength under ``audio.min_onset_db``; module docstring, step 7)."""
+    if float(envelopes.full.mean()) < audio.min_onset_db:
+        return 0.0
     score = comb_scores(autocorrelation(envelopes.full), envelopes.fps, np.array([tempo]))[0]
     return float(np.clip(score, 0.0, 1.0)) if np.isfinite(score) else 0.0
 
@@ -244,5 +251,5 @@ def track_beats(y: np.ndarray, audio: AudioConfig) -> BeatTrack:
     tempo = fit_tempo(beats, tempo)
     downbeat = choose_downbeat(envelopes, beats, audio.beats_per_bar)  # in envelope time
     beats = beats - audio.beat_latency_s  # the envelope peaks this late after the onset
-    confidence = beat_confidence(envelopes, tempo)
+    confidence = beat_confidence(envelopes, tempo, audio)
     return BeatTrack(float(tempo), beats, downbeat, comb, family, confidence)
