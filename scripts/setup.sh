@@ -108,10 +108,3 @@ if [ "$SET" = dev ]; then
 fi
 # The package itself, editable; the build backend (setuptools) is pinned in runtime.txt.
 install --no-deps --no-build-isolation -e .
-# librosa's numba kernels, compiled once here in one process: two processes compiling the same
-# kernel at once (the test workers on a fresh install) can corrupt numba's cache, and every later
-# featurization then dies with a segmentation fault (src/cc_motiongen/data/warmup.py).
-if [ ! .venv/.kernels-compiled -nt requirements/runtime.txt ]; then
-    "$VENV_PY" -m cc_motiongen.data.warmup
-    touch .venv/.kernels-compiled
-fi

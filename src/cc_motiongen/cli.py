@@ -16,10 +16,13 @@ import yaml
 
 from cc_motiongen import __version__
 from cc_motiongen.cli_options import (
+    DEFAULT_BVH,
+    DEFAULT_MP4,
     DEMO_OUT,
     AllOption,
     AudioDirOption,
     AudioOption,
+    BvhOption,
     CountOption,
     DemoOutOption,
     EditOption,
@@ -36,6 +39,7 @@ from cc_motiongen.cli_options import (
     MinPassingOption,
     ModelOption,
     MotionFpsOption,
+    Mp4Option,
     PathOption,
     RefineOption,
     ResumeOption,
@@ -45,9 +49,10 @@ from cc_motiongen.cli_options import (
     ToOption,
     TrainDataOption,
     TrainOutOption,
+    dance_path,
 )
 from cc_motiongen.config import Settings, load_settings, settings_to_dict
-from cc_motiongen.errors import CCMGError
+from cc_motiongen.errors import CCMGError, ConfigError
 from cc_motiongen.evaluation.command import evaluate_command
 from cc_motiongen.render.commands import export_command, render_command
 
@@ -136,7 +141,18 @@ def score(
     typer.echo(json.dumps(result, allow_nan=False) if as_json else format_table(result))
 
 
-@app.command("generate")
+class _GenerateCommand(typer.core.TyperCommand):
+    """``--bvh`` and ``--mp4`` take an optional path: bare, they become ``--bvh=`` (into OUT)."""
+
+    def parse_args(self, ctx: click.Context, args: list[str]) -> list[str]:
+        bare = [
+            arg in ("--bvh", "--mp4") and (i + 1 == len(args) or args[i + 1].startswith("-"))
+            for i, arg in enumerate(args)
+        ]
+        return super().parse_args(ctx, [f"{a}=" if b else a for a, b in zip(args, bare)])
+
+
+@app.command("generate", cls=_GenerateCommand)
 def generate_command(
     out: GenerateOutOption,
     model: ModelOption = None,
@@ -158,11 +174,14 @@ def generate_command(
     keep_channels: KeepChannelsOption = None,
     path: PathOption = None,
     audio_dir: AudioDirOption = None,
+    bvh: BvhOption = None,
+    mp4: Mp4Option = None,
 ) -> None:
     """Generate motion for a phrase (--features) or a whole song (--audio, phrase by phrase with
     continuity), or regenerate a stretch of an earlier song (--edit); write best.npy,
     candidates.npz, result.json and the report. Without --model the bundled model is used.
-    With --audio-dir, every song of a folder (resumable; sharded over torchrun's ranks)."""
+    With --audio-dir, every song of a folder (resumable; sharded over torchrun's ranks).
+    --bvh / --mp4 also write the dance, decoded once for them and the report's player."""
     from cc_motiongen.inference.generation import edit_request, generate_to_folder, summary_lines
 
     options: dict[str, Any] = dict(model=model, store_all=all_candidates, refine=refine,
@@ -170,13 +189,18 @@ def generate_command(
                                    eta=eta, seed=seed, min_passing=min_passing,
                                    max_candidates=max_candidates)  # fmt: skip
     if audio_dir is not None:  # issue 20: inference/catalogue.py
+        if (bvh, mp4) != (None, None):
+            raise ConfigError("--bvh and --mp4 name one song's files: not with --audio-dir",
+                              key="--bvh/--mp4")  # fmt: skip
         raise typer.Exit(_catalogue(audio_dir, out, settings_for(config), (features, audio, edit),
                                     options))  # fmt: skip
     request = edit_request(edit, start, end, keep_channels, path)
+    views = {"bvh": dance_path(out, bvh, DEFAULT_BVH), "mp4": dance_path(out, mp4, DEFAULT_MP4)}
     result = generate_to_folder(
-        out, settings_for(config), features=features, audio=audio, edit=request, **options
-    )
-    verdict, *lines = summary_lines(result, out)
+        out, settings_for(config), features=features, audio=audio, edit=request, **views,
+        **options,
+    )  # fmt: skip
+    verdict, *lines = summary_lines(result, out, **views)
     passed = result.metrics.selected_passed
     typer.echo(verdict if passed else f"warning: {verdict}", err=not passed)
     typer.echo("\n".join(lines))

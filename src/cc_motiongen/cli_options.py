@@ -110,6 +110,34 @@ AudioDirOption = Annotated[
     ),
 ]
 
+# ---------------------------------------------------------------- generate --bvh / --mp4
+DEFAULT_BVH, DEFAULT_MP4 = "dance.bvh", "dance.mp4"  # inside --out when given without a path
+BvhOption = Annotated[
+    str | None,
+    typer.Option(
+        "--bvh",
+        help="Also write the dance as BVH: PATH, or OUT/dance.bvh without one (the same file as "
+        "`export OUT --bvh`, from the decoding the report's player shows).",
+    ),
+]
+Mp4Option = Annotated[
+    str | None,
+    typer.Option(
+        "--mp4",
+        help="Also write the MP4 with the music: PATH, or OUT/dance.mp4 without one (as "
+        "`render OUT --mp4`).",
+    ),
+]
+
+
+def dance_path(out: str, given: str | None, default: str) -> Path | None:
+    """Where ``--bvh`` / ``--mp4`` write: None when not given, ``OUT/default`` when given
+    without a path, else the path given."""
+    if given is None:
+        return None
+    return Path(given) if given else Path(out) / default
+
+
 # ---------------------------------------------------------------- train (issue 7)
 TrainOutOption = Annotated[
     str,

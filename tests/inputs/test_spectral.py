@@ -55,9 +55,7 @@ def librosa_features(y: np.ndarray, audio: AudioConfig) -> dict[str, np.ndarray]
         ).T,
         "mfcc": librosa.feature.mfcc(S=log_mel, n_mfcc=audio.n_mfcc).T,
         "rms": librosa.feature.rms(S=magnitude, frame_length=n_fft)[0],
-        "spectral_centroid": librosa.feature.spectral_centroid(S=magnitude, sr=sr, n_fft=n_fft)[
-            0
-        ],
+        "spectral_centroid": librosa.feature.spectral_centroid(S=magnitude, sr=sr, n_fft=n_fft)[0],
         "onset_strength": librosa.onset.onset_strength(
             S=log_mel, sr=sr, n_fft=n_fft, hop_length=audio.hop_length
         ),

@@ -67,9 +67,10 @@ def run_demo(
         audio=music,
         num_candidates=candidates,
         steps=steps,
-        report=False,
+        bvh=out / "dance.bvh",
+        mp4=out / "dance.mp4",
     )
-    bvh, mp4 = see_the_dance(out, music)
+    bvh, mp4 = out / "dance.bvh", out / "dance.mp4"
     return DemoResult(
         out=out,
         bvh=bvh,
@@ -80,17 +81,3 @@ def run_demo(
         passed=result.best.sanity.passed,
         message=result.verdict.message,
     )
-
-
-def see_the_dance(out: Path, music: Path) -> tuple[Path, Path]:
-    """Decode the returned motion once; write ``dance.bvh``, ``dance.mp4`` and the report
-    whose player shows that same decoding (issue 18)."""
-    from cc_motiongen.render.bvh_out import write_bvh
-    from cc_motiongen.render.commands import decode_generation
-    from cc_motiongen.render.video import write_mp4
-    from cc_motiongen.report.render import render_report
-
-    motion, _ = decode_generation(out)
-    bvh, mp4 = write_bvh(out / "dance.bvh", motion), write_mp4(out / "dance.mp4", motion, music)
-    render_report(out, decoded=motion)
-    return bvh, mp4

@@ -99,13 +99,16 @@ def generate_to_folder(
     report: bool = True,
     edit: EditRequest | None = None,
     loaded: LoadedModel | None = None,
+    bvh: Path | None = None,
+    mp4: Path | None = None,
     **overrides: Any,
 ) -> GenerationResult:
     """``cc-motiongen generate``: load the model, generate one stored phrase (``features``) or
     a whole audio file (``audio``), or a stretch of an earlier song (``edit``), write the
     generation folder and its report. ``overrides`` are SamplingConfig fields (None = config);
     ``refine`` overrides ``refine.enabled``. ``loaded``: ``model`` already loaded (by
-    :func:`load_generation_model`; the catalogue loads it once per rank), used as it is."""
+    :func:`load_generation_model`; the catalogue loads it once per rank), used as it is.
+    ``bvh``, ``mp4``: also write the dance there (:func:`see_the_dance`)."""
     if (features is None) == (audio is None):
         raise ConfigError("give exactly one of --features PHRASE.audio.npz or --audio FILE")
     if edit is not None:
@@ -139,9 +142,29 @@ def generate_to_folder(
         **extra,
     }
     write_generation(out, result, condition, store_all=store_all, info=info)
-    if report:  # the demo renders it after decoding, so the player reuses that decoding
+    if bvh is not None or mp4 is not None:
+        see_the_dance(out, bvh=bvh, mp4=mp4, report=report)
+    elif report:  # the demo renders it after decoding, so the player reuses that decoding
         render_report(out)
     return result
+
+
+def see_the_dance(
+    out: str | Path, *, bvh: Path | None, mp4: Path | None, report: bool = True
+) -> tuple[Path | None, Path | None]:
+    """Decode the folder's returned motion once and write from that one decoding the BVH, the
+    MP4 (with the folder's music) and the report whose player shows it: the same files as
+    ``export OUT --bvh`` and ``render OUT --mp4``."""
+    from cc_motiongen.render import commands
+    from cc_motiongen.render.bvh_out import write_bvh
+    from cc_motiongen.render.video import write_mp4
+
+    motion, music = commands.decode_generation(out)
+    wrote_bvh = None if bvh is None else write_bvh(bvh, motion)
+    wrote_mp4 = None if mp4 is None else write_mp4(mp4, motion, music)
+    if report:
+        render_report(out, decoded=motion)
+    return wrote_bvh, wrote_mp4
 
 
 def _generate_phrase(
@@ -215,7 +238,13 @@ def _generate_edit(
     return done.result, done.condition, done.record
 
 
-def summary_lines(result: GenerationResult, out: str | Path) -> list[str]:
+def summary_lines(
+    result: GenerationResult,
+    out: str | Path,
+    *,
+    bvh: Path | None = None,
+    mp4: Path | None = None,
+) -> list[str]:
     """What ``generate`` prints: the verdict, counts and where the time went, the files."""
     m = result.metrics
     refined = ""
@@ -228,6 +257,7 @@ def summary_lines(result: GenerationResult, out: str | Path) -> list[str]:
         f"{m.best_score:.3f}; time {m.total_time_s:.2f} s (diffusion {m.diffusion_time_s:.2f}, "
         f"validation {m.validation_time_s:.2f}, refinement {m.refinement_time_s:.2f})",
         f"wrote {out}/best.npy, candidates.npz, result.json, report.png, report.html",
+        *(f"wrote {path}" for path in (bvh, mp4) if path is not None),
     ]
 
 
