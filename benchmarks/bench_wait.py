@@ -15,7 +15,10 @@ does it (nothing of the package is changed): imports (``cc_motiongen.cli``), mod
 included), audio decoding, features, tempo and beats, sampling / validation / refinement (the
 record's own timers), the song loop around them (stitching, projection, history), writing the
 folder, the report PNG, the player's decoding, its audio, its page, the BVH, the MP4, and
-``other`` (interpreter start-up and everything not listed). The ``export`` and ``render``
+``other`` (interpreter start-up and everything not listed). The imports are ``start-up
+imports`` (``cc_motiongen.cli``, what every command pays) and ``later imports`` (the modules of
+the parts above, torch among them, imported up front here so that no part is charged with
+them; ``separate`` counts the render modules in its generate process too, about 0.1 s). The ``export`` and ``render``
 processes of ``separate`` are parts of their own.
 
 Prints one JSON line per (length, tree): ``wall_s``, ``sampling_s`` (diffusion), the parts in
@@ -81,11 +84,12 @@ def child(song: str, out: str, together: bool) -> None:
     start = time.perf_counter()
     from cc_motiongen.cli import app
 
-    spent["imports"] = time.perf_counter() - start
-    for name, module, attribute in PARTS:
+    spent["start-up imports"] = time.perf_counter() - start
+    for name, module, attribute in PARTS:  # modules generate imports anyway (torch included)
         target = importlib.import_module(module)
         if hasattr(target, attribute):
             setattr(target, attribute, timed(name, getattr(target, attribute), spent))
+    spent["later imports"] = time.perf_counter() - start - spent["start-up imports"]
     args = ["generate", "--audio", song, "--out", out] + (["--bvh", "--mp4"] if together else [])
     try:
         app(args, standalone_mode=False)

@@ -18,7 +18,6 @@ from functools import lru_cache
 
 import numpy as np
 import scipy.fft
-import scipy.signal
 
 STFT_BLOCK_FRAMES = 2048  # frames transformed at once: bounded memory on long songs
 TOP_DB = 80.0  # power_to_db's floor below the peak
@@ -32,7 +31,7 @@ def stft_magnitude(y: np.ndarray, n_fft: int, hop: int) -> np.ndarray:
     frames centred by ``n_fft // 2`` zeros each side (``librosa.stft`` defaults)."""
     padded = np.pad(np.asarray(y, dtype=np.float32), n_fft // 2)
     frames = 1 + (padded.size - n_fft) // hop
-    window = scipy.signal.get_window("hann", n_fft, fftbins=True).astype(np.float32)
+    window = (0.5 - 0.5 * np.cos(2 * np.pi * np.arange(n_fft) / n_fft)).astype(np.float32)
     view = np.lib.stride_tricks.sliding_window_view(padded, n_fft)[::hop][:frames]
     out = np.empty((frames, 1 + n_fft // 2), dtype=np.float32)
     for start in range(0, frames, STFT_BLOCK_FRAMES):

@@ -54,10 +54,10 @@ def _unit(x: np.ndarray) -> np.ndarray:
 
 
 def _beat_lines(ax: Any, data: ReportData) -> None:
-    for t in np.asarray(data.arrays["beat_times"]):
-        ax.axvline(t, color="#9e9e9e", lw=0.6, ls=":", zorder=0)
-    for t in np.asarray(data.arrays["bar_times"]):
-        ax.axvline(t, color="#424242", lw=1.2, ls="-", alpha=0.6, zorder=0)
+    """Beat and bar lines across the axes' height: one artist each (a song has hundreds)."""
+    spans = {"ymin": 0.0, "ymax": 1.0, "transform": ax.get_xaxis_transform(), "zorder": 0}
+    ax.vlines(np.asarray(data.arrays["beat_times"]), color="#9e9e9e", lw=0.6, ls=":", **spans)
+    ax.vlines(np.asarray(data.arrays["bar_times"]), color="#424242", lw=1.2, alpha=0.6, **spans)
 
 
 def _plot_audio(ax: Any, data: ReportData) -> None:
@@ -211,16 +211,15 @@ def _plot_table(ax: Any, result: dict[str, Any]) -> None:
 
 
 def render_png(data: ReportData) -> bytes:
-    """The report picture as PNG bytes (matplotlib, Agg backend, no display needed)."""
-    import matplotlib
-
-    matplotlib.use("Agg", force=True)
-    import matplotlib.pyplot as plt
+    """The report picture as PNG bytes (matplotlib's Agg canvas, no pyplot, no display)."""
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
 
     rows = min(len(data.result["candidates"]), MAX_TABLE_ROWS)
     table_h = ROW_INCHES * (rows + HEADER_ROWS) + 0.4
     heights = [2.3, 2.6, 3.4, table_h]
-    fig = plt.figure(figsize=(15, sum(heights) + 0.8), dpi=DPI, layout="constrained")
+    fig = Figure(figsize=(15, sum(heights) + 0.8), dpi=DPI, layout="constrained")
+    FigureCanvasAgg(fig)
     grid = fig.add_gridspec(4, 2, height_ratios=heights, width_ratios=[1.2, 1])
     audio = fig.add_subplot(grid[0, :])
     _plot_audio(audio, data)
@@ -231,5 +230,4 @@ def render_png(data: ReportData) -> bytes:
     fig.suptitle(headline(data.result), fontsize=12, x=0.01, ha="left")
     buffer = io.BytesIO()
     fig.savefig(buffer, format="png", metadata={"Software": None})
-    plt.close(fig)
     return buffer.getvalue()
