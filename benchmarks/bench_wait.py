@@ -18,8 +18,8 @@ folder, the report PNG, the player's decoding, its audio, its page, the BVH, the
 ``other`` (interpreter start-up and everything not listed). The imports are ``start-up
 imports`` (``cc_motiongen.cli``, what every command pays) and ``later imports`` (the modules of
 the parts above, torch among them, imported up front here so that no part is charged with
-them; ``separate`` counts the render modules in its generate process too, about 0.1 s). The ``export`` and ``render``
-processes of ``separate`` are parts of their own.
+them; ``separate`` counts the render modules in its generate process too, about 0.1 s). The
+``export`` and ``render`` processes of ``separate`` are parts of their own.
 
 Prints one JSON line per (length, tree): ``wall_s``, ``sampling_s`` (diffusion), the parts in
 seconds and ``shares`` (fraction of ``wall_s``), then one line per length with the ratios

@@ -145,11 +145,13 @@ class _GenerateCommand(typer.core.TyperCommand):
     """``--bvh`` and ``--mp4`` take an optional path: bare, they become ``--bvh=`` (into OUT)."""
 
     def parse_args(self, ctx: click.Context, args: list[str]) -> list[str]:
-        bare = [
-            arg in ("--bvh", "--mp4") and (i + 1 == len(args) or args[i + 1].startswith("-"))
+        fixed = [
+            f"{arg}="
+            if arg in ("--bvh", "--mp4") and (i + 1 == len(args) or args[i + 1].startswith("-"))
+            else arg
             for i, arg in enumerate(args)
         ]
-        return super().parse_args(ctx, [f"{a}=" if b else a for a, b in zip(args, bare)])
+        return super().parse_args(ctx, fixed)
 
 
 @app.command("generate", cls=_GenerateCommand)
