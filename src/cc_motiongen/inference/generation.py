@@ -154,16 +154,21 @@ def see_the_dance(
 ) -> tuple[Path | None, Path | None]:
     """Decode the folder's returned motion once and write from that one decoding the BVH, the
     MP4 (with the folder's music) and the report whose player shows it: the same files as
-    ``export OUT --bvh`` and ``render OUT --mp4``."""
+    ``export OUT --bvh`` and ``render OUT --mp4``. The MP4 is fed to ffmpeg from a thread
+    while the BVH and the report are written: its encoder works on another core meanwhile."""
+    from concurrent.futures import ThreadPoolExecutor
+
     from cc_motiongen.render import commands
     from cc_motiongen.render.bvh_out import write_bvh
     from cc_motiongen.render.video import write_mp4
 
     motion, music = commands.decode_generation(out)
-    wrote_bvh = None if bvh is None else write_bvh(bvh, motion)
-    wrote_mp4 = None if mp4 is None else write_mp4(mp4, motion, music)
-    if report:
-        render_report(out, decoded=motion)
+    with ThreadPoolExecutor(max_workers=1, thread_name_prefix="mp4") as pool:
+        video = None if mp4 is None else pool.submit(write_mp4, mp4, motion, music)
+        wrote_bvh = None if bvh is None else write_bvh(bvh, motion)
+        if report:
+            render_report(out, decoded=motion)
+        wrote_mp4 = None if video is None else video.result()
     return wrote_bvh, wrote_mp4
 
 
