@@ -144,3 +144,29 @@ def test_analysis_imports_no_jit_compiler(tmp_path: Path) -> None:
     assert record["jit"] == []
     assert abs(record["tempo"] - 118.0) < 2.0
     assert list(cache.iterdir()) == []
+
+
+def test_three_cold_runs_in_parallel_then_a_fourth_all_succeed(tmp_path: Path) -> None:
+    """With an empty ``NUMBA_CACHE_DIR`` (a fresh install), three ``featurize`` at once, then a
+    fourth: nothing is compiled or cached, so no run can corrupt another's."""
+    song = tmp_path / "song.ogg"
+    sf.write(song, synth_music(5, 124.0, 8.0, SR)[0], SR, format="OGG", subtype="VORBIS")
+    cache = tmp_path / "numba-cache"
+    cache.mkdir()
+    env = {**os.environ, "NUMBA_CACHE_DIR": str(cache)}
+
+    def start(k: int) -> subprocess.Popen[str]:
+        cmd = [sys.executable, "-m", "cc_motiongen", "featurize", str(song),
+               "--out", str(tmp_path / f"corpus{k}")]  # fmt: skip
+        return subprocess.Popen(
+            cmd, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True
+        )
+
+    parallel = [start(k) for k in range(3)]
+    codes = [p.wait(timeout=600) for p in parallel]
+    fourth = start(3)
+    codes.append(fourth.wait(timeout=600))
+    assert codes == [0, 0, 0, 0]
+    metadata = [(tmp_path / f"corpus{k}" / "song" / "metadata.json").read_bytes() for k in range(4)]
+    assert len(set(metadata)) == 1  # the same analysis four times
+    assert list(cache.iterdir()) == []
