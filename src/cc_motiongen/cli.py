@@ -197,12 +197,12 @@ def generate_command(
         raise typer.Exit(_catalogue(audio_dir, out, settings_for(config), (features, audio, edit),
                                     options))  # fmt: skip
     request = edit_request(edit, start, end, keep_channels, path)
-    views = {"bvh": dance_path(out, bvh, DEFAULT_BVH), "mp4": dance_path(out, mp4, DEFAULT_MP4)}
+    bvh_path, mp4_path = dance_path(out, bvh, DEFAULT_BVH), dance_path(out, mp4, DEFAULT_MP4)
     result = generate_to_folder(
-        out, settings_for(config), features=features, audio=audio, edit=request, **views,
-        **options,
+        out, settings_for(config), features=features, audio=audio, edit=request, bvh=bvh_path,
+        mp4=mp4_path, **options,
     )  # fmt: skip
-    verdict, *lines = summary_lines(result, out, **views)
+    verdict, *lines = summary_lines(result, out, bvh=bvh_path, mp4=mp4_path)
     passed = result.metrics.selected_passed
     typer.echo(verdict if passed else f"warning: {verdict}", err=not passed)
     typer.echo("\n".join(lines))

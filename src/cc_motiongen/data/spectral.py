@@ -40,7 +40,7 @@ def stft_magnitude(y: np.ndarray, n_fft: int, hop: int) -> np.ndarray:
     return out
 
 
-def _hz_to_mel(hz: np.ndarray) -> np.ndarray:
+def _hz_to_mel(hz: np.ndarray | float) -> np.ndarray:
     """Slaney's mel scale: linear below 1 kHz, logarithmic above."""
     hz = np.asarray(hz, dtype=np.float64)
     linear = hz / (200.0 / 3)
@@ -87,8 +87,9 @@ def chroma_filters(sr: int, n_fft: int, n_chroma: int, tuning: float) -> np.ndar
     return np.ascontiguousarray(weights[:, : 1 + n_fft // 2], dtype=np.float32)
 
 
-def _norm_or_one(length: np.ndarray) -> np.ndarray:
+def _norm_or_one(length: np.ndarray | np.floating) -> np.ndarray:
     """Norms with those too small to divide by set to 1 (``librosa.util.normalize``)."""
+    length = np.asarray(length)
     return np.where(length < np.finfo(length.dtype).tiny, 1.0, length)
 
 
