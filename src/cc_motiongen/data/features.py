@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import itertools
 import re
+import warnings
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 
@@ -101,11 +102,13 @@ def _decode(path: Path) -> tuple[np.ndarray, int]:
 
 def _audioread(path: Path) -> tuple[np.ndarray, int]:
     """What libsndfile cannot read, through audioread's backends (interleaved int16)."""
-    import audioread
+    with warnings.catch_warnings():  # its backends import modules Python 3.13 drops
+        warnings.simplefilter("ignore", DeprecationWarning)
+        import audioread
 
-    with audioread.audio_open(str(path)) as source:
-        pcm = b"".join(source)
-        channels, rate = int(source.channels), int(source.samplerate)
+        with audioread.audio_open(str(path)) as source:
+            pcm = b"".join(source)
+            channels, rate = int(source.channels), int(source.samplerate)
     samples = np.frombuffer(pcm, dtype="<i2").astype(np.float32) / 32768.0
     return samples.reshape(-1, channels), rate
 
