@@ -15,7 +15,9 @@ does it (nothing of the package is changed): imports (``cc_motiongen.cli``), mod
 included), audio decoding, features, tempo and beats, sampling / validation / refinement (the
 record's own timers), the song loop around them (stitching, projection, history), writing the
 folder, the report PNG, the player's decoding, its audio, its page, the BVH, the MP4, and
-``other`` (interpreter start-up and everything not listed). The imports are ``start-up
+``other`` (interpreter start-up and everything not listed); with ``--mp4`` the MP4 is encoded
+while the report is drawn, and ``overlap`` (negative) is the time counted twice, so that the
+parts add up to the wall time. The imports are ``start-up
 imports`` (``cc_motiongen.cli``, what every command pays) and ``later imports`` (the modules of
 the parts above, torch among them, imported up front here so that no part is charged with
 them; ``separate`` counts the render modules in its generate process too, about 0.1 s). The
@@ -56,7 +58,9 @@ PARTS = (
     ("player page", "cc_motiongen.report.render", "render_html"),
     ("bvh", "cc_motiongen.render.bvh_out", "write_bvh"),
     ("mp4", "cc_motiongen.render.video", "write_mp4"),
+    ("(views)", "cc_motiongen.inference.generation", "see_the_dance"),  # holds the six above
 )
+INSIDE_VIEWS = ("decoding", "bvh", "mp4", "report png", "player audio", "player page")
 SAMPLER_PARTS = {  # the record's own timers, inside "song loop"
     "sampling": "diffusion_time_s",
     "validation": "validation_time_s",
@@ -120,7 +124,10 @@ def profile(song: Path, work: Path, src: str, seconds: float, tree: str) -> dict
     me = [sys.executable, __file__, "--child", str(song), str(out), str(int(together))]
     wall, stdout = run(me, src)
     spent = json.loads(stdout.strip().splitlines()[-1])
-    parts = {k: v for k, v in spent.items() if k not in ("in-process", "song loop")}
+    parts = {k: v for k, v in spent.items() if k not in ("in-process", "song loop", "(views)")}
+    if "(views)" in spent:  # the MP4 is encoded while the report is drawn: count that once
+        inside = sum(spent.get(k, 0.0) for k in INSIDE_VIEWS)
+        parts["overlap (mp4 with the report)"] = -max(0.0, inside - spent["(views)"])
     metrics = json.loads((out / "result.json").read_text())["metrics"]
     sampler = {part: float(metrics[key]) for part, key in SAMPLER_PARTS.items()}
     parts.update(sampler)
