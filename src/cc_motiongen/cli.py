@@ -1,4 +1,4 @@
-"""Command-line interface (typer): one command per verb (DESIGN section 2).
+"""Command-line interface (typer): one command per verb.
 
 Every command takes ``--config FILE``. Package errors are printed as one line and exit with
 status 2; ``--debug`` shows the traceback instead.
@@ -25,11 +25,13 @@ from cc_motiongen.cli_options import (
     BvhOption,
     CountOption,
     DemoOutOption,
+    DurationOption,
     EditOption,
     EtaOption,
     ExportOnlyOption,
     FeaturesOption,
     FromOption,
+    GenerateCommand,
     GenerateOutOption,
     GuidanceOption,
     JsonOption,
@@ -40,20 +42,25 @@ from cc_motiongen.cli_options import (
     ModelOption,
     MotionFpsOption,
     Mp4Option,
+    OffsetOption,
     PathOption,
     RefineOption,
     ResumeOption,
     SeedOption,
     SmokeOption,
     StepsOption,
+    TakeFpsOption,
     ToOption,
     TrainDataOption,
     TrainOutOption,
+    UnitScaleOption,
+    check_tracks,
     dance_path,
 )
 from cc_motiongen.config import Settings, load_settings, settings_to_dict
 from cc_motiongen.errors import CCMGError, ConfigError
 from cc_motiongen.evaluation.command import evaluate_command
+from cc_motiongen.paths import check_output_folder, check_output_place
 from cc_motiongen.render.commands import export_command, render_command
 
 app = typer.Typer(
@@ -117,7 +124,7 @@ def main() -> None:
 # ---------------------------------------------------------------- commands
 # Each command below is thin: it parses options, resolves settings and calls the module that
 # does the work (imported inside the command so that --help stays fast).
-# score (issue 6), generate and report (issue 9), demo (issue 10): option types in cli_options.
+# score, generate, report and demo: option types in cli_options.
 
 
 @app.command("score")
@@ -141,20 +148,7 @@ def score(
     typer.echo(json.dumps(result, allow_nan=False) if as_json else format_table(result))
 
 
-class _GenerateCommand(typer.core.TyperCommand):
-    """``--bvh`` and ``--mp4`` take an optional path: bare, they become ``--bvh=`` (into OUT)."""
-
-    def parse_args(self, ctx: click.Context, args: list[str]) -> list[str]:
-        fixed = [
-            f"{arg}="
-            if arg in ("--bvh", "--mp4") and (i + 1 == len(args) or args[i + 1].startswith("-"))
-            else arg
-            for i, arg in enumerate(args)
-        ]
-        return super().parse_args(ctx, fixed)
-
-
-@app.command("generate", cls=_GenerateCommand)
+@app.command("generate", cls=GenerateCommand)
 def generate_command(
     out: GenerateOutOption,
     model: ModelOption = None,
@@ -190,14 +184,15 @@ def generate_command(
                                    num_candidates=candidates, steps=steps, guidance_scale=guidance,
                                    eta=eta, seed=seed, min_passing=min_passing,
                                    max_candidates=max_candidates)  # fmt: skip
-    if audio_dir is not None:  # issue 20: inference/catalogue.py
+    if audio_dir is not None:  # a catalogue of songs: inference/catalogue.py
         if (bvh, mp4) != (None, None):
             raise ConfigError("--bvh and --mp4 name one song's files: not with --audio-dir",
                               key="--bvh/--mp4")  # fmt: skip
         raise typer.Exit(_catalogue(audio_dir, out, settings_for(config), (features, audio, edit),
                                     options))  # fmt: skip
     request = edit_request(edit, start, end, keep_channels, path)
-    bvh_path, mp4_path = dance_path(out, bvh, DEFAULT_BVH), dance_path(out, mp4, DEFAULT_MP4)
+    bvh_path = dance_path(out, bvh, DEFAULT_BVH, "--bvh")
+    mp4_path = dance_path(out, mp4, DEFAULT_MP4, "--mp4")
     result = generate_to_folder(
         out, settings_for(config), features=features, audio=audio, edit=request, bvh=bvh_path,
         mp4=mp4_path, **options,
@@ -216,6 +211,7 @@ def _catalogue(
     from cc_motiongen.training.distributed import distributed
 
     catalogue.check_catalogue_options(*given)
+    check_output_place(out)  # before any song
     with distributed(catalogue.group_config(settings), "cpu") as shard:  # gloo: barriers only
         outcomes = catalogue.run_catalogue(source, out, settings, shard, echo=typer.echo, **options)
     if shard.rank == 0:
@@ -234,7 +230,7 @@ def report_command(
     typer.echo(f"wrote {png} and {html_page}")
 
 
-# ---------------------------------------------------------------- train (issue 7)
+# ---------------------------------------------------------------- train
 
 
 class _ResumeCommand(typer.core.TyperCommand):
@@ -299,6 +295,7 @@ def featurize_command(
     from cc_motiongen.data.features import featurize
 
     settings = settings_for(config)
+    check_output_folder(out)
     folder = featurize(
         audio_file,
         out,
@@ -319,9 +316,7 @@ def synth_data_command(
     out: Annotated[Path, typer.Option("--out", help="Corpus folder to write.")],
     tracks: Annotated[int, typer.Option("--tracks", min=0, help="Synthesised tracks.")] = 64,
     seed: Annotated[int, typer.Option("--seed", min=0, help="Corpus seed.")] = 0,
-    duration: Annotated[
-        float, typer.Option("--duration", min=4.0, help="Approximate seconds per track.")
-    ] = 30.0,
+    duration: DurationOption = 30.0,
     wav: Annotated[
         bool, typer.Option("--wav", help="Also write each track's music as WAV.")
     ] = False,
@@ -338,6 +333,8 @@ def synth_data_command(
     from cc_motiongen.data.synthetic import synth_corpus
 
     settings = settings_for(config)
+    check_tracks(tracks, audio)
+    check_output_folder(out)
     if audio is not None or mocap is not None:
         typer.echo(synth_real_command(audio, out, settings, seed=seed, mocap=mocap))
     folders = synth_corpus(
@@ -359,15 +356,9 @@ def encode_bvh_command(
     audio: Annotated[
         Path | None, typer.Option("--audio", help="A song to pair with the takes (training pairs).")
     ] = None,
-    offset: Annotated[
-        float,
-        typer.Option("--offset", help="Song time (s) at which each take's first frame plays."),
-    ] = 0.0,
-    fps: Annotated[float, typer.Option("--fps", min=1.0, help="Motion frames per second.")] = 30.0,
-    unit_scale: Annotated[
-        float | None,
-        typer.Option("--unit-scale", min=0.0, help="Metres per BVH unit (default: detected)."),
-    ] = None,
+    offset: OffsetOption = 0.0,
+    fps: TakeFpsOption = 30.0,
+    unit_scale: UnitScaleOption = None,
     bars_per_phrase: Annotated[
         int | None,
         typer.Option("--bars-per-phrase", min=1, help="Bars per phrase [audio.bars_per_phrase]."),
@@ -389,6 +380,7 @@ def encode_bvh_command(
     from cc_motiongen.data.mocap import encode_bvh
 
     settings = settings_for(config)
+    check_output_folder(out)
     song = analyze_audio(audio, settings.audio) if audio is not None else None
     for file in files:
         for mirrored in (False, True) if mirror else (False,):
@@ -411,10 +403,10 @@ def encode_bvh_command(
         )
 
 
-app.command("export")(export_command)  # issue 18: bodies in render/commands.py
+app.command("export")(export_command)  # bodies in render/commands.py
 app.command("render")(render_command)
 
-# ---------------------------------------------------------------- demo (issue 10)
+# ---------------------------------------------------------------- demo
 
 
 app.command("evaluate")(evaluate_command)

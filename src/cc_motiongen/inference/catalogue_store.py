@@ -1,5 +1,5 @@
 """Where a catalogue's songs come from and where their folders go: a local folder or a
-``gs://`` prefix, both through the storage layer (``data.storage``, fsspec) (issue 20).
+``gs://`` prefix, both through the storage layer (``data.storage``, fsspec).
 
 :func:`list_songs` lists the audio files of the source (by suffix, hidden files skipped, sorted
 by name); :func:`local_song` gives a song as a local file (a ``gs://`` song is downloaded into a
@@ -29,16 +29,24 @@ from pathlib import Path
 from typing import Any
 
 from cc_motiongen.atomic import write_atomic
-from cc_motiongen.checkpoint.folder import LocalStorage, file_entry, parse_json, staging_folder
+from cc_motiongen.checkpoint.folder import (
+    STAGING_PREFIX,
+    LocalStorage,
+    file_entry,
+    parse_json,
+    staging_folder,
+)
 from cc_motiongen.data.storage import GCS_PROTOCOLS, is_local, open_filesystem
 from cc_motiongen.data.synth_real import AUDIO_SUFFIXES
 from cc_motiongen.errors import CCMGError, DataError
+from cc_motiongen.manifest import MANIFEST_NAME
 from cc_motiongen.output.folder import (
     BEST_NAME,
     CANDIDATES_NAME,
     HTML_NAME,
     PNG_NAME,
     RESULT_NAME,
+    seal_generation,
     write_json,
 )
 
@@ -106,7 +114,8 @@ def local_song(song: str) -> Iterator[Path]:
 
 def catalogue_record(folder: Path, song: str, source: str) -> dict[str, Any]:
     """The ``"catalogue"`` record of a finished folder: every other file's size and SHA-256."""
-    names = sorted(p.name for p in folder.iterdir() if p.is_file() and p.name != RESULT_NAME)
+    sealed = (RESULT_NAME, MANIFEST_NAME)  # both rewritten after this record
+    names = sorted(p.name for p in folder.iterdir() if p.is_file() and p.name not in sealed)
     files = {name: file_entry((folder / name).read_bytes()) for name in names}
     return {"song": song, "source": source, "files": files}
 
@@ -117,6 +126,7 @@ def seal(folder: Path, song: str, source: str) -> None:
     doc["input"] = {**doc.get("input", {}), "audio": source}
     doc[RECORD_KEY] = catalogue_record(folder, song, source)
     write_json(folder / RESULT_NAME, doc)
+    seal_generation(folder)  # the manifest over the rewritten result.json
 
 
 def record_matches(result: bytes, sizes: dict[str, int], where: str) -> bool:
@@ -211,6 +221,12 @@ class Destination:
             yield staging
         finally:
             shutil.rmtree(staging, ignore_errors=True)  # gone already once committed
+
+    def discard_staging(self, stem: str) -> None:
+        """Remove what a song's killed work left of its local staging folder ``OUT/.tmp-<stem>``
+        (a bucket's staging is under the worker's scratch folder, removed with it)."""
+        if not self.remote:
+            shutil.rmtree(Path(self.path) / (STAGING_PREFIX + stem), ignore_errors=True)
 
     def commit(self, staging: Path, stem: str) -> None:
         """Put a sealed staging folder in place as ``OUT/<stem>`` (result.json last on GCS)."""

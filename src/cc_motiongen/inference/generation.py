@@ -1,4 +1,4 @@
-"""``cc-motiongen generate``: model and condition in, a generation folder out (paper 11, 14.3).
+"""``cc-motiongen generate``: model and condition in, a generation folder out.
 
 :func:`generate_to_folder` is thin: it resolves the model (:func:`resolve_model`, the one place
 the bundled model plugs in), builds the sampler, generates one stored phrase
@@ -18,7 +18,13 @@ from pydantic import ValidationError
 
 from cc_motiongen.config import SamplingConfig, Settings
 from cc_motiongen.errors import CheckpointError, ConfigError
-from cc_motiongen.output.folder import write_generation
+from cc_motiongen.output.folder import (
+    check_generation_target,
+    load_generation,
+    staged_generation,
+    write_generation,
+)
+from cc_motiongen.paths import check_input_file
 from cc_motiongen.report.render import render_report
 from cc_motiongen.results import GenerationResult
 from cc_motiongen.types import AudioCondition
@@ -99,6 +105,8 @@ def generate_to_folder(
     report: bool = True,
     edit: EditRequest | None = None,
     loaded: LoadedModel | None = None,
+    staged: bool = True,
+    audio_as: str | Path | None = None,
     bvh: Path | None = None,
     mp4: Path | None = None,
     **overrides: Any,
@@ -108,18 +116,23 @@ def generate_to_folder(
     generation folder and its report. ``overrides`` are SamplingConfig fields (None = config);
     ``refine`` overrides ``refine.enabled``. ``loaded``: ``model`` already loaded (by
     :func:`load_generation_model`; the catalogue loads it once per rank), used as it is.
-    ``bvh``, ``mp4``: also write the dance there (:func:`see_the_dance`)."""
+    ``staged=False``: ``out`` is the caller's own fresh staging folder (the demo's), written
+    directly; else the folder is staged and swapped in whole. ``audio_as``: the song's path as
+    result.json records it (the demo's music, which moves with its staged folder). ``bvh``,
+    ``mp4``: also write the dance there, once the folder is complete (:func:`see_the_dance`)."""
     if (features is None) == (audio is None):
         raise ConfigError("give exactly one of --features PHRASE.audio.npz or --audio FILE")
     if edit is not None:
         _check_edit(edit, out, audio)
+    if staged:
+        check_generation_target(out)  # before any work: a generation is never lost to its folder
+    sampling = sampling_with(settings.sampling, **overrides, return_all=True)
     if loaded is None:
         loaded = load_generation_model(model, settings.device)
     from cc_motiongen.inference.sampler import SpeculativeSampler
 
     settings = with_refine(settings, refine)
     # return_all: the record lists every candidate; store_all decides which motions are kept
-    sampling = sampling_with(settings.sampling, **overrides, return_all=True)
     sampler = SpeculativeSampler.from_model(loaded, settings)
     extra: dict[str, Any] = {}
     if features is not None:
@@ -131,7 +144,7 @@ def generate_to_folder(
         assert audio is not None  # exactly one of the two, checked above
         result, condition = _generate_song(sampler, audio, settings, sampling)
     info: dict[str, Any] = {
-        "input": {"features": _text(features), "audio": _text(audio)},
+        "input": input_record(features, audio, audio_as),
         "model": {"path": str(loaded.source or model), "step": loaded.step},
         # the timesteps: the model's spacing unless the settings set one (from_model)
         "sampling": {
@@ -141,28 +154,74 @@ def generate_to_folder(
         **{name: getattr(settings, name).model_dump() for name in RECORDED_SECTIONS},
         **extra,
     }
-    write_generation(out, result, condition, store_all=store_all, info=info)
-    if bvh is not None or mp4 is not None:
+    views = bvh is not None or mp4 is not None  # they decode the complete folder, then report
+    if not staged:
+        _write_folder(Path(out), result, condition, store_all, info, report and not views)
+    else:
+        with staged_generation(out) as staging:  # replaces an earlier folder as a whole
+            _write_folder(staging, result, condition, store_all, info, report and not views)
+    if views:
         see_the_dance(out, bvh=bvh, mp4=mp4, report=report)
-    elif report:  # the demo renders it after decoding, so the player reuses that decoding
-        render_report(out)
     return result
 
 
+def _write_folder(
+    folder: Path,
+    result: GenerationResult,
+    condition: AudioCondition,
+    store_all: bool,
+    info: dict[str, Any],
+    report: bool,
+) -> None:
+    write_generation(folder, result, condition, store_all=store_all, info=info)
+    if report:  # the demo renders it after decoding, so the player reuses that decoding
+        render_report(folder)
+
+
+def input_record(
+    features: str | Path | None, audio: str | Path | None, audio_as: str | Path | None = None
+) -> dict[str, Any]:
+    """result.json's ``input``: the file generated from (recorded as ``audio_as`` when given)
+    and its SHA-256 (an edit checks that it regenerates the same song)."""
+    return {
+        "features": _text(features),
+        "audio": _text(audio_as or audio),
+        "audio_sha256": None if audio is None else file_sha256(Path(audio)),
+    }
+
+
+def file_sha256(path: Path) -> str:
+    """The SHA-256 of a file, read in blocks (a song may be long)."""
+    import hashlib
+
+    digest = hashlib.sha256()
+    with path.open("rb") as handle:
+        for block in iter(lambda: handle.read(1 << 20), b""):
+            digest.update(block)
+    return digest.hexdigest()
+
+
 def see_the_dance(
-    out: str | Path, *, bvh: Path | None, mp4: Path | None, report: bool = True
+    out: str | Path,
+    *,
+    bvh: Path | None,
+    mp4: Path | None,
+    report: bool = True,
+    music: Path | None = None,
 ) -> tuple[Path | None, Path | None]:
     """Decode the folder's returned motion once and write from that one decoding the BVH, the
     MP4 (with the folder's music) and the report whose player shows it: the same files as
     ``export OUT --bvh`` and ``render OUT --mp4``. The MP4 is fed to ffmpeg from a thread
-    while the BVH and the report are written: its encoder works on another core meanwhile."""
+    while the BVH and the report are written: its encoder works on another core meanwhile.
+    ``music``: the song's file when it is not yet where result.json says (the demo's, staged)."""
     from concurrent.futures import ThreadPoolExecutor
 
     from cc_motiongen.render import commands
     from cc_motiongen.render.bvh_out import write_bvh
     from cc_motiongen.render.video import write_mp4
 
-    motion, music = commands.decode_generation(out)
+    motion, recorded = commands.decode_generation(out)
+    music = music or recorded
     with ThreadPoolExecutor(max_workers=1, thread_name_prefix="mp4") as pool:
         video = None if mp4 is None else pool.submit(write_mp4, mp4, motion, music)
         wrote_bvh = None if bvh is None else write_bvh(bvh, motion)
@@ -224,6 +283,10 @@ def _check_edit(edit: EditRequest, out: str | Path, audio: str | Path | None) ->
     if Path(out).resolve() == edit.source.resolve():
         raise ConfigError("--out must differ from --edit (the earlier result is never changed)",
                           key="--out", found=str(out))  # fmt: skip
+    from cc_motiongen.inference.edit import check_previous_song
+
+    song = input_record(None, check_input_file(Path(audio), "audio file"))
+    check_previous_song(load_generation(edit.source), edit.source, song)  # before any work
 
 
 def _generate_edit(
@@ -235,11 +298,12 @@ def _generate_edit(
 ) -> tuple[GenerationResult, AudioCondition, dict[str, Any]]:
     """The song analysed again, the earlier result read, the stretch regenerated."""
     from cc_motiongen.data.features import analyze_audio
-    from cc_motiongen.inference.edit import edit_song
-    from cc_motiongen.output.folder import load_generation
+    from cc_motiongen.inference.edit import check_previous_grid, edit_song
 
-    previous = load_generation(edit.source).best
-    done = edit_song(sampler, analyze_audio(audio, settings.audio), sampling, previous, edit)
+    previous = load_generation(edit.source)  # refused unless it matches its manifest
+    analysis = analyze_audio(audio, settings.audio)
+    check_previous_grid(previous, edit.source, sampler.fps, analysis)
+    done = edit_song(sampler, analysis, sampling, previous.best, edit)
     return done.result, done.condition, done.record
 
 
