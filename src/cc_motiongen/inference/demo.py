@@ -77,8 +77,9 @@ def run_demo(
             staged=False,
             audio_as=out / music.name,
         )
-        dance = {"bvh": staging / "dance.bvh", "mp4": staging / "dance.mp4"}
-        see_the_dance(staging, **dance, music=music)  # the music is where it is staged
+        see_the_dance(  # the music is where it is staged, not yet where result.json says
+            staging, bvh=staging / "dance.bvh", mp4=staging / "dance.mp4", music=music
+        )
     return DemoResult(
         out=out,
         bvh=out / "dance.bvh",
