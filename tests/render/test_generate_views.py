@@ -94,7 +94,7 @@ def test_the_mp4_streams_last_as_long_as_the_render_commands(folders) -> None:
 
 
 def test_the_players_body_is_the_bvhs_decoding(folders) -> None:
-    """The page's player embeds the decoding the BVH was written from (not a cheaper one)."""
+    """The page's player embeds the decoding the BVH was written from."""
     from cc_motiongen.render.commands import decode_generation
 
     bare = folders["bare"]
