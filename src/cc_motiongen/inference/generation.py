@@ -211,19 +211,23 @@ def see_the_dance(
 ) -> tuple[Path | None, Path | None]:
     """Decode the folder's returned motion once and write from that one decoding the BVH, the
     MP4 (with the folder's music) and the report whose player shows it: the same files as
-    ``export OUT --bvh`` and ``render OUT --mp4``. ``music``: the song's file when it is not
-    yet where result.json says (the demo's, staged). One after the other: feeding ffmpeg from a
-    thread while the report was drawn measured slower on a loaded 2-core machine (the two
-    contend for the interpreter), docs/inference.md."""
+    ``export OUT --bvh`` and ``render OUT --mp4``. The MP4 is fed to ffmpeg from a thread
+    while the BVH and the report are written: its encoder works on another core meanwhile.
+    ``music``: the song's file when it is not yet where result.json says (the demo's, staged)."""
+    from concurrent.futures import ThreadPoolExecutor
+
     from cc_motiongen.render import commands
     from cc_motiongen.render.bvh_out import write_bvh
     from cc_motiongen.render.video import write_mp4
 
     motion, recorded = commands.decode_generation(out)
-    wrote_bvh = None if bvh is None else write_bvh(bvh, motion)
-    wrote_mp4 = None if mp4 is None else write_mp4(mp4, motion, music or recorded)
-    if report:
-        render_report(out, decoded=motion)
+    music = music or recorded
+    with ThreadPoolExecutor(max_workers=1, thread_name_prefix="mp4") as pool:
+        video = None if mp4 is None else pool.submit(write_mp4, mp4, motion, music)
+        wrote_bvh = None if bvh is None else write_bvh(bvh, motion)
+        if report:
+            render_report(out, decoded=motion)
+        wrote_mp4 = None if video is None else video.result()
     return wrote_bvh, wrote_mp4
 
 
