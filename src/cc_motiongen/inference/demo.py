@@ -14,11 +14,15 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 import soundfile as sf
 
 from cc_motiongen.config import Settings
+
+if TYPE_CHECKING:
+    pass
 
 DEMO_SEED = 7
 DEMO_TEMPO = 118.0
@@ -60,13 +64,13 @@ def run_demo(
     """Make the music, generate with the bundled (or given) model, write the report.
     ``candidates`` / ``steps``: None takes the settings' value when they set one, else the
     demo's own (:data:`DEMO_CANDIDATES`, :data:`DEMO_STEPS`)."""
-    from cc_motiongen.inference.generation import generate_to_folder, see_the_dance
+    from cc_motiongen.inference.generation import generate_and_decode, see_the_dance
     from cc_motiongen.output.folder import staged_generation
 
     out = Path(out)
     with staged_generation(out) as staging:
         music = write_demo_music(staging, settings.audio.sample_rate)
-        result = generate_to_folder(
+        result, decoded = generate_and_decode(
             staging,
             settings,
             model=model,
@@ -78,7 +82,7 @@ def run_demo(
             audio_as=out / music.name,
         )
         see_the_dance(  # the music is where it is staged, not yet where result.json says
-            staging, bvh=staging / "dance.bvh", mp4=staging / "dance.mp4", music=music
+            staging, decoded, bvh=staging / "dance.bvh", mp4=staging / "dance.mp4", music=music
         )
     return DemoResult(
         out=out,

@@ -11,6 +11,7 @@ its report (``report.render``). :func:`summary_lines` is what the command prints
 
 from __future__ import annotations
 
+from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
@@ -33,6 +34,7 @@ if TYPE_CHECKING:  # torch-heavy: imported when generating, so a usage error ans
     from cc_motiongen.checkpoint.exported import LoadedModel
     from cc_motiongen.inference.edit import EditRequest
     from cc_motiongen.inference.sampler import SpeculativeSampler
+    from cc_motiongen.render.decode import DecodedMotion
 
 BUNDLED_MODEL = Path(__file__).resolve().parents[1] / "assets" / "model"
 MIN_FRAMES = 16  # the shortest phrase generated (as inference.sampler.MIN_FRAMES)
@@ -93,7 +95,13 @@ def with_refine(settings: Settings, enabled: bool | None) -> Settings:
     return settings.model_copy(update={"refine": refine})
 
 
-def generate_to_folder(
+def generate_to_folder(out: str | Path, settings: Settings, **options: Any) -> GenerationResult:
+    """``cc-motiongen generate``: :func:`generate_and_decode` (its options) without the decoded
+    motion it also returns."""
+    return generate_and_decode(out, settings, **options)[0]
+
+
+def generate_and_decode(
     out: str | Path,
     settings: Settings,
     *,
@@ -110,16 +118,20 @@ def generate_to_folder(
     bvh: Path | None = None,
     mp4: Path | None = None,
     **overrides: Any,
-) -> GenerationResult:
+) -> tuple[GenerationResult, DecodedMotion]:
     """``cc-motiongen generate``: load the model, generate one stored phrase (``features``) or
     a whole audio file (``audio``), or a stretch of an earlier song (``edit``), write the
     generation folder and its report. ``overrides`` are SamplingConfig fields (None = config);
     ``refine`` overrides ``refine.enabled``. ``loaded``: ``model`` already loaded (by
-    :func:`load_generation_model`; the catalogue loads it once per rank), used as it is.
+    :func:`load_generation_model`; a catalogue's song process loads it once), used as it is.
     ``staged=False``: ``out`` is the caller's own fresh staging folder (the demo's), written
     directly; else the folder is staged and swapped in whole. ``audio_as``: the song's path as
-    result.json records it (the demo's music, which moves with its staged folder). ``bvh``,
-    ``mp4``: also write the dance there, once the folder is complete (:func:`see_the_dance`)."""
+    result.json records it (the demo's music, which moves with its staged folder). The returned
+    motion is decoded once (``render.decode``, as ``export --bvh`` decodes ``best.npy``): the
+    body's Beat Alignment Score in result.json (``inference.on_beat``), the report's player and
+    the demo's BVH and MP4 all use that decoding, which is returned beside the result; so do
+    ``bvh`` and ``mp4`` (``--bvh``/``--mp4``: also write the dance there, :func:`see_the_dance`;
+    a path inside ``out`` is written into the staged folder, so it is swapped in with it)."""
     if (features is None) == (audio is None):
         raise ConfigError("give exactly one of --features PHRASE.audio.npz or --audio FILE")
     if edit is not None:
@@ -154,15 +166,36 @@ def generate_to_folder(
         **{name: getattr(settings, name).model_dump() for name in RECORDED_SECTIONS},
         **extra,
     }
-    views = bvh is not None or mp4 is not None  # they decode the complete folder, then report
+    from cc_motiongen.inference.on_beat import with_body_beats
+    from cc_motiongen.render.decode import decode_motion
+
+    best = result.best.motion.astype("float32")  # as best.npy holds it (export decodes that)
+    decoded = decode_motion(best, sampler.fps, source=str(out))
+    result = with_body_beats(result, decoded, condition)
+    views = Views(Path(out), bvh, mp4, None if audio is None else Path(audio))
     if not staged:
-        _write_folder(Path(out), result, condition, store_all, info, report and not views)
-    else:
-        with staged_generation(out) as staging:  # replaces an earlier folder as a whole
-            _write_folder(staging, result, condition, store_all, info, report and not views)
-    if views:
-        see_the_dance(out, bvh=bvh, mp4=mp4, report=report)
-    return result
+        _write_folder(Path(out), result, condition, store_all, info, report, decoded, views)
+        return result, decoded
+    with staged_generation(out) as staging:  # replaces an earlier folder as a whole
+        _write_folder(staging, result, condition, store_all, info, report, decoded, views)
+    return result, decoded
+
+
+@dataclass(frozen=True)
+class Views:
+    """Where ``--bvh`` / ``--mp4`` write (None: not asked for), the folder they are named
+    against, and the song the MP4 carries."""
+
+    out: Path
+    bvh: Path | None
+    mp4: Path | None
+    music: Path | None
+
+    def into(self, folder: Path, path: Path | None) -> Path | None:
+        """``path``, or its place inside ``folder`` when it lies inside :attr:`out` (staged)."""
+        if path is None or not path.resolve().is_relative_to(self.out.resolve()):
+            return path
+        return folder / path.resolve().relative_to(self.out.resolve())
 
 
 def _write_folder(
@@ -172,10 +205,43 @@ def _write_folder(
     store_all: bool,
     info: dict[str, Any],
     report: bool,
+    decoded: DecodedMotion,
+    views: Views,
 ) -> None:
     write_generation(folder, result, condition, store_all=store_all, info=info)
-    if report:  # the demo renders it after decoding, so the player reuses that decoding
-        render_report(folder)
+    if views.bvh is not None or views.mp4 is not None:
+        bvh, mp4 = views.into(folder, views.bvh), views.into(folder, views.mp4)
+        see_the_dance(folder, decoded, bvh=bvh, mp4=mp4, report=report, music=views.music)
+    elif report:  # the demo renders it after writing BVH and MP4 from the same decoding
+        render_report(folder, decoded=decoded)
+
+
+def see_the_dance(
+    out: Path,
+    motion: DecodedMotion,
+    *,
+    bvh: Path | None,
+    mp4: Path | None,
+    report: bool = True,
+    music: Path | None = None,
+) -> tuple[Path | None, Path | None]:
+    """From one decoding of the folder's returned motion: the BVH, the MP4 (with ``music``, the
+    song generated from; silent without one, as ``render``) and the report whose player shows
+    it; the same files as ``export OUT --bvh`` and ``render OUT --mp4``. The MP4 is fed to
+    ffmpeg from a thread while the BVH and the report are written, so its encoder works
+    meanwhile (measured: docs/inference.md)."""
+    from concurrent.futures import ThreadPoolExecutor
+
+    from cc_motiongen.render.bvh_out import write_bvh
+    from cc_motiongen.render.video import write_mp4
+
+    with ThreadPoolExecutor(max_workers=1, thread_name_prefix="mp4") as pool:
+        video = None if mp4 is None else pool.submit(write_mp4, mp4, motion, music)
+        wrote_bvh = None if bvh is None else write_bvh(bvh, motion)
+        if report:
+            render_report(out, decoded=motion)
+        wrote_mp4 = None if video is None else video.result()
+    return wrote_bvh, wrote_mp4
 
 
 def input_record(
@@ -199,36 +265,6 @@ def file_sha256(path: Path) -> str:
         for block in iter(lambda: handle.read(1 << 20), b""):
             digest.update(block)
     return digest.hexdigest()
-
-
-def see_the_dance(
-    out: str | Path,
-    *,
-    bvh: Path | None,
-    mp4: Path | None,
-    report: bool = True,
-    music: Path | None = None,
-) -> tuple[Path | None, Path | None]:
-    """Decode the folder's returned motion once and write from that one decoding the BVH, the
-    MP4 (with the folder's music) and the report whose player shows it: the same files as
-    ``export OUT --bvh`` and ``render OUT --mp4``. The MP4 is fed to ffmpeg from a thread
-    while the BVH and the report are written: its encoder works on another core meanwhile.
-    ``music``: the song's file when it is not yet where result.json says (the demo's, staged)."""
-    from concurrent.futures import ThreadPoolExecutor
-
-    from cc_motiongen.render import commands
-    from cc_motiongen.render.bvh_out import write_bvh
-    from cc_motiongen.render.video import write_mp4
-
-    motion, recorded = commands.decode_generation(out)
-    music = music or recorded
-    with ThreadPoolExecutor(max_workers=1, thread_name_prefix="mp4") as pool:
-        video = None if mp4 is None else pool.submit(write_mp4, mp4, motion, music)
-        wrote_bvh = None if bvh is None else write_bvh(bvh, motion)
-        if report:
-            render_report(out, decoded=motion)
-        wrote_mp4 = None if video is None else video.result()
-    return wrote_bvh, wrote_mp4
 
 
 def _generate_phrase(
@@ -320,8 +356,15 @@ def summary_lines(
     if result.phrases:
         refined = f", {sum(p.refined for p in result.phrases)} of {len(result.phrases)} phrases"
         refined += " refined"
+    beat = result.body_beat
+    on_beat = (
+        []
+        if beat is None
+        else [f"on the beat: {beat.music_to_motion:.2f}, chance {beat.chance:.2f} (decoded body)"]
+    )
     return [
         result.verdict.message,
+        *on_beat,
         f"{m.num_samples} candidates, pass rate {m.sanity_pass_rate:.0%}{refined}, best score "
         f"{m.best_score:.3f}; time {m.total_time_s:.2f} s (diffusion {m.diffusion_time_s:.2f}, "
         f"validation {m.validation_time_s:.2f}, refinement {m.refinement_time_s:.2f})",
