@@ -51,8 +51,7 @@ PARTS = (
     ("song loop", "cc_motiongen.inference.song", "generate_song"),
     ("writing", "cc_motiongen.inference.generation", "write_generation"),
     ("report png", "cc_motiongen.report.render", "render_png"),
-    ("decoding", "cc_motiongen.render.commands", "decode_generation"),
-    ("decoding", "cc_motiongen.report.player", "_decode"),
+    ("decoding", "cc_motiongen.render.decode", "decode_motion"),  # whoever calls it
     ("player audio", "cc_motiongen.report.player", "ogg_audio"),
     ("player page", "cc_motiongen.report.render", "player_html"),
     ("player page", "cc_motiongen.report.render", "render_html"),
@@ -60,7 +59,7 @@ PARTS = (
     ("mp4", "cc_motiongen.render.video", "write_mp4"),
     ("(views)", "cc_motiongen.inference.generation", "see_the_dance"),  # holds the six above
 )
-INSIDE_VIEWS = ("decoding", "bvh", "mp4", "report png", "player audio", "player page")
+INSIDE_VIEWS = ("bvh", "mp4", "report png", "player audio", "player page")
 SAMPLER_PARTS = {  # the record's own timers, inside "song loop"
     "sampling": "diffusion_time_s",
     "validation": "validation_time_s",
