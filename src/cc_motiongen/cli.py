@@ -16,10 +16,13 @@ import yaml
 
 from cc_motiongen import __version__
 from cc_motiongen.cli_options import (
+    DEFAULT_BVH,
+    DEFAULT_MP4,
     DEMO_OUT,
     AllOption,
     AudioDirOption,
     AudioOption,
+    BvhOption,
     CountOption,
     DemoOutOption,
     DurationOption,
@@ -28,6 +31,7 @@ from cc_motiongen.cli_options import (
     ExportOnlyOption,
     FeaturesOption,
     FromOption,
+    GenerateCommand,
     GenerateOutOption,
     GuidanceOption,
     JsonOption,
@@ -37,6 +41,7 @@ from cc_motiongen.cli_options import (
     MinPassingOption,
     ModelOption,
     MotionFpsOption,
+    Mp4Option,
     OffsetOption,
     PathOption,
     RefineOption,
@@ -50,9 +55,10 @@ from cc_motiongen.cli_options import (
     TrainOutOption,
     UnitScaleOption,
     check_tracks,
+    dance_path,
 )
 from cc_motiongen.config import Settings, load_settings, settings_to_dict
-from cc_motiongen.errors import CCMGError
+from cc_motiongen.errors import CCMGError, ConfigError
 from cc_motiongen.evaluation.command import evaluate_command
 from cc_motiongen.paths import check_output_folder, check_output_place
 from cc_motiongen.render.commands import export_command, render_command
@@ -142,7 +148,7 @@ def score(
     typer.echo(json.dumps(result, allow_nan=False) if as_json else format_table(result))
 
 
-@app.command("generate")
+@app.command("generate", cls=GenerateCommand)
 def generate_command(
     out: GenerateOutOption,
     model: ModelOption = None,
@@ -164,11 +170,14 @@ def generate_command(
     keep_channels: KeepChannelsOption = None,
     path: PathOption = None,
     audio_dir: AudioDirOption = None,
+    bvh: BvhOption = None,
+    mp4: Mp4Option = None,
 ) -> None:
     """Generate motion for a phrase (--features) or a whole song (--audio, phrase by phrase with
     continuity), or regenerate a stretch of an earlier song (--edit); write best.npy,
     candidates.npz, result.json and the report. Without --model the bundled model is used.
-    With --audio-dir, every song of a folder (resumable; sharded over torchrun's ranks)."""
+    With --audio-dir, every song of a folder (resumable; sharded over torchrun's ranks).
+    --bvh / --mp4 also write the dance, decoded once for them and the report's player."""
     from cc_motiongen.inference.generation import edit_request, generate_to_folder, summary_lines
 
     options: dict[str, Any] = dict(model=model, store_all=all_candidates, refine=refine,
@@ -176,13 +185,19 @@ def generate_command(
                                    eta=eta, seed=seed, min_passing=min_passing,
                                    max_candidates=max_candidates)  # fmt: skip
     if audio_dir is not None:  # a catalogue of songs: inference/catalogue.py
+        if (bvh, mp4) != (None, None):
+            raise ConfigError("--bvh and --mp4 name one song's files: not with --audio-dir",
+                              key="--bvh/--mp4")  # fmt: skip
         raise typer.Exit(_catalogue(audio_dir, out, settings_for(config), (features, audio, edit),
                                     options))  # fmt: skip
     request = edit_request(edit, start, end, keep_channels, path)
+    bvh_path = dance_path(out, bvh, DEFAULT_BVH, "--bvh")
+    mp4_path = dance_path(out, mp4, DEFAULT_MP4, "--mp4")
     result = generate_to_folder(
-        out, settings_for(config), features=features, audio=audio, edit=request, **options
-    )
-    verdict, *lines = summary_lines(result, out)
+        out, settings_for(config), features=features, audio=audio, edit=request, bvh=bvh_path,
+        mp4=mp4_path, **options,
+    )  # fmt: skip
+    verdict, *lines = summary_lines(result, out, bvh=bvh_path, mp4=mp4_path)
     passed = result.metrics.selected_passed
     typer.echo(verdict if passed else f"warning: {verdict}", err=not passed)
     typer.echo("\n".join(lines))

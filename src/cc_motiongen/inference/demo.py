@@ -22,7 +22,7 @@ import soundfile as sf
 from cc_motiongen.config import Settings
 
 if TYPE_CHECKING:
-    from cc_motiongen.render.decode import DecodedMotion
+    pass
 
 DEMO_SEED = 7
 DEMO_TEMPO = 118.0
@@ -64,7 +64,7 @@ def run_demo(
     """Make the music, generate with the bundled (or given) model, write the report.
     ``candidates`` / ``steps``: None takes the settings' value when they set one, else the
     demo's own (:data:`DEMO_CANDIDATES`, :data:`DEMO_STEPS`)."""
-    from cc_motiongen.inference.generation import generate_and_decode
+    from cc_motiongen.inference.generation import generate_and_decode, see_the_dance
     from cc_motiongen.output.folder import staged_generation
 
     out = Path(out)
@@ -81,7 +81,9 @@ def run_demo(
             staged=False,
             audio_as=out / music.name,
         )
-        see_the_dance(staging, music, decoded)
+        see_the_dance(  # the music is where it is staged, not yet where result.json says
+            staging, decoded, bvh=staging / "dance.bvh", mp4=staging / "dance.mp4", music=music
+        )
     return DemoResult(
         out=out,
         bvh=out / "dance.bvh",
@@ -101,15 +103,3 @@ def _demo_value(settings: Settings, name: str, given: int | None, default: int) 
     if name in settings.sampling.model_fields_set:
         return int(getattr(settings.sampling, name))
     return default
-
-
-def see_the_dance(out: Path, music: Path, motion: DecodedMotion) -> tuple[Path, Path]:
-    """The returned motion decoded once (by ``generate_and_decode``): ``dance.bvh``,
-    ``dance.mp4`` and the report whose player shows that same decoding."""
-    from cc_motiongen.render.bvh_out import write_bvh
-    from cc_motiongen.render.video import write_mp4
-    from cc_motiongen.report.render import render_report
-
-    bvh, mp4 = write_bvh(out / "dance.bvh", motion), write_mp4(out / "dance.mp4", motion, music)
-    render_report(out, decoded=motion)
-    return bvh, mp4

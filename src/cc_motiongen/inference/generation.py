@@ -11,6 +11,7 @@ its report (``report.render``). :func:`summary_lines` is what the command prints
 
 from __future__ import annotations
 
+from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
@@ -114,6 +115,8 @@ def generate_and_decode(
     loaded: LoadedModel | None = None,
     staged: bool = True,
     audio_as: str | Path | None = None,
+    bvh: Path | None = None,
+    mp4: Path | None = None,
     **overrides: Any,
 ) -> tuple[GenerationResult, DecodedMotion]:
     """``cc-motiongen generate``: load the model, generate one stored phrase (``features``) or
@@ -126,7 +129,9 @@ def generate_and_decode(
     result.json records it (the demo's music, which moves with its staged folder). The returned
     motion is decoded once (``render.decode``, as ``export --bvh`` decodes ``best.npy``): the
     body's Beat Alignment Score in result.json (``inference.on_beat``), the report's player and
-    the demo's BVH and MP4 all use that decoding, which is returned beside the result."""
+    the demo's BVH and MP4 all use that decoding, which is returned beside the result; so do
+    ``bvh`` and ``mp4`` (``--bvh``/``--mp4``: also write the dance there, :func:`see_the_dance`;
+    a path inside ``out`` is written into the staged folder, so it is swapped in with it)."""
     if (features is None) == (audio is None):
         raise ConfigError("give exactly one of --features PHRASE.audio.npz or --audio FILE")
     if edit is not None:
@@ -167,12 +172,30 @@ def generate_and_decode(
     best = result.best.motion.astype("float32")  # as best.npy holds it (export decodes that)
     decoded = decode_motion(best, sampler.fps, source=str(out))
     result = with_body_beats(result, decoded, condition)
+    views = Views(Path(out), bvh, mp4, None if audio is None else Path(audio))
     if not staged:
-        _write_folder(Path(out), result, condition, store_all, info, report, decoded)
+        _write_folder(Path(out), result, condition, store_all, info, report, decoded, views)
         return result, decoded
     with staged_generation(out) as staging:  # replaces an earlier folder as a whole
-        _write_folder(staging, result, condition, store_all, info, report, decoded)
+        _write_folder(staging, result, condition, store_all, info, report, decoded, views)
     return result, decoded
+
+
+@dataclass(frozen=True)
+class Views:
+    """Where ``--bvh`` / ``--mp4`` write (None: not asked for), the folder they are named
+    against, and the song the MP4 carries."""
+
+    out: Path
+    bvh: Path | None
+    mp4: Path | None
+    music: Path | None
+
+    def into(self, folder: Path, path: Path | None) -> Path | None:
+        """``path``, or its place inside ``folder`` when it lies inside :attr:`out` (staged)."""
+        if path is None or not path.resolve().is_relative_to(self.out.resolve()):
+            return path
+        return folder / path.resolve().relative_to(self.out.resolve())
 
 
 def _write_folder(
@@ -183,10 +206,42 @@ def _write_folder(
     info: dict[str, Any],
     report: bool,
     decoded: DecodedMotion,
+    views: Views,
 ) -> None:
     write_generation(folder, result, condition, store_all=store_all, info=info)
-    if report:  # the demo renders it after writing BVH and MP4 from the same decoding
+    if views.bvh is not None or views.mp4 is not None:
+        bvh, mp4 = views.into(folder, views.bvh), views.into(folder, views.mp4)
+        see_the_dance(folder, decoded, bvh=bvh, mp4=mp4, report=report, music=views.music)
+    elif report:  # the demo renders it after writing BVH and MP4 from the same decoding
         render_report(folder, decoded=decoded)
+
+
+def see_the_dance(
+    out: Path,
+    motion: DecodedMotion,
+    *,
+    bvh: Path | None,
+    mp4: Path | None,
+    report: bool = True,
+    music: Path | None = None,
+) -> tuple[Path | None, Path | None]:
+    """From one decoding of the folder's returned motion: the BVH, the MP4 (with ``music``, the
+    song generated from; silent without one, as ``render``) and the report whose player shows
+    it; the same files as ``export OUT --bvh`` and ``render OUT --mp4``. The MP4 is fed to
+    ffmpeg from a thread while the BVH and the report are written, so its encoder works
+    meanwhile (measured: docs/inference.md)."""
+    from concurrent.futures import ThreadPoolExecutor
+
+    from cc_motiongen.render.bvh_out import write_bvh
+    from cc_motiongen.render.video import write_mp4
+
+    with ThreadPoolExecutor(max_workers=1, thread_name_prefix="mp4") as pool:
+        video = None if mp4 is None else pool.submit(write_mp4, mp4, motion, music)
+        wrote_bvh = None if bvh is None else write_bvh(bvh, motion)
+        if report:
+            render_report(out, decoded=motion)
+        wrote_mp4 = None if video is None else video.result()
+    return wrote_bvh, wrote_mp4
 
 
 def input_record(
@@ -288,7 +343,13 @@ def _generate_edit(
     return done.result, done.condition, done.record
 
 
-def summary_lines(result: GenerationResult, out: str | Path) -> list[str]:
+def summary_lines(
+    result: GenerationResult,
+    out: str | Path,
+    *,
+    bvh: Path | None = None,
+    mp4: Path | None = None,
+) -> list[str]:
     """What ``generate`` prints: the verdict, counts and where the time went, the files."""
     m = result.metrics
     refined = ""
@@ -308,6 +369,7 @@ def summary_lines(result: GenerationResult, out: str | Path) -> list[str]:
         f"{m.best_score:.3f}; time {m.total_time_s:.2f} s (diffusion {m.diffusion_time_s:.2f}, "
         f"validation {m.validation_time_s:.2f}, refinement {m.refinement_time_s:.2f})",
         f"wrote {out}/best.npy, candidates.npz, result.json, report.png, report.html",
+        *(f"wrote {path}" for path in (bvh, mp4) if path is not None),
     ]
 
 
