@@ -110,7 +110,7 @@ def test_the_report_rerendered_keeps_the_manifest_true(earlier: Path) -> None:
     manifest = (earlier / MANIFEST_NAME).read_bytes()
     data = {name: (earlier / name).read_bytes() for name in DATA_NAMES}
     for _ in range(2):  # `cc-motiongen report OUT` into the existing folder, twice
-        png, html = render_report(earlier, steps=1)
+        png, html = render_report(earlier)
         assert png.is_file() and html.is_file()
         assert (earlier / MANIFEST_NAME).read_bytes() == manifest
         assert {name: (earlier / name).read_bytes() for name in DATA_NAMES} == data
