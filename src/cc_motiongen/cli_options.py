@@ -8,8 +8,10 @@ from pathlib import Path
 from typing import Annotated
 
 import typer
+import typer._click as click  # the click that typer's commands are built on
 
 from cc_motiongen.errors import ConfigError
+from cc_motiongen.paths import check_output_file
 from cc_motiongen.values import finite, frame_rate
 
 FeaturesOption = Annotated[
@@ -123,6 +125,47 @@ AudioDirOption = Annotated[
         "already complete are skipped; under torchrun the ranks share the songs.",
     ),
 ]
+
+# ---------------------------------------------------------------- generate --bvh / --mp4
+DEFAULT_BVH, DEFAULT_MP4 = "dance.bvh", "dance.mp4"  # inside --out when given without a path
+BvhOption = Annotated[
+    str | None,
+    typer.Option(
+        "--bvh",
+        help="Also write the dance as BVH: PATH, or OUT/dance.bvh without one (the same file as "
+        "`export OUT --bvh`, from the decoding the report's player shows).",
+    ),
+]
+Mp4Option = Annotated[
+    str | None,
+    typer.Option(
+        "--mp4",
+        help="Also write the MP4 with the music: PATH, or OUT/dance.mp4 without one (as "
+        "`render OUT --mp4`).",
+    ),
+]
+
+
+class GenerateCommand(typer.core.TyperCommand):
+    """``--bvh`` and ``--mp4`` take an optional path: bare, they become ``--bvh=`` (into OUT)."""
+
+    def parse_args(self, ctx: click.Context, args: list[str]) -> list[str]:
+        fixed = [
+            f"{arg}="
+            if arg in ("--bvh", "--mp4") and (i + 1 == len(args) or args[i + 1].startswith("-"))
+            else arg
+            for i, arg in enumerate(args)
+        ]
+        return super().parse_args(ctx, fixed)
+
+
+def dance_path(out: str, given: str | None, default: str, key: str) -> Path | None:
+    """Where ``--bvh`` / ``--mp4`` write: None when not given, ``OUT/default`` when given
+    without a path, else the path given, checked before any work (``paths``)."""
+    if given is None:
+        return None
+    return check_output_file(given, key) if given else Path(out) / default
+
 
 # ---------------------------------------------------------------- train
 TrainOutOption = Annotated[

@@ -12,7 +12,6 @@ import pytest
 
 from cc_motiongen.errors import DataError
 from cc_motiongen.render import quat
-from cc_motiongen.render.body_measures import head_angle, measure_body
 from cc_motiongen.render.bvh_out import write_bvh
 from cc_motiongen.render.database import (
     CHECKSUM_NAME,
@@ -25,6 +24,7 @@ from cc_motiongen.render.decode import decode_motion
 from cc_motiongen.render.match_features import root_yaw
 from cc_motiongen.render.matching import WARP, match
 from cc_motiongen.types import MotionDim
+from cc_motiongen.validation.body_beats import head_angle, measure_body
 
 
 def wild_latent(frames: int = 300, fps: float = 30.0) -> np.ndarray:
@@ -99,6 +99,21 @@ def test_segments_are_warped_within_range_and_land_on_the_beats(cmu_latent) -> N
     left_out = [i for i, n in enumerate(db.take_names) if n.startswith("131_03")]
     used = db.take_of[np.round(schedule.current).astype(int)]
     assert not np.isin(used, left_out).any()
+
+
+def test_the_captures_beats_as_played_follow_the_latents_phase() -> None:
+    """The capture's kinematic beats counted (``beat_count``), read where the schedule plays,
+    sit on the latent's phase modulo one beat: a median miss under 0.15 beat on the frames
+    without a blend (a schedule that only matched the latent's tempo missed by 0.3, about what
+    a random offset gives, 0.25)."""
+    db = load_database()
+    z = wild_latent(600).astype(np.float64)
+    schedule = match(db, z, 30.0)
+    played = np.interp(schedule.current, np.arange(db.frames), db.beat_count)
+    latent = np.unwrap(2 * np.pi * z[:, MotionDim.PHASE]) / (2 * np.pi)
+    miss = np.abs(np.mod(played - latent + 0.5, 1.0) - 0.5)[schedule.weight >= 1]
+    assert np.median(miss) < 0.15, np.median(miss)
+    assert WARP[0] - 1e-9 <= schedule.warp.min() and schedule.warp.max() <= WARP[1] + 1e-9
 
 
 def test_two_songs_give_two_dances() -> None:
