@@ -49,7 +49,8 @@ def main() -> None:
         if not stitched:
             before = song.refinement.violations_before
             kept = "kept" if song.refinement.accepted else "not kept"
-            seam = f"refined at its seams ({kept}; before: {', '.join(sorted(before))})"
+            bad = sorted(k for k, v in before.items() if v > 0)
+            seam = f"refined at its seams ({kept}; failing before: {', '.join(bad)})"
         all_raw = all(raw)
         eligible += all_raw
         clean += all_raw and stitched
