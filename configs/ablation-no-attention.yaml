@@ -1,4 +1,4 @@
-# Ablation "no-attention" (paper 15): configs/bundled.yaml with one change, unet.attention_levels
+# Ablation "no-attention": configs/bundled.yaml with one change, unet.attention_levels
 # [2] -> [] (the U-Net has no self-attention at any level). Trained like the bundled model:
 #   bash scripts/train_bundled.sh runs/bundled   # writes the corpus runs/bundled/corpus
 #   cc-motiongen train --data runs/bundled/corpus --out runs/no-attention --config configs/ablation-no-attention.yaml

@@ -1,4 +1,4 @@
-# Ablation "no-audio-conditioner" (issue 16): configs/bundled.yaml with one change,
+# Ablation "no-audio-conditioner": configs/bundled.yaml with one change,
 # unet.conditioner: none (default concat): the denoiser has no audio input at all.
 # The bundled model has no learned AudioConditioner (unet.conditioner is concat: raw audio
 # features are concatenated to the motion at the U-Net input), so removing the audio conditioning
