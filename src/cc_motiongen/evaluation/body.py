@@ -66,6 +66,7 @@ BODY_PHRASE_KEYS = (
     "pfc",
     "foot_skate_ratio",
 )
+BODY_SET_KEYS = tuple(f"{kind}_{space}_body" for space in BODY_SPACES for kind in ("fid", "kid"))
 
 
 @dataclass

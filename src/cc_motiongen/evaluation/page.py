@@ -58,24 +58,13 @@ from typing import Any
 from cc_motiongen.atomic import write_atomic
 from cc_motiongen.errors import DataError
 from cc_motiongen.evaluation import plots
+from cc_motiongen.evaluation.body import BODY_PHRASE_KEYS, BODY_SET_KEYS
 from cc_motiongen.evaluation.proxy_plots import proxy_png
 from cc_motiongen.report.page import STYLE, _cell, _html_table, _key_values
 from cc_motiongen.report.summary import fmt
 
 SCHEMA_VERSION = 1
-BODY_METRICS = (
-    "bas_body_music_to_motion",
-    "bas_body_motion_to_music",
-    "bas_body_chance",
-    "bas_body_mismatched",
-    "kinematic_beats_per_s",
-    "pfc",
-    "foot_skate_ratio",
-    "fid_k_body",
-    "kid_k_body",
-    "fid_g_body",
-    "kid_g_body",
-)
+BODY_METRICS = (*BODY_PHRASE_KEYS, *BODY_SET_KEYS)
 MAIN_METRICS = (
     "raw_pass_rate",
     "selected_pass_rate",

@@ -5,30 +5,14 @@ from __future__ import annotations
 
 import numpy as np
 
+from cc_motiongen.data.latents import quat_conjugate, quat_multiply, quat_normalize
+
 UP = np.array([0.0, 1.0, 0.0])
 
-
-def mul(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """Hamilton product ``a b`` (apply b first)."""
-    aw, ax, ay, az = np.moveaxis(a, -1, 0)
-    bw, bx, by, bz = np.moveaxis(b, -1, 0)
-    return np.stack(
-        [
-            aw * bw - ax * bx - ay * by - az * bz,
-            aw * bx + ax * bw + ay * bz - az * by,
-            aw * by - ax * bz + ay * bw + az * bx,
-            aw * bz + ax * by - ay * bx + az * bw,
-        ],
-        axis=-1,
-    )
-
-
-def conj(q: np.ndarray) -> np.ndarray:
-    return q * np.array([1.0, -1.0, -1.0, -1.0])
-
-
-def normalize(q: np.ndarray) -> np.ndarray:
-    return q / np.maximum(np.linalg.norm(q, axis=-1, keepdims=True), 1e-12)
+# the latent contract's quaternion algebra, under the decoder's short names
+mul = quat_multiply  # Hamilton product a b (apply b first)
+conj = quat_conjugate
+normalize = quat_normalize
 
 
 def nlerp(a: np.ndarray, b: np.ndarray, t: np.ndarray) -> np.ndarray:
