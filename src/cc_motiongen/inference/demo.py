@@ -14,15 +14,11 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 from pathlib import Path
-from typing import TYPE_CHECKING
 
 import numpy as np
 import soundfile as sf
 
 from cc_motiongen.config import Settings
-
-if TYPE_CHECKING:
-    pass
 
 DEMO_SEED = 7
 DEMO_TEMPO = 118.0
