@@ -377,12 +377,13 @@ def encode_bvh_command(
     """Encode BVH takes (any humanoid skeleton, retargeted onto CMU's) into 25-channel latents;
     with --audio, write them as music pairs."""
     from cc_motiongen.data.features import analyze_audio
-    from cc_motiongen.data.mocap import encode_bvh
+    from cc_motiongen.data.mocap import encode_bvh, read_take
 
     settings = settings_for(config)
     check_output_folder(out)
     song = analyze_audio(audio, settings.audio) if audio is not None else None
     for file in files:
+        read = read_take(file, fps, skeleton, unit_scale)  # parsed once, mirrored or not
         for mirrored in (False, True) if mirror else (False,):
             folder = encode_bvh(
                 file,
@@ -395,6 +396,7 @@ def encode_bvh_command(
                 bars_per_phrase=bars_per_phrase,
                 skeleton=skeleton,
                 mirrored=mirrored,
+                read=read,
             )
             typer.echo(f"wrote {folder}")
     if song is None:
