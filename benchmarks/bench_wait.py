@@ -2,30 +2,34 @@
 
 For each length (``--seconds``, default 20 60 180) a recording is synthesised (the built-in
 corpus's music, ``data.synthetic.synth_music``: an input outside ``../shared/data``) and written
-as a 22 050 Hz WAV. Then, per source tree (this one, and ``--baseline SRC`` when given, e.g.
-``/work/main/src``), one fresh process runs what a user runs:
+as a 22 050 Hz WAV. Then, per mode (``--modes``, default both) and per source tree (this one, and
+``--baseline SRC`` when given, e.g. ``/work/main/src``; the baseline first), one fresh process
+runs what a user runs:
 
-* ``together``: ``cc-motiongen generate --audio SONG --out OUT --bvh --mp4``, in-process (typer's
-  app called once), when the tree has those options;
-* ``separate``: ``generate``, then ``export OUT --bvh`` and ``render OUT --mp4`` as two more
-  processes (what a user of a tree without ``--bvh``/``--mp4`` runs).
+* ``alone``: ``cc-motiongen generate --audio SONG --out OUT`` (the folder and its report);
+* ``views``, the report, the BVH and the MP4: ``together``, ``generate ... --bvh --mp4`` in one
+  process, when the tree has those options, else ``separate``: ``generate``, then
+  ``export OUT --bvh`` and ``render OUT --mp4`` as two more processes.
 
-Inside the generate process each part's wall time is taken by wrapping the package function that
-does it (nothing of the package is changed): imports (``cc_motiongen.cli``), model load (torch
-included), audio decoding, features, tempo and beats, sampling / validation / refinement (the
-record's own timers), the song loop around them (stitching, projection, history), writing the
-folder, the report PNG, the player's decoding, its audio, its page, the BVH, the MP4, and
-``other`` (interpreter start-up and everything not listed); with ``--mp4`` the MP4 is encoded
-while the report is drawn, and ``overlap`` (negative) is the time counted twice, so that the
-parts add up to the wall time. The imports are ``start-up
-imports`` (``cc_motiongen.cli``, what every command pays) and ``later imports`` (the modules of
-the parts above, torch among them, imported up front here so that no part is charged with
-them; ``separate`` counts the render modules in its generate process too, about 0.1 s). The
+Inside the generate process (typer's app called once, as ``cc-motiongen`` calls it) each part's
+wall time is taken by wrapping the package function that does it (nothing of the package is
+changed): the interpreter's start-up (from the parent's spawn to the profiler's first line),
+imports (``cc_motiongen.cli``), model load (torch included), audio decoding, features, tempo and
+beats, sampling / validation / refinement (the record's own timers), the song loop around them
+(stitching, projection, history), writing the folder, the report PNG, the player's decoding, its
+audio, its page, the BVH, the MP4, the exit (from the last line printed to the process's end:
+the interpreter's teardown) and ``other`` (everything not listed); with ``--mp4`` the MP4 is
+encoded while the report is drawn, and ``overlap`` (negative) is the time counted twice, so that
+the parts add up to the wall time. The imports are ``start-up imports``
+(``cc_motiongen.cli``, what every command pays) and ``later imports`` (the modules of the parts
+above, torch among them, imported up front here so that no part is charged with them;
+``separate`` counts the render modules in its generate process too, about 0.1 s). The
 ``export`` and ``render`` processes of ``separate`` are parts of their own.
 
-Prints one JSON line per (length, tree): ``wall_s``, ``sampling_s`` (diffusion), the parts in
-seconds and ``shares`` (fraction of ``wall_s``), then one line per length with the ratios
-baseline / this tree. Run:
+Prints one JSON line per (length, mode, tree): ``wall_s``, ``sampling_s`` (diffusion), the parts
+in seconds and ``shares`` (fraction of ``wall_s``), then, with ``--baseline``, one line per
+(length, mode) with the ratios baseline / this tree (the wall, the wall less sampling, each
+part). Run:
 ``PYTHONPATH=src python benchmarks/bench_wait.py --baseline /work/main/src [--seconds 20 60 180]``
 """
 
@@ -79,11 +83,12 @@ def timed(name: str, fn: Callable[..., Any], spent: dict[str, float]) -> Callabl
     return wrapper
 
 
-def child(song: str, out: str, together: bool) -> None:
-    """One ``generate`` process, profiled; prints its parts as one JSON object."""
+def child(song: str, out: str, views: bool, spawned: float) -> None:
+    """One ``generate`` process, profiled; prints its parts as one JSON object, then the
+    clock time at which it is done (the parent counts the rest as the exit)."""
     import importlib
 
-    spent: dict[str, float] = {}
+    spent: dict[str, float] = {"interpreter start-up": time.time() - spawned}
     start = time.perf_counter()
     from cc_motiongen.cli import app
 
@@ -93,12 +98,13 @@ def child(song: str, out: str, together: bool) -> None:
         if hasattr(target, attribute):
             setattr(target, attribute, timed(name, getattr(target, attribute), spent))
     spent["later imports"] = time.perf_counter() - start - spent["start-up imports"]
-    args = ["generate", "--audio", song, "--out", out] + (["--bvh", "--mp4"] if together else [])
+    args = ["generate", "--audio", song, "--out", out] + (["--bvh", "--mp4"] if views else [])
     try:
         app(args, standalone_mode=False)
     finally:
         spent["in-process"] = time.perf_counter() - start
     print(json.dumps(spent))
+    print(json.dumps({"done_at": time.time()}), flush=True)  # then the exit, as the command's
 
 
 def run(cmd: list[str], src: str) -> tuple[float, str]:
@@ -116,13 +122,22 @@ def supports_together(src: str) -> bool:
     return "--mp4" in cli.read_text(encoding="utf-8")
 
 
-def profile(song: Path, work: Path, src: str, seconds: float, tree: str) -> dict[str, Any]:
-    """The parts of one user's wait with the tree ``src``."""
-    out = work / f"{tree}-{int(seconds)}"
-    together = supports_together(src)
+def profile(
+    song: Path, work: Path, src: str, seconds: float, tree: str, mode: str
+) -> dict[str, Any]:
+    """The parts of one user's wait with the tree ``src``: ``alone`` (``generate``, the report
+    only) or the report, BVH and MP4 (``together`` where the tree has ``--bvh``/``--mp4``, else
+    ``separate``)."""
+    out = work / f"{tree}-{mode}-{int(seconds)}"
+    together = mode != "alone" and supports_together(src)
+    if mode != "alone":
+        mode = "together" if together else "separate"
     me = [sys.executable, __file__, "--child", str(song), str(out), str(int(together))]
-    wall, stdout = run(me, src)
-    spent = json.loads(stdout.strip().splitlines()[-1])
+    wall, stdout = run([*me, repr(time.time())], src)
+    ended = time.time()
+    lines = stdout.strip().splitlines()
+    spent = json.loads(lines[-2])
+    spent["exit"] = ended - json.loads(lines[-1])["done_at"]
     parts = {k: v for k, v in spent.items() if k not in ("in-process", "song loop", "(views)")}
     if "(views)" in spent:  # the MP4 is encoded while the report is drawn: count that once
         inside = sum(spent.get(k, 0.0) for k in INSIDE_VIEWS)
@@ -131,7 +146,7 @@ def profile(song: Path, work: Path, src: str, seconds: float, tree: str) -> dict
     sampler = {part: float(metrics[key]) for part, key in SAMPLER_PARTS.items()}
     parts.update(sampler)
     parts["song loop"] = spent.get("song loop", 0.0) - sum(sampler.values())
-    if not together:
+    if mode == "separate":
         cli = [sys.executable, "-m", "cc_motiongen"]
         parts["export command"], _ = run(
             [*cli, "export", str(out), "--bvh", str(out / "d.bvh")], src
@@ -146,7 +161,7 @@ def profile(song: Path, work: Path, src: str, seconds: float, tree: str) -> dict
         "tree": tree,
         "src": src,
         "seconds": seconds,
-        "mode": "together" if together else "separate",
+        "mode": mode,
         "wall_s": round(wall, 3),
         "sampling_s": round(sampler["sampling"], 3),
         "wall_minus_sampling_s": round(wall - sampler["sampling"], 3),
@@ -170,12 +185,19 @@ def song_file(work: Path, seconds: float) -> Path:
 
 def main() -> None:
     if sys.argv[1:2] == ["--child"]:
-        song, out, together = sys.argv[2:5]
-        child(song, out, together == "1")
+        song, out, together, spawned = sys.argv[2:6]
+        child(song, out, together == "1", float(spawned))
         return
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--seconds", type=float, nargs="+", default=[20.0, 60.0, 180.0])
     parser.add_argument("--baseline", help="another tree's src/ to compare with, side by side")
+    parser.add_argument(
+        "--modes",
+        nargs="+",
+        choices=("alone", "views"),
+        default=["alone", "views"],
+        help="alone: generate (the report); views: also the BVH and the MP4",
+    )
     args = parser.parse_args()
     here = str(Path(__file__).resolve().parents[1] / "src")
     trees = [("this", here)] + ([("baseline", args.baseline)] if args.baseline else [])
@@ -184,19 +206,32 @@ def main() -> None:
         work = Path(tmp)
         for seconds in args.seconds:
             song = song_file(work, seconds)
-            lines = {}
-            for tree, src in trees[::-1]:  # the baseline first: a cold page cache is its burden
-                lines[tree] = profile(song, work, src, seconds, tree)
-                print(json.dumps(lines[tree]), flush=True)
-            if "baseline" in lines:
-                base, this = lines["baseline"], lines["this"]
-                print(json.dumps({
-                    "bench": "wait", "seconds": seconds,
-                    "wall_baseline_over_this": round(base["wall_s"] / this["wall_s"], 3),
-                    "non_sampling_baseline_over_this": round(
-                        base["wall_minus_sampling_s"] / this["wall_minus_sampling_s"], 3),
-                    "load_average": os.getloadavg(),
-                }), flush=True)  # fmt: skip
+            for mode in args.modes:
+                lines = {}
+                for tree, src in trees[::-1]:  # the baseline first: a cold page cache is its burden
+                    lines[tree] = profile(song, work, src, seconds, tree, mode)
+                    print(json.dumps(lines[tree]), flush=True)
+                if "baseline" in lines:
+                    print(json.dumps(ratios(lines["baseline"], lines["this"])), flush=True)
+
+
+def ratios(base: dict[str, Any], this: dict[str, Any]) -> dict[str, Any]:
+    """Baseline over this tree: the wall, the wall less sampling, and each part's seconds."""
+    parts = {}
+    for name, value in this["parts_s"].items():
+        if name in base["parts_s"] and value > 0 and base["parts_s"][name] > 0:
+            parts[name] = round(base["parts_s"][name] / value, 3)
+    return {
+        "bench": "wait",
+        "seconds": this["seconds"],
+        "mode": this["mode"],
+        "wall_baseline_over_this": round(base["wall_s"] / this["wall_s"], 3),
+        "non_sampling_baseline_over_this": round(
+            base["wall_minus_sampling_s"] / this["wall_minus_sampling_s"], 3
+        ),
+        "parts_baseline_over_this": parts,
+        "load_average": os.getloadavg(),
+    }
 
 
 if __name__ == "__main__":

@@ -21,7 +21,6 @@ from dataclasses import dataclass, replace
 from typing import Literal
 
 import numpy as np
-from scipy.interpolate import interp1d
 
 from cc_motiongen.config import AudioConfig, DataConfig
 from cc_motiongen.errors import ShapeError
@@ -83,6 +82,8 @@ def resample_at(
     """
     if x.ndim != 2 or x.shape[0] < 2:
         raise ShapeError("resampling needs (T >= 2, C)", expected="(T >= 2, C)", found=x.shape)
+    from scipy.interpolate import interp1d  # 0.4 s of imports (SciPy's optimize with it)
+
     src = np.arange(x.shape[0]) / fps
     f = interp1d(
         src,

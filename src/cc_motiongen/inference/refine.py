@@ -30,7 +30,6 @@ from dataclasses import dataclass
 from typing import Protocol
 
 import numpy as np
-import scipy.optimize
 import torch
 
 from cc_motiongen.config import RefineConfig, SanityConfig
@@ -193,6 +192,8 @@ class ProximalRefiner:
         docs/inference.md). Not ``torch.optim.LBFGS``: constructing any torch optimizer imports
         ``torch._dynamo``, ~1.4 s that a song's first refinement paid (SciPy is loaded already).
         """
+        import scipy.optimize  # 0.3 s of imports, paid only by a phrase that is refined
+
         shape = anchor.shape
 
         def objective(flat: np.ndarray) -> tuple[float, np.ndarray]:

@@ -12,6 +12,7 @@ from __future__ import annotations
 import os
 import shutil
 import subprocess
+import sys
 from collections.abc import Callable
 from pathlib import Path
 
@@ -23,6 +24,7 @@ from cc_motiongen.render.decode import DecodedMotion
 
 SIZE = (640, 480)
 TRAIL_S = 2.0
+PIPE_BYTES = 1 << 20  # the pipe to ffmpeg: one 640x480 RGB frame (900 KiB) fits
 BONE_RGB, TRAIL_RGB, GRID_RGB, BACK_RGB = (
     (33, 33, 33),
     (229, 57, 53),
@@ -124,6 +126,21 @@ def draw_frames(motion: DecodedMotion) -> Callable[[int], bytes]:
     return frame
 
 
+def _widen_pipe(fd: int) -> None:
+    """Let the pipe to ffmpeg hold a whole frame (Linux's default holds 64 KiB, a fifteenth of
+    one), so each frame is one hand-over instead of fifteen (measured: docs/inference.md). The
+    size is a hint: where the system refuses it (another OS, a per-user pipe quota) the pipe
+    stays as it is and only the speed differs, never the file."""
+    if not sys.platform.startswith("linux"):  # F_SETPIPE_SZ is Linux's
+        return
+    import fcntl
+
+    try:
+        fcntl.fcntl(fd, fcntl.F_SETPIPE_SZ, PIPE_BYTES)
+    except PermissionError:  # above /proc/sys/fs/pipe-max-size or the user's pipe quota
+        return
+
+
 def write_mp4(
     path: str | Path,
     motion: DecodedMotion,
@@ -168,6 +185,7 @@ def write_mp4(
     frame = draw_frames(motion)
     proc = subprocess.Popen(cmd, stdin=subprocess.PIPE, stderr=subprocess.PIPE)
     assert proc.stdin is not None
+    _widen_pipe(proc.stdin.fileno())
     try:
         for i in range(motion.frames):
             proc.stdin.write(frame(i))

@@ -3,9 +3,10 @@
 One picture a person would rather look at than read: the audio's RMS and onset strength with
 beat and bar lines, above the best candidate's momentum and speed with its accents (momentum
 dips) and kinematic beats (speed minima) marked on the same time axis; the root path seen from
-above; where the time went (and, for a song, how many phrases were refined); and a table of
-every candidate with pass/fail per check and its score components. Drawn from the files of a
-generation folder (output/folder.py) only.
+above; where the time went (and, for a song, how many phrases were refined). The table of every
+candidate (pass/fail per check with its value and threshold, the score's components) is text in
+``report.html``, not drawn here: laying out its hundreds of cells was most of the picture's
+time. Drawn from the files of a generation folder (output/folder.py) only.
 """
 
 from __future__ import annotations
@@ -18,32 +19,17 @@ from pydantic import ValidationError
 
 from cc_motiongen.config import MusicalityConfig
 from cc_motiongen.output.folder import ReportData
-from cc_motiongen.report.summary import fmt, headline, raw_passed, refinement_summary, score_columns
+from cc_motiongen.report.summary import fmt, headline, raw_passed, refinement_summary
 from cc_motiongen.types import MotionDim
 from cc_motiongen.validation.beats import kinematic_beats, momentum_accents
 from cc_motiongen.validation.musicality import DEFAULT_BEAT_PERIOD_S, accent_half_window
 
-MAX_TABLE_ROWS = 24  # rows drawn in the PNG; the HTML lists every candidate
-HEADER_ROWS = 2  # the table header is two text lines high
-ROW_INCHES = 0.24
-DPI = 110
-PASS_COLOUR, FAIL_COLOUR, SKIP_COLOUR = "#c8e6c9", "#ffcdd2", "#eeeeee"
-ABBREVIATIONS = {
-    "quaternion": "quat",
-    "percentile": "pct",
-    "continuity": "cont",
-    "monotonic": "mono",
-    "velocity": "vel",
-    "acceleration": "acc",
-    "coherence": "coh",
-    "alignment": "align",
-    "momentum": "mom",
-}
-
-
-def _short(name: str) -> str:
-    """A column header: words abbreviated, one per line."""
-    return "\n".join(ABBREVIATIONS.get(word, word) for word in name.split("_"))
+DPI = 100
+WIDTH_INCHES = 15.0
+PANEL_INCHES = (2.3, 2.6, 3.4)  # audio, motion, root path beside the timing
+MARGIN_INCHES = {"left": 0.75, "right": 0.75, "top": 0.8, "bottom": 0.55}  # room for the labels
+GAP_INCHES = {"h": 1.0, "w": 0.12}  # between rows (inches), between the bottom two (fraction)
+HEADLINE_CHARACTERS = 170  # a longer headline breaks after a sentence
 
 
 def _unit(x: np.ndarray) -> np.ndarray:
@@ -149,85 +135,54 @@ def _plot_timing(ax: Any, result: dict[str, Any]) -> None:
     ax.set_title(
         f"{m['num_samples']} candidates, {raw_passed(m)} passed as drawn "
         f"({m['sanity_pass_rate']:.0%}), best score {fmt(m['best_score'])}, total "
-        f"{float(m['total_time_s'] or 0.0):.2f} s\n{refinement_summary(result)}",
+        f"{float(m['total_time_s'] or 0.0):.2f} s\n{refinement_summary(result)}\n"
+        "every candidate's checks and scores: report.html, Candidates",
         loc="left",
         fontsize=9,
-        wrap=True,
     )
 
 
-def _table_rows(result: dict[str, Any]) -> tuple[list[str], list[list[str]], list[list[str]]]:
-    """Header, cell texts and cell colours of the candidate table."""
-    cands = result["candidates"]
-    check_names, comp_names = score_columns(cands)
-    header = ["rank", "cand", "seed", "pass", *map(_short, check_names), "score"]
-    header += [*map(_short, comp_names), "BAS\nmus→mot", "BAS\nmot→mus"]
-    texts, colours = [], []
-    for c in cands:
-        ok = PASS_COLOUR if c["passed"] else FAIL_COLOUR
-        row = [str(c["rank"]), str(c["index"]), str(c["seed"]), "✓" if c["passed"] else "✗"]
-        colour = ["white", "white", "white", ok]
-        for check in c["checks"]:
-            passed = check["passed"]
-            row.append("–" if passed is None else ("✓" if passed else "✗"))
-            colour.append(
-                SKIP_COLOUR if passed is None else (PASS_COLOUR if passed else FAIL_COLOUR)
-            )
-        score = c["score"] or {}
-        row.append(fmt(score.get("total")))
-        row += [fmt(score.get("components", {}).get(name)) for name in comp_names]
-        bas = c["beat_alignment"] or {}
-        row += [fmt(bas.get("music_to_motion")), fmt(bas.get("motion_to_music"))]
-        colour += ["white"] * (len(row) - len(colour))
-        texts.append(row)
-        colours.append(colour)
-    return header, texts, colours
-
-
-def _plot_table(ax: Any, result: dict[str, Any]) -> None:
-    header, texts, colours = _table_rows(result)
-    ax.axis("off")
-    if not texts:
-        return
-    shown = texts[:MAX_TABLE_ROWS]
-    table = ax.table(
-        cellText=shown,
-        cellColours=colours[:MAX_TABLE_ROWS],
-        colLabels=header,
-        loc="upper center",
-        cellLoc="center",
-    )
-    table.auto_set_font_size(False)
-    table.set_fontsize(7.5)
-    row_height = 1.0 / (len(shown) + HEADER_ROWS)  # the header row is two rows high
-    for (row, _col), cell in table.get_celld().items():
-        cell.set_height(row_height * (HEADER_ROWS if row == 0 else 1))
-    hidden = len(texts) - len(shown)
-    more = f" ({hidden} more in report.html)" if hidden > 0 else ""
-    title = f"Candidates in rank order{more}"
-    if result.get("phrases"):
-        title = "The stitched song, checked and scored as one (its phrases: report.html)"
-    ax.set_title(title, loc="left", fontsize=10)
+def _lines(text: str) -> str:
+    """``text`` broken after its sentences into lines of at most :data:`HEADLINE_CHARACTERS`
+    (where a sentence allows), as the fixed grid has no layout engine to wrap it."""
+    lines = [""]
+    for sentence in text.split(". "):
+        joined = f"{lines[-1]}. {sentence}" if lines[-1] else sentence
+        if len(joined) > HEADLINE_CHARACTERS and lines[-1]:
+            lines[-1] += "."
+            lines.append(sentence)
+        else:
+            lines[-1] = joined
+    return "\n".join(lines)
 
 
 def render_png(data: ReportData) -> bytes:
-    """The report picture as PNG bytes (matplotlib's Agg canvas, no pyplot, no display)."""
+    """The report picture as PNG bytes (matplotlib's Agg canvas, no pyplot, no display), drawn
+    once on a fixed grid: no layout engine, whose measuring pass lays out every text twice."""
     from matplotlib.backends.backend_agg import FigureCanvasAgg
     from matplotlib.figure import Figure
 
-    rows = min(len(data.result["candidates"]), MAX_TABLE_ROWS)
-    table_h = ROW_INCHES * (rows + HEADER_ROWS) + 0.4
-    heights = [2.3, 2.6, 3.4, table_h]
-    fig = Figure(figsize=(15, sum(heights) + 0.8), dpi=DPI, layout="constrained")
+    width, height = WIDTH_INCHES, sum(PANEL_INCHES) + MARGIN_INCHES["top"] + MARGIN_INCHES["bottom"]
+    fig = Figure(figsize=(width, height), dpi=DPI)
     FigureCanvasAgg(fig)
-    grid = fig.add_gridspec(4, 2, height_ratios=heights, width_ratios=[1.2, 1])
+    grid = fig.add_gridspec(
+        len(PANEL_INCHES),
+        2,
+        height_ratios=PANEL_INCHES,
+        width_ratios=[1.2, 1],
+        left=MARGIN_INCHES["left"] / width,
+        right=1 - MARGIN_INCHES["right"] / width,
+        top=1 - MARGIN_INCHES["top"] / height,
+        bottom=MARGIN_INCHES["bottom"] / height,
+        hspace=GAP_INCHES["h"] * len(PANEL_INCHES) / sum(PANEL_INCHES),
+        wspace=GAP_INCHES["w"],
+    )
     audio = fig.add_subplot(grid[0, :])
     _plot_audio(audio, data)
     _plot_motion(fig.add_subplot(grid[1, :], sharex=audio), data)
     _plot_path(fig.add_subplot(grid[2, 0]), data.best)
     _plot_timing(fig.add_subplot(grid[2, 1]), data.result)
-    _plot_table(fig.add_subplot(grid[3, :]), data.result)
-    fig.suptitle(headline(data.result), fontsize=12, x=0.01, ha="left")
+    fig.suptitle(_lines(headline(data.result)), fontsize=12, x=0.01, y=0.99, ha="left", va="top")
     buffer = io.BytesIO()
     fig.savefig(buffer, format="png", metadata={"Software": None})
     return buffer.getvalue()

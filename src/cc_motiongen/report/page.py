@@ -5,9 +5,9 @@ The verdict and a summary of what refinement did and cost come first; then the d
 (report/player.py: the decoded skeleton on a canvas with the music and the beat timeline, its
 script and data inline), the PNG (report/figure.py, inlined as base64), the metrics, the
 refinement record, for a song a table of its phrases (drawn, passed as drawn, refined, times),
-every candidate (check values with thresholds on hover), the condition and the sampling
-settings. Every table sits in a ``.table-wrap`` box that scrolls sideways inside the page, so a
-wide table never widens the page.
+every candidate (each check's verdict and value, its threshold on hover; the picture does not
+repeat this table), the condition and the sampling settings. Every table sits in a
+``.table-wrap`` box that scrolls sideways inside the page, so a wide table never widens the page.
 """
 
 from __future__ import annotations
@@ -38,6 +38,7 @@ img{max-width:100%}
 .phrases td:nth-child(8){text-align:left;white-space:normal;min-width:14em}
 .credit{color:#757575;font-size:.85em}
 """
+MARKS = {"pass": "✓", "fail": "✗", "skip": "–"}  # a check's verdict in words, not only colour
 CREDIT = (
     '<p class="credit">The skeleton and the dance capture it moves by: CMU Graphics Lab '
     'Motion Capture Database, <a href="http://mocap.cs.cmu.edu/">mocap.cs.cmu.edu</a> '
@@ -76,7 +77,7 @@ def _candidate_html(result: dict[str, Any]) -> str:
         row.append(_cell("yes" if c["passed"] else "no", "pass" if c["passed"] else "fail"))
         for ch in c["checks"]:
             css = "skip" if ch["passed"] is None else ("pass" if ch["passed"] else "fail")
-            value = "skipped" if ch["value"] is None else f"{ch['value']:.4g}"
+            value = "skipped" if ch["value"] is None else f"{MARKS[css]} {ch['value']:.4g}"
             row.append(_cell(value, css, f"threshold {ch['threshold']}"))
         score = c["score"] or {}
         row.append(_cell(fmt(score.get("total"))))

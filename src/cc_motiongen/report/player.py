@@ -142,14 +142,15 @@ def music_file(out: Path, result: dict[str, Any]) -> Path | None:
 def ogg_audio(path: Path, duration: float) -> bytes:
     """The music as mono Ogg Vorbis at :data:`AUDIO_RATE`, exactly ``duration`` seconds long."""
     import soundfile as sf
-    from scipy.signal import resample_poly
 
     try:
         samples, rate = sf.read(path, dtype="float32", always_2d=True)
     except (RuntimeError, OSError) as exc:
         raise AudioError(f"the music cannot be read: {exc}", file=path) from exc
     mono = samples.mean(axis=1)
-    if rate != AUDIO_RATE:
+    if rate != AUDIO_RATE:  # scipy.signal costs a second of imports: only when resampling
+        from scipy.signal import resample_poly
+
         mono = resample_poly(mono, AUDIO_RATE, rate).astype(np.float32)
     n = round(duration * AUDIO_RATE)
     mono = np.pad(mono[:n], (0, max(0, n - mono.size)))
