@@ -104,7 +104,12 @@ def child(song: str, out: str, views: bool, spawned: float) -> None:
     finally:
         spent["in-process"] = time.perf_counter() - start
     print(json.dumps(spent))
-    print(json.dumps({"done_at": time.time()}), flush=True)  # then the exit, as the command's
+    print(json.dumps({"done_at": time.time()}), flush=True)
+    try:  # then end as the console entry (cli.main) of the tree ends
+        from cc_motiongen.quick_exit import leave
+    except ImportError:  # a tree before it: the interpreter's teardown
+        return
+    leave(0)
 
 
 def run(cmd: list[str], src: str) -> tuple[float, str]:

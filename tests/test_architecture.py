@@ -48,6 +48,7 @@ LAYERS: dict[str, set[str] | None] = {
     | {"config", "device", "data", "model", "validation", "checkpoint", "output"}
     | {"render", "report", "inference", "training", "cli_options"},
     "cli_options": _FLOOR | {"config", "data"},
+    "quick_exit": set(),  # the console entry's end of the process
     "cli": None,  # the top: it may import anything
     "__main__": {"cli"},
     "cc_motiongen": set(),  # the package's __init__ imports nothing of it

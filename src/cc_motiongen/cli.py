@@ -61,6 +61,7 @@ from cc_motiongen.config import Settings, load_settings, settings_to_dict
 from cc_motiongen.errors import CCMGError, ConfigError
 from cc_motiongen.evaluation.command import evaluate_command
 from cc_motiongen.paths import check_output_folder, check_output_place
+from cc_motiongen.quick_exit import leave
 from cc_motiongen.render.commands import export_command, render_command
 
 app = typer.Typer(
@@ -110,7 +111,8 @@ def config_show(config: ConfigOption = None) -> None:
 
 
 def main() -> None:
-    """Console entry point: run the app, turning package errors into one clear line."""
+    """Console entry point: run the app, turning package errors into one clear line; the process
+    then ends without the interpreter's teardown (:func:`cc_motiongen.quick_exit.leave`)."""
     debug = "--debug" in sys.argv
     try:
         app()  # standalone mode: usage errors are printed by typer and exit with status 2
@@ -118,7 +120,10 @@ def main() -> None:
         if debug:
             raise
         typer.echo(f"error: {exc}", err=True)
-        sys.exit(2)
+        leave(2)
+    except SystemExit as exc:  # typer ends every command with sys.exit
+        leave(exc.code)
+    leave(0)
 
 
 # ---------------------------------------------------------------- commands
