@@ -83,7 +83,7 @@ def timed(name: str, fn: Callable[..., Any], spent: dict[str, float]) -> Callabl
     return wrapper
 
 
-def child(song: str, out: str, views: bool, spawned: float) -> None:
+def child(song: str, out: str, views: bool, spawned: float, candidates: str) -> None:
     """One ``generate`` process, profiled; prints its parts as one JSON object, then the
     clock time at which it is done (the parent counts the rest as the exit)."""
     import importlib
@@ -99,6 +99,7 @@ def child(song: str, out: str, views: bool, spawned: float) -> None:
             setattr(target, attribute, timed(name, getattr(target, attribute), spent))
     spent["later imports"] = time.perf_counter() - start - spent["start-up imports"]
     args = ["generate", "--audio", song, "--out", out] + (["--bvh", "--mp4"] if views else [])
+    args += ["--candidates", candidates] if candidates != "default" else []
     try:
         app(args, standalone_mode=False)
     finally:
@@ -128,7 +129,7 @@ def supports_together(src: str) -> bool:
 
 
 def profile(
-    song: Path, work: Path, src: str, seconds: float, tree: str, mode: str
+    song: Path, work: Path, src: str, seconds: float, tree: str, mode: str, candidates: str
 ) -> dict[str, Any]:
     """The parts of one user's wait with the tree ``src``: ``alone`` (``generate``, the report
     only) or the report, BVH and MP4 (``together`` where the tree has ``--bvh``/``--mp4``, else
@@ -138,7 +139,7 @@ def profile(
     if mode != "alone":
         mode = "together" if together else "separate"
     me = [sys.executable, __file__, "--child", str(song), str(out), str(int(together))]
-    wall, stdout = run([*me, repr(time.time())], src)
+    wall, stdout = run([*me, repr(time.time()), candidates], src)
     ended = time.time()
     lines = stdout.strip().splitlines()
     spent = json.loads(lines[-2])
@@ -167,6 +168,7 @@ def profile(
         "src": src,
         "seconds": seconds,
         "mode": mode,
+        "candidates": candidates,
         "wall_s": round(wall, 3),
         "sampling_s": round(sampler["sampling"], 3),
         "wall_minus_sampling_s": round(wall - sampler["sampling"], 3),
@@ -190,8 +192,8 @@ def song_file(work: Path, seconds: float) -> Path:
 
 def main() -> None:
     if sys.argv[1:2] == ["--child"]:
-        song, out, together, spawned = sys.argv[2:6]
-        child(song, out, together == "1", float(spawned))
+        song, out, together, spawned, candidates = sys.argv[2:7]
+        child(song, out, together == "1", float(spawned), candidates)
         return
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--seconds", type=float, nargs="+", default=[20.0, 60.0, 180.0])
@@ -202,6 +204,11 @@ def main() -> None:
         choices=("alone", "views"),
         default=["alone", "views"],
         help="alone: generate (the report); views: also the BVH and the MP4",
+    )
+    parser.add_argument(
+        "--candidates",
+        default="default",
+        help="generate's --candidates (default: its own, 16); fewer shortens only the sampling",
     )
     args = parser.parse_args()
     here = str(Path(__file__).resolve().parents[1] / "src")
@@ -214,7 +221,7 @@ def main() -> None:
             for mode in args.modes:
                 lines = {}
                 for tree, src in trees[::-1]:  # the baseline first: a cold page cache is its burden
-                    lines[tree] = profile(song, work, src, seconds, tree, mode)
+                    lines[tree] = profile(song, work, src, seconds, tree, mode, args.candidates)
                     print(json.dumps(lines[tree]), flush=True)
                 if "baseline" in lines:
                     print(json.dumps(ratios(lines["baseline"], lines["this"])), flush=True)

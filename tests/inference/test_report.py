@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import base64
+import json
 import re
 from pathlib import Path
 
@@ -10,6 +11,7 @@ import pytest
 from stub_model import stub_generation
 
 from cc_motiongen.output.folder import METRIC_NAMES
+from cc_motiongen.report.figure import HEADLINE_CHARACTERS, _lines
 from cc_motiongen.report.render import render_report
 from cc_motiongen.report.summary import headline, refinement_summary
 
@@ -68,3 +70,33 @@ def test_refinement_summary_when_refinement_is_off() -> None:
     assert refinement_summary(result) == (
         "Refinement: not attempted; 0.00 s of 2.50 s went to refinement"
     )
+
+
+def test_every_checks_verdict_is_written_beside_its_value(generation: Path) -> None:
+    """The candidate table is text in report.html (the picture does not repeat it): each
+    check's cell says pass or fail in words, not only by its colour."""
+    page = (generation / "report.html").read_text(encoding="utf-8")
+    result = json.loads((generation / "result.json").read_text())
+    table = page[page.index("<h2>Candidates") : page.index("<h2>Condition")]
+    cells = re.findall(r'<td class="(pass|fail|skip)" title="threshold [^"]*">([^<]*)</td>', table)
+    checks = [check for c in result["candidates"] for check in c["checks"]]
+    assert len(cells) == len(checks) > 0
+    marks = {True: "✓", False: "✗"}
+    for (css, text), check in zip(cells, checks, strict=True):
+        if check["value"] is None:
+            assert (css, text) == ("skip", "skipped")
+        else:
+            assert css == ("pass" if check["passed"] else "fail")
+            assert text == f"{marks[check['passed']]} {check['value']:.4g}"
+
+
+def test_a_long_headline_breaks_after_its_sentences() -> None:
+    sentences = [f"Sentence {i} " + "word " * 12 + "end" for i in range(6)]
+    text = ". ".join(sentences)
+    lines = _lines(text)
+    assert lines.replace("\n", " ") == text  # every word kept, in order
+    assert len(lines.splitlines()) > 1
+    for line in lines.splitlines():
+        assert len(line) <= HEADLINE_CHARACTERS
+        assert line.startswith("Sentence ")  # broken after a sentence, never inside one
+    assert _lines("Short. Headline") == "Short. Headline"
