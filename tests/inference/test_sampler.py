@@ -31,7 +31,7 @@ from cc_motiongen.inference.plan import plan
 from cc_motiongen.inference.ranking import rank_candidates
 from cc_motiongen.inference.sampler import SpeculativeSampler
 from cc_motiongen.output.folder import jsonable
-from cc_motiongen.types import MotionDim
+from cc_motiongen.types import AudioCondition, MotionDim
 
 
 def test_candidates_are_the_bank_rows_with_their_seeds() -> None:
@@ -210,3 +210,24 @@ def test_projection_off_is_the_clamp_only_sampler_bit_for_bit() -> None:
     assert np.array_equal(drawn, physical)
     projected = sampler.draw(audio, None, [0, 1], 64, cfg.model_copy(update={"project_x0": True}))
     assert not np.array_equal(projected, drawn)  # the setting does reach the loop
+
+
+def test_the_drawn_phase_wraps_on_the_music_beats() -> None:
+    """With ``sampling.beat_phase`` (the default) every candidate's phase channel is the
+    music's beat phase: it wraps on the first output frame at or after each beat of the
+    condition (here beats 0.1 s after every 0.5 s grid point); off, it is the model's own."""
+    loaded = load_model(BUNDLED_MODEL)
+    sampler = SpeculativeSampler.from_model(loaded)
+    base = condition(4.0)
+    beats = base.beat_times + 0.1
+    shifted = AudioCondition(base.features, base.fps, base.tempo, beats, base.bar_times)
+    frames = 120
+    cfg = sampler.sampling.model_copy(update={"steps": 4, "num_candidates": 2, "return_all": True})
+    result = sampler.generate(shifted, frames, cfg)
+    expected = np.ceil(beats[beats < (frames - 1) / sampler.fps] * sampler.fps - 1e-9)
+    for candidate in result.candidates:
+        phase = candidate.motion[:, MotionDim.PHASE]
+        np.testing.assert_array_equal(np.flatnonzero(np.diff(phase) < -0.5) + 1, expected)
+    own = sampler.generate(shifted, frames, cfg.model_copy(update={"beat_phase": False}))
+    phase = own.candidates[0].motion[:, MotionDim.PHASE]
+    assert not np.array_equal(np.flatnonzero(np.diff(phase) < -0.5) + 1, expected)

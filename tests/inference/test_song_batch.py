@@ -194,7 +194,8 @@ def in_order_reference(
         pieces.append(result.best.motion[overlap : overlap + last - first])
     stitched = np.concatenate(pieces)[:total]
     if sampling.project_x0:  # the stitched song is projected onto the contract (its seams)
-        stitched = sampler.projection.time_major(stitched[None], FPS, None)[0]
+        beats = sampler.music_beats(sampling, song_condition(song))
+        stitched = sampler.projection.time_major(stitched[None], FPS, None, beats)[0]
     return stitched
 
 

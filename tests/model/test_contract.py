@@ -13,6 +13,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 import torch
+from torch import Tensor
 
 import cc_motiongen
 import cc_motiongen.model.contract as contract
@@ -140,7 +141,8 @@ def test_a_song_length_projection_takes_memory_linear_in_its_frames(projection) 
         _, peak = tracemalloc.get_traced_memory()
     finally:
         tracemalloc.stop()
-    assert solve.d.nnz == 2 * SONG_FRAMES and solve.d.shape == (SONG_FRAMES, SONG_FRAMES)
+    d = solve.ops[1]
+    assert d.nnz == 2 * SONG_FRAMES and d.shape == (SONG_FRAMES, SONG_FRAMES)
     assert peak < 64 * 2**20, f"{peak / 2**20:.0f} MB"  # dense: 8 * F^2 = 2100 MB
     assert np.allclose(v, time_derivative(p, FPS, axis=0)) and np.isfinite(a).all()
     with pytest.raises(ShapeError, match="at least 2 frames"):
@@ -189,3 +191,57 @@ def test_chain_applies_hooks_in_order() -> None:
     double, plus = (lambda x: 2 * x), (lambda x: x + 1)
     assert chain(None, double) is double
     assert float(chain(double, plus)(torch.ones(1))) == 3.0
+
+
+def test_given_beats_the_phase_is_the_music_beat_phase(projection, normalizer) -> None:
+    """Beats every 0.5357 s (112 bpm) from 0.2 s: the projected phase wraps on the frame at or
+    just after each beat and equals the beat phase between; a row without beats keeps its own
+    (monotone) phase; the result still passes the checker's phase checks at the tempo."""
+    x = random_estimates(normalizer, 2, seed=5)
+    period = 60.0 / TEMPO
+    beats = 0.2 + period * np.arange(8)
+    out = projection.physical(x, FPS, TEMPO, beats=(beats, np.zeros(0)))
+    times = np.arange(FRAMES) / FPS
+    expected = np.mod((times - 0.2) / period, 1.0)
+    np.testing.assert_allclose(out[0, MotionDim.PHASE].numpy(), expected, atol=1e-5)
+    wraps = np.flatnonzero(np.diff(out[0, MotionDim.PHASE].numpy()) < -0.5) + 1
+    np.testing.assert_array_equal(wraps, np.ceil(beats[beats < times[-1]] * FPS - 1e-9))
+    alone = projection.physical(x[1:], FPS, TEMPO)
+    torch.testing.assert_close(out[1, MotionDim.PHASE], alone[0, MotionDim.PHASE])
+    values = measured(out)
+    assert (values["phase_rate"] <= SanityConfig().phase_rate_tol).all()
+    assert (values["phase_monotonic"] <= ROUNDING).all()
+
+
+def test_beats_are_given_once_or_per_row(projection, normalizer) -> None:
+    x = random_estimates(normalizer, 3, seed=6)
+    with pytest.raises(ShapeError, match="once per row"):
+        projection.physical(x, FPS, TEMPO, beats=(np.arange(4.0), np.arange(4.0)))
+
+
+def test_a_noisy_quaternion_follows_its_stated_angular_velocity(projection, normalizer) -> None:
+    """A turn at 1 rad/s about y, its quaternion jittered by white noise of 0.02 and its
+    angular velocity exact: the projected orientation is the coherent path nearest to both,
+    so the jitter mostly goes (the rotation error falls at least threefold, the angular velocity
+    is the turn's), while the noise-free turn is kept to rounding."""
+    t = torch.arange(FRAMES, dtype=torch.float64) / FPS
+    turn = torch.stack([torch.cos(t / 2), 0 * t, torch.sin(t / 2), 0 * t])  # (4, F)
+    x = random_estimates(normalizer, 1, seed=7).double()
+    x[0, MotionDim.QUATERNION] = turn
+    x[0, MotionDim.ANGULAR_VELOCITY] = contract.quaternion_rate(turn, FPS)  # the contract's
+    kept = projection.physical(x, FPS)[0, MotionDim.QUATERNION]
+    torch.testing.assert_close(kept, turn, atol=1e-9, rtol=0)
+    g = torch.Generator().manual_seed(8)
+    noisy = x.clone()
+    noisy[0, MotionDim.QUATERNION] += 0.02 * torch.randn(4, FRAMES, generator=g, dtype=x.dtype)
+
+    def angle(q: Tensor) -> Tensor:  # (4, F) rotation from the true turn, radians
+        q = q / torch.linalg.vector_norm(q, dim=0, keepdim=True)
+        return 2 * torch.arccos(torch.sum(q * turn, dim=0).abs().clamp(max=1.0))
+
+    out = projection.physical(noisy, FPS)
+    before = angle(noisy[0, MotionDim.QUATERNION]).square().mean().sqrt()
+    after = angle(out[0, MotionDim.QUATERNION]).square().mean().sqrt()
+    assert after < before / 3, (float(before), float(after))
+    rate = out[0, MotionDim.ANGULAR_VELOCITY][:, 4:-4]
+    assert torch.allclose(rate[1], torch.ones_like(rate[1]), atol=0.2)

@@ -333,6 +333,11 @@ class SamplingConfig(Section):
         description="project every x0 estimate onto the latent contract (model/contract.py); "
         "false restores the clamp-only sampler bit for bit",
     )
+    beat_phase: bool = Field(
+        True,
+        description="with project_x0, the phase channel is projected onto the music's own "
+        "beat phase (0 on each detected beat; docs/inference.md); false keeps the model's",
+    )
     frame_grid: Literal["model", "native"] = Field(
         "model",
         description="draw on the model's training grid (data.target_frames per phrase) and "

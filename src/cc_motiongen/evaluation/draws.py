@@ -95,7 +95,10 @@ def _draw_group(
     start = 0
     for r, end in enumerate(ends):
         seeds = [sampling.seed + k for k in range(start, end)]
-        rows = [PhraseRows(a, seeds) for a in audio]
+        rows = [
+            PhraseRows(a, seeds, beat_times=p.condition.beat_times)
+            for a, p in zip(audio, phrases, strict=True)
+        ]
         batches = draw_batched(sampler, rows, frames, condition, sampling, phrase_batch)
         for i, (drawn, shared) in enumerate(batches):
             tick = time.perf_counter()

@@ -33,6 +33,7 @@ class PhraseRows:
     audio: torch.Tensor | None  # (1, D, G) normalised (condition_tensors at the draw grid G)
     seeds: list[int]
     inpaint: tuple[torch.Tensor, torch.Tensor] | None = None  # (1, 25, G), (1, 1 or 25, G)
+    beat_times: np.ndarray | None = None  # (K,) s from the phrase's first frame (beat phase)
 
 
 def stack_rows(parts: list[torch.Tensor | None], repeats: list[int]) -> torch.Tensor | None:
@@ -79,9 +80,21 @@ def draw_batched(
             assert values is not None and mask is not None
             inpaint = (values, mask)
         seeds = [seed for p in chunk for seed in p.seeds]
-        batch = sampler.draw_round(audio, None, condition, frames, seeds, cfg, inpaint)
+        beats = _row_beats(sampler, chunk, cfg)
+        batch = sampler.draw_round(audio, None, condition, frames, seeds, cfg, inpaint, beats)
         elapsed = time.perf_counter() - tick
         ends = np.cumsum([0, *counts])
         for j, count in enumerate(counts):
             out.append((batch[ends[j] : ends[j + 1]], elapsed * count / len(seeds)))
     return out
+
+
+def _row_beats(
+    sampler: SpeculativeSampler, chunk: list[PhraseRows], cfg: SamplingConfig
+) -> tuple[np.ndarray, ...] | None:
+    """One beat-time array per row of ``chunk`` (a phrase without beats: none, its rows keep
+    the model's phase), or None where the sampler gives the phase no beats."""
+    none = np.zeros(0)
+    if sampler.music_beats(cfg) is None:
+        return None
+    return tuple(none if p.beat_times is None else p.beat_times for p in chunk for _ in p.seeds)

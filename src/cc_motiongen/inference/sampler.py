@@ -45,7 +45,7 @@ from cc_motiongen.inference.ranking import rank_candidates, verdict
 from cc_motiongen.inference.refine import ProximalRefiner, RefinementOutcome
 from cc_motiongen.inference.refinement import RankedRefinement
 from cc_motiongen.model.clamp import Clip, x0_clamp
-from cc_motiongen.model.contract import ContractProjection, chain
+from cc_motiongen.model.contract import Beats, ContractProjection, chain
 from cc_motiongen.model.diffusion import GaussianDiffusion
 from cc_motiongen.results import GenerationMetrics, GenerationResult
 from cc_motiongen.types import (
@@ -232,6 +232,7 @@ class SpeculativeSampler:
         todo = plan(cfg)
         grid = self.draw_frames(frames, condition.tempo)
         audio, context = self.condition_tensors(condition, grid)
+        beats = self.music_beats(cfg, condition)
         motions: list[np.ndarray] = []
         seeds: list[int] = []
         reports: list[SanityReport] = []
@@ -239,7 +240,9 @@ class SpeculativeSampler:
             n = min(todo.round_size, todo.budget - len(seeds))
             round_seeds = [cfg.seed + len(seeds) + k for k in range(n)]
             tick = time.perf_counter()
-            batch = self.draw_round(audio, context, condition, frames, round_seeds, cfg, inpaint)
+            batch = self.draw_round(
+                audio, context, condition, frames, round_seeds, cfg, inpaint, beats
+            )
             timer["diffusion"] += time.perf_counter() - tick
             tick = time.perf_counter()
             reports += self.checker.check_batch(batch, self.fps, condition.tempo)
@@ -260,17 +263,28 @@ class SpeculativeSampler:
         seeds: list[int],
         cfg: SamplingConfig,
         inpaint: tuple[torch.Tensor, torch.Tensor] | None = None,
+        beats: Beats | None = None,
     ) -> np.ndarray:
         """One round of candidates for ``seeds``: physical ``(n, frames, 25)``, drawn on the
         draw grid (``audio``/``context`` from :meth:`condition_tensors` at that grid) and
-        resampled to ``frames``, then projected onto the contract again at the output rate."""
+        resampled to ``frames``, then projected onto the contract again at the output rate.
+        ``beats``: :meth:`music_beats` of the rows' phrases (None: the phase stays the model's)."""
         grid = self.draw_frames(frames, condition.tempo)
-        batch = self.draw(audio, context, seeds, grid, cfg, inpaint, condition.tempo, frames)
+        tempo = condition.tempo
+        batch = self.draw(audio, context, seeds, grid, cfg, inpaint, tempo, frames, beats)
         if grid != frames:
             batch = np.stack([resample_motion_frames(m, frames) for m in batch])
             if cfg.project_x0:  # the resampling spline is near the contract, not on it
-                batch = self.projection.time_major(batch, self.fps, condition.tempo)
+                batch = self.projection.time_major(batch, self.fps, tempo, beats)
         return batch
+
+    @staticmethod
+    def music_beats(cfg: SamplingConfig, *conditions: AudioCondition) -> Beats | None:
+        """The beat times the in-loop projection gives the phase channel (one per condition,
+        seconds from its first frame), or None where ``sampling.beat_phase`` is off."""
+        if not (cfg.project_x0 and cfg.beat_phase):
+            return None
+        return tuple(np.asarray(c.beat_times, np.float64) for c in conditions)
 
     def condition_tensors(
         self, condition: AudioCondition, frames: int
@@ -307,11 +321,13 @@ class SpeculativeSampler:
         inpaint: tuple[torch.Tensor, torch.Tensor] | None = None,
         tempo: float | None = None,
         span_frames: int | None = None,
+        beats: Beats | None = None,
     ) -> np.ndarray:
         """Candidates for ``seeds`` by ``sampling.solver``, one generator each: physical
         ``(n, frames, 25)``.
 
-        ``audio (1, D, F)``, ``context (1, E)``, ``inpaint`` are shared (tempo: :meth:`x0_hook`).
+        ``audio (1, D, F)``, ``context (1, E)``, ``inpaint`` are shared (tempo, beats:
+        :meth:`x0_hook`).
         """
         generators = [torch.Generator().manual_seed(seed) for seed in seeds]
         x0 = self.diffusion.sample(
@@ -322,7 +338,7 @@ class SpeculativeSampler:
             steps=cfg.steps,
             eta=cfg.eta,
             guidance_scale=cfg.guidance_scale,
-            clip=self.x0_hook(cfg, frames, span_frames or frames, tempo),
+            clip=self.x0_hook(cfg, frames, span_frames or frames, tempo, beats),
             context=context,
             inpaint=inpaint,
             precision=self.precision,
@@ -332,13 +348,20 @@ class SpeculativeSampler:
         return np.ascontiguousarray(physical.numpy().transpose(0, 2, 1), dtype=np.float32)
 
     def x0_hook(
-        self, cfg: SamplingConfig, grid: int, frames: int, tempo: float | None
+        self,
+        cfg: SamplingConfig,
+        grid: int,
+        frames: int,
+        tempo: float | None,
+        beats: Beats | None = None,
     ) -> Clip | None:
         """The x0 clamp, then (``sampling.project_x0``) the contract projection at the draw
-        grid's frame rate: ``grid`` frames spanning ``frames`` output frames at ``self.fps``."""
+        grid's frame rate: ``grid`` frames spanning ``frames`` output frames at ``self.fps``,
+        the phase channel on ``beats``' phase where given."""
         if not cfg.project_x0:
             return self.clip
-        return chain(self.clip, self.projection.normalised(grid, self.fps * grid / frames, tempo))
+        fps = self.fps * grid / frames
+        return chain(self.clip, self.projection.normalised(grid, fps, tempo, beats))
 
     # ---------------------------------------------------------------- selection
 

@@ -128,7 +128,8 @@ def generate_song(
     ]
     motion = np.concatenate([piece for _, piece in drawn])[:total].astype(np.float32)
     if sampling.project_x0:  # seams: derivatives made coherent with the stitched position
-        motion = sampler.projection.time_major(motion[None], fps, None)[0]
+        beats = sampler.music_beats(sampling, song_condition(analysis))
+        motion = sampler.projection.time_major(motion[None], fps, None, beats)[0]
     condition = song_condition(analysis, (0.0, analysis.duration))
     best, outcome = _stitched(sampler, motion, condition, sampling)
     if outcome is not None and outcome.record.accepted:  # the whole song moved: every phrase

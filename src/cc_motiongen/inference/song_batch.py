@@ -37,7 +37,7 @@ from __future__ import annotations
 
 import math
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Literal
 
 import numpy as np
@@ -257,7 +257,7 @@ def _job(
         tempo=drawn.tempo,
     )
     base = phrase_sampling(sampling, segment.index).seed
-    return _Job(segment, own, PhraseRows(audio, [], inpaint), base)
+    return _Job(segment, own, PhraseRows(audio, [], inpaint, drawn.beat_times), base)
 
 
 def _draw_group(
@@ -270,8 +270,7 @@ def _draw_group(
     while active:
         n = min(todo.round_size, todo.budget - len(active[0].seeds))
         rows = [
-            PhraseRows(j.rows.audio, [j.base + len(j.seeds) + k for k in range(n)], j.rows.inpaint)
-            for j in active
+            replace(j.rows, seeds=[j.base + len(j.seeds) + k for k in range(n)]) for j in active
         ]
         cap = sampling.max_batch * PHRASES_PER_CALL
         drawn = draw_batched(sampler, rows, span, active[0].condition, sampling, cap)

@@ -4,7 +4,9 @@ The x0 clamp (``clamp.py``) bounds every channel; :class:`ContractProjection` go
 further and moves an x0 estimate onto the latent contract (``types.py``), batched over
 candidates, on the estimate's device, channel-first ``(B, 25, T)``:
 
-* quaternions normalised and sign-continuous (consecutive dot products >= 0);
+* quaternions: the nearest path coherent with the stated angular velocity (the pair (q, D[q])
+  in the same weighted least squares as the position), normalised and sign-continuous
+  (consecutive dot products >= 0);
 * position, velocity, acceleration replaced by the nearest coherent triple in the std-weighted
   least squares of :class:`CoherentProjection` (the same solver refinement uses; here its
   factorisation is applied as one dense linear map per axis, one ``bmm`` per candidate so that a
@@ -15,7 +17,11 @@ candidates, on the estimate's device, channel-first ``(B, 25, T)``:
   held within ``sanity.curvature_max``;
 * tension and stability clamped into [0, 1], momentum to >= 0;
 * phase unwrapped, every backward step held, and with a tempo its least-squares rate pulled into
-  ``tempo / 60 * (1 +- PHASE_RATE_TARGET * phase_rate_tol)``, then wrapped into [0, 1).
+  ``tempo / 60 * (1 +- PHASE_RATE_TARGET * phase_rate_tol)``, then wrapped into [0, 1). Given
+  the music's beats (seconds from the first frame), the phase projected is the music's own beat
+  phase (``data.latents.phase_from_beats``: 0 on each beat, linear between), held to the same
+  rate, in place of the estimate's: the contract defines the channel as the beat phase, and the
+  decoder times the body's speed dips by its wraps (docs/inputs.md, "The beat in motion").
 
 The projection is idempotent up to float rounding and leaves ground truth unchanged up to it
 (tests/model/test_contract.py). What it cannot give (jerk, rotation step size, ``max_abs`` of a
@@ -24,7 +30,7 @@ derivative of a jerky position) remains the model's to pass (docs/inference.md).
 
 from __future__ import annotations
 
-from collections.abc import Iterator
+from collections.abc import Iterator, Sequence
 from contextlib import contextmanager, nullcontext
 
 import numpy as np
@@ -34,6 +40,7 @@ from scipy.sparse.linalg import splu
 from torch import Tensor
 
 from cc_motiongen.config import SanityConfig
+from cc_motiongen.data.latents import phase_from_beats
 from cc_motiongen.errors import ShapeError
 from cc_motiongen.model.clamp import Clip
 from cc_motiongen.types import MotionDim, time_derivative
@@ -45,6 +52,7 @@ CURVATURE_MARGIN = 1e-3  # relative: held curvature sits this far inside the san
 CURVATURE_SPEED_FLOOR = 1.0  # m/s, as data/latents.py (which the model layer cannot import)
 MAP_CACHE = 8  # (frames, fps, device, dtype) linear maps kept
 DENSE_MAX_FRAMES = 512  # longer motions (a whole song) use the sparse factorisation, O(frames)
+_TRIPLE = (MotionDim.POSITION, MotionDim.VELOCITY, MotionDim.ACCELERATION)
 
 
 @contextmanager
@@ -89,53 +97,97 @@ def channel_scale(motion: np.ndarray | None, scale: np.ndarray | None) -> np.nda
     return np.maximum(raw.astype(np.float64), SCALE_FLOOR)
 
 
-class CoherentProjection:
-    """The nearest coherent (position, velocity, acceleration) in a scaled metric.
+class CoherentPath:
+    """The nearest coherent path of ``k`` components and its first derivatives in a scaled
+    metric.
 
-    Per axis, ``p = argmin |p - p0|^2 / s_p^2 + |D p - v0|^2 / s_v^2 + |D^2 p - a0|^2 / s_a^2``
-    then ``v = D p``, ``a = D^2 p``: a weighted least-squares (Euclidean) projection onto the
-    motions that obey the contract, so a coherent motion is its own projection and every stated
-    channel counts by its own scale. With the data's std as scales (the model's normalised
-    units) this is the maximum-likelihood coherent motion under equal normalised errors. The
-    normal equations are sparse and banded; they are factorised once per (frames, fps, scale).
+    Given stated values ``x_0`` and stated derivatives ``x_1`` (and ``x_2``), per component
+    ``x = argmin sum_j |D^j x - x_j|^2 / s_j^2`` (``D`` the contract's derivative), then
+    ``D^j x``: a weighted least-squares (Euclidean) projection onto the paths whose stated
+    derivatives are their derivatives, so a coherent path is its own projection and every
+    stated order counts by its own scale. With the data's std as scales (the model's normalised
+    units) this is the maximum-likelihood coherent path under equal normalised errors. The
+    normal equations are sparse and banded; they are factorised once per (frames, fps, scales).
     """
 
-    def __init__(self, frames: int, fps: float, scale: np.ndarray) -> None:
+    def __init__(self, frames: int, fps: float, scales: Sequence[np.ndarray]) -> None:
+        if len(scales) < 2:
+            raise ShapeError("a coherent path needs a value and a derivative", found=len(scales))
         d = derivative_operator(frames, fps)
-        d2 = (d @ d).tocsr()
-        s_p, s_v, s_a = (
-            scale[g] for g in (MotionDim.POSITION, MotionDim.VELOCITY, MotionDim.ACCELERATION)
-        )
-        self.d, self.d2 = d, d2
-        self.w_v, self.w_a = (s_p / s_v) ** 2, (s_p / s_a) ** 2  # (3,) per axis
-        eye = sparse.identity(frames, format="csc")
-        gram_v, gram_a = (d.T @ d).tocsc(), (d2.T @ d2).tocsc()
+        self.ops = [sparse.identity(frames, format="csr"), d]
+        for _ in range(len(scales) - 2):
+            self.ops.append((d @ self.ops[-1]).tocsr())
+        s0 = np.asarray(scales[0], np.float64)
+        self.weights = [np.ones_like(s0)] + [
+            (s0 / np.asarray(s, np.float64)) ** 2 for s in scales[1:]
+        ]
+        grams = [(op.T @ op).tocsc() for op in self.ops]
         self.solvers = [
-            splu((eye + wv * gram_v + wa * gram_a).tocsc()).solve
-            for wv, wa in zip(self.w_v, self.w_a, strict=True)
+            splu(sum(w[i] * g for w, g in zip(self.weights, grams, strict=True)).tocsc()).solve
+            for i in range(s0.size)
         ]
 
-    def __call__(
-        self, p0: np.ndarray, v0: np.ndarray, a0: np.ndarray
-    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """Coherent ``(p, v, a)``, each ``(F, 3)``, nearest to the stated ones."""
-        rhs = p0 + self.w_v * (self.d.T @ v0) + self.w_a * (self.d2.T @ a0)
-        p = np.stack([solve(rhs[:, i]) for i, solve in enumerate(self.solvers)], axis=1)
-        return p, self.d @ p, self.d2 @ p
+    def __call__(self, *stated: np.ndarray) -> tuple[np.ndarray, ...]:
+        """The coherent value and derivatives, each ``(F, k)``, nearest to the stated ones."""
+        rhs = sum(w * (op.T @ x) for w, op, x in zip(self.weights, self.ops, stated, strict=True))
+        value = np.stack([solve(rhs[:, i]) for i, solve in enumerate(self.solvers)], axis=1)
+        return tuple(op @ value for op in self.ops)
 
-    def position_map(self) -> np.ndarray:
-        """``(3, 3F, F)`` float64: per axis ``i``, ``[p0 | v0 | a0] @ map[i]`` is the projected
-        position ``p`` (rows ``(F,)`` each): the factorisation applied to the identity."""
-        dt, d2t = self.d.T.toarray(), self.d2.T.toarray()
-        eye = np.eye(dt.shape[0])
+    def value_map(self) -> np.ndarray:
+        """``(k, nF, F)`` float64 for ``n`` stated orders: per component ``i``, the stated
+        orders stacked along time, ``[x_0 | x_1 | ...] @ map[i]``, are the projected value:
+        the factorisation applied to the identity."""
         maps = []
-        for i, solve in enumerate(self.solvers):  # p = A^-1 (p0 + w_v D^T v0 + w_a D2^T a0)
-            blocks = (solve(eye), self.w_v[i] * solve(dt), self.w_a[i] * solve(d2t))
+        for i, solve in enumerate(self.solvers):  # x = A^-1 sum_j w_j (D^j)^T x_j
+            blocks = [
+                w[i] * solve(op.T.toarray()) for w, op in zip(self.weights, self.ops, strict=True)
+            ]
             maps.append(np.concatenate([b.T for b in blocks], axis=0))
         return np.stack(maps)
 
 
+class CoherentProjection(CoherentPath):
+    """The nearest coherent (position, velocity, acceleration) of a ``(F, 25)`` motion in the
+    metric of the per-channel ``scale`` (25,): :class:`CoherentPath` of the root's path."""
+
+    def __init__(self, frames: int, fps: float, scale: np.ndarray) -> None:
+        super().__init__(frames, fps, [scale[g] for g in _TRIPLE])
+
+
+def quaternion_derivative(q: Tensor, omega: Tensor, dot: Tensor) -> Tensor:
+    """``D[q] = (dot, omega / 2) q`` of unit ``q (..., 4, T)``: the derivative whose world
+    angular velocity ``2 vec(D[q] conj(q))`` is ``omega (..., 3, T)`` and whose part along
+    ``q`` is ``dot (..., 1, T)`` (:func:`quaternion_rate` inverted)."""
+    w, v, u = q[..., :1, :], q[..., 1:, :], 0.5 * omega
+    scalar = dot * w - torch.sum(u * v, dim=-2, keepdim=True)
+    vector = dot * v + w * u + torch.linalg.cross(u, v, dim=-2)
+    return torch.cat([scalar, vector], dim=-2)
+
+
 # ---------------------------------------------------------------- the contract, time last
+
+
+Beats = tuple[np.ndarray, ...]  # per row (or one for all rows): beat times, s from frame 0
+
+
+def beat_phase_rows(beats: Beats, rows: int, frames: int, fps: float) -> np.ndarray:
+    """``(rows, frames)`` music beat phase at frame times ``arange(frames) / fps``, NaN on a
+    row whose beats are fewer than two (no beat phase is defined there: it keeps its own).
+    ``beats`` holds one array for every row or one per row."""
+    if len(beats) not in (1, rows):
+        raise ShapeError(
+            "beat times must be given once or once per row",
+            key="beats",
+            expected=f"1 or {rows} arrays",
+            found=len(beats),
+        )
+    times = np.arange(frames, dtype=np.float64) / fps
+    out = np.full((len(beats), frames), np.nan)
+    for i, row in enumerate(beats):
+        row = np.asarray(row, np.float64).reshape(-1)
+        if row.size >= 2:
+            out[i] = phase_from_beats(times, row)
+    return out if len(beats) == rows else np.repeat(out, rows, axis=0)
 
 
 def unit_quaternions(q: Tensor) -> Tensor:
@@ -227,20 +279,31 @@ class ContractProjection:
                 found=(self.mean.shape, self.std.shape),
             )
         self.scale = channel_scale(None, self.std)
+        # The orientation's orders: the quaternion and its derivative, whose scale is half the
+        # angular velocity's (|D[q]| = |omega| / 2 for a unit q), the same for its 4 components.
+        rate = 0.5 * float(np.sqrt(np.mean(self.scale[MotionDim.ANGULAR_VELOCITY] ** 2)))
+        self.path_scales = {
+            "position": [self.scale[g] for g in _TRIPLE],
+            "orientation": [self.scale[MotionDim.QUATERNION], np.full(4, rate)],
+        }
         self._maps: dict[tuple, Tensor] = {}
 
-    def position_map(self, frames: int, fps: float, like: Tensor) -> Tensor:
-        """``(3, 3F, F)`` map of :meth:`CoherentProjection.position_map` on ``like``'s device."""
-        key = (frames, float(fps), like.device, like.dtype)
+    def path_map(self, path: str, frames: int, fps: float, like: Tensor) -> Tensor:
+        """``(k, nF, F)`` map of :meth:`CoherentPath.value_map` of ``path`` (position:
+        ``(3, 3F, F)``, orientation: ``(4, 2F, F)``) on ``like``'s device."""
+        key = (path, frames, float(fps), like.device, like.dtype)
         if key not in self._maps:
             if len(self._maps) >= MAP_CACHE:
                 self._maps.clear()
-            maps = CoherentProjection(frames, fps, self.scale).position_map()
+            maps = CoherentPath(frames, fps, self.path_scales[path]).value_map()
             self._maps[key] = torch.as_tensor(maps).to(like.device, like.dtype)
         return self._maps[key]
 
-    def physical(self, x: Tensor, fps: float, tempo: float | None = None) -> Tensor:
-        """Projected copy of physical ``(B, 25, T)`` motion at ``fps`` (tempo in bpm or None)."""
+    def physical(
+        self, x: Tensor, fps: float, tempo: float | None = None, beats: Beats | None = None
+    ) -> Tensor:
+        """Projected copy of physical ``(B, 25, T)`` motion at ``fps`` (tempo in bpm or None;
+        ``beats``: the music's beat times, once or per row, whose phase the phase channel takes)."""
         if x.ndim != 3 or x.shape[1] != MotionDim.CHANNELS or x.shape[2] < 4:
             raise ShapeError(
                 "the contract projection expects (B, 25, T >= 4) motion",
@@ -249,10 +312,10 @@ class ContractProjection:
             )
         cfg = self.sanity
         out = x.clone()
-        quat = unit_quaternions(x[:, MotionDim.QUATERNION])
+        quat = self.orientations(x, fps)  # (B, 4, F)
         out[:, MotionDim.QUATERNION] = quat
         out[:, MotionDim.ANGULAR_VELOCITY] = quaternion_rate(quat, fps)
-        position = self.positions(x, fps)  # (B, 3, F)
+        position = self.coherent("position", [x[:, g] for g in _TRIPLE], fps)  # (B, 3, F)
         velocity = time_derivative(position, fps, axis=-1)
         acceleration = time_derivative(velocity, fps, axis=-1)
         for group, value in zip(_TRIPLE, (position, velocity, acceleration), strict=True):
@@ -262,31 +325,52 @@ class ContractProjection:
         out[:, MotionDim.TENSION] = x[:, MotionDim.TENSION].clamp(0.0, 1.0)
         out[:, MotionDim.MOMENTUM] = x[:, MotionDim.MOMENTUM].clamp_min(0.0)
         out[:, MotionDim.STABILITY] = x[:, MotionDim.STABILITY].clamp(0.0, 1.0)
-        out[:, MotionDim.PHASE] = self.phase(x[:, MotionDim.PHASE], fps, tempo)
+        phase = x[:, MotionDim.PHASE]
+        if beats is not None:
+            music = torch.as_tensor(beat_phase_rows(beats, x.shape[0], x.shape[2], fps))
+            music = music.to(x.device, x.dtype)
+            phase = torch.where(torch.isnan(music), phase, music)
+        out[:, MotionDim.PHASE] = self.phase(phase, fps, tempo)
         return out
 
-    def positions(self, x: Tensor, fps: float) -> Tensor:
-        """The coherent positions ``(B, 3, T)`` of physical ``x (B, 25, T)``: a dense map
-        product up to :data:`DENSE_MAX_FRAMES` frames (a phrase in the sampling loop), the
-        sparse solve beyond (a stitched song: the dense map of 1844 frames took 2.5 s)."""
-        frames = x.shape[2]
+    def orientations(self, x: Tensor, fps: float) -> Tensor:
+        """Unit sign-continuous quaternions ``(B, 4, T)`` of physical ``x (B, 25, T)``, the
+        nearest coherent with its stated angular velocity: the stated derivative is
+        :func:`quaternion_derivative` of the stated (unit) quaternion, its angular velocity
+        channel and its own part along ``q``, so a coherent motion keeps its quaternion."""
+        quat = unit_quaternions(x[:, MotionDim.QUATERNION])
+        dot = torch.sum(time_derivative(quat, fps, axis=-1) * quat, dim=-2, keepdim=True)
+        rate = quaternion_derivative(quat, x[:, MotionDim.ANGULAR_VELOCITY], dot)
+        return unit_quaternions(self.coherent("orientation", [quat, rate], fps))
+
+    def coherent(self, path: str, stated: list[Tensor], fps: float) -> Tensor:
+        """The coherent value ``(B, k, T)`` of ``path`` nearest to its ``stated`` orders (each
+        ``(B, k, T)``, physical): a dense map product up to :data:`DENSE_MAX_FRAMES` frames (a
+        phrase in the sampling loop), the sparse solve beyond (a stitched song: the dense map
+        of 1844 frames took 2.5 s)."""
+        like = stated[0]
+        frames = like.shape[2]
         if frames > DENSE_MAX_FRAMES:
-            solve = CoherentProjection(frames, fps, self.scale)
-            solved = [solve(*(x[b, g].T.double().cpu().numpy() for g in _TRIPLE))[0].T
-                      for b in range(x.shape[0])]  # fmt: skip
-            return torch.as_tensor(np.stack(solved)).to(x.device, x.dtype)
-        stated = torch.cat([x[:, g] for g in _TRIPLE], dim=-1)  # (B, 3, 3F)
-        maps = self.position_map(frames, fps, x)  # (3, 3F, F)
+            solve = CoherentPath(frames, fps, self.path_scales[path])
+            solved = [
+                solve(*(order[b].T.double().cpu().numpy() for order in stated))[0].T
+                for b in range(like.shape[0])
+            ]
+            return torch.as_tensor(np.stack(solved)).to(like.device, like.dtype)
+        joined = torch.cat(stated, dim=-1)  # (B, k, nF)
+        maps = self.path_map(path, frames, fps, like)  # (k, nF, F)
         # One product per candidate, not one for the batch: a GEMM's rounding depends on its
         # row count, and candidate k must not change with the candidates drawn beside it.
-        rows = [torch.bmm(stated[b : b + 1].transpose(0, 1), maps) for b in range(x.shape[0])]
+        rows = [torch.bmm(joined[b : b + 1].transpose(0, 1), maps) for b in range(like.shape[0])]
         return torch.cat(rows, dim=1).transpose(0, 1)
 
-    def time_major(self, motion: np.ndarray, fps: float, tempo: float | None) -> np.ndarray:
+    def time_major(
+        self, motion: np.ndarray, fps: float, tempo: float | None, beats: Beats | None = None
+    ) -> np.ndarray:
         """:meth:`physical` of time-major ``(n, F, 25)`` NumPy motion, float32 out."""
         x = torch.as_tensor(np.ascontiguousarray(np.swapaxes(motion, 1, 2)))
         with torch.no_grad():
-            out = self.physical(x, fps, tempo).numpy()
+            out = self.physical(x, fps, tempo, beats).numpy()
         return np.ascontiguousarray(np.swapaxes(out, 1, 2), dtype=np.float32)
 
     def phase(self, phase: Tensor, fps: float, tempo: float | None) -> Tensor:
@@ -300,7 +384,9 @@ class ContractProjection:
             steps = steps_at_rate(steps, rate * (1 - slack), rate * (1 + slack), cap)
         return wrap_phase(phase[..., :1], steps)
 
-    def normalised(self, frames: int, fps: float, tempo: float | None = None) -> Clip:
+    def normalised(
+        self, frames: int, fps: float, tempo: float | None = None, beats: Beats | None = None
+    ) -> Clip:
         """The in-loop projection of normalised x0 estimates ``(B, 25, frames)`` at ``fps``."""
         cache: dict[tuple, tuple[Tensor, Tensor]] = {}
 
@@ -319,12 +405,9 @@ class ContractProjection:
                 )
             mean, std = cache[key]
             with one_thread() if x0.device.type == "cpu" else nullcontext():
-                return (self.physical(x0 * std + mean, fps, tempo) - mean) / std
+                return (self.physical(x0 * std + mean, fps, tempo, beats) - mean) / std
 
         return project
-
-
-_TRIPLE = (MotionDim.POSITION, MotionDim.VELOCITY, MotionDim.ACCELERATION)
 
 
 def chain(*clips: Clip | None) -> Clip | None:
