@@ -326,6 +326,12 @@ def synth_data_command(
     mocap: Annotated[
         Path | None, typer.Option("--mocap", help="With --audio: BVH takes re-timed to it.")
     ] = None,
+    couplings: Annotated[
+        int,
+        typer.Option(
+            "--couplings", min=1, help="With --audio: built-in dancers coupled to each file."
+        ),
+    ] = 1,
     config: ConfigOption = None,
 ) -> None:
     """Write the built-in corpus: synthesised music with motion latents coupled to it."""
@@ -336,7 +342,9 @@ def synth_data_command(
     check_tracks(tracks, audio)
     check_output_folder(out)
     if audio is not None or mocap is not None:
-        typer.echo(synth_real_command(audio, out, settings, seed=seed, mocap=mocap))
+        typer.echo(
+            synth_real_command(audio, out, settings, seed=seed, mocap=mocap, couplings=couplings)
+        )
     folders = synth_corpus(
         out,
         settings.audio,

@@ -17,7 +17,7 @@ from inputs_data import read_track, shared_data, tiled_loop, write_wav
 from cc_motiongen.config import AudioConfig, MotionConfig, SanityConfig
 from cc_motiongen.data.features import analyze_audio
 from cc_motiongen.data.synth_real import synth_real_corpus
-from cc_motiongen.errors import DataError
+from cc_motiongen.errors import ConfigError, DataError
 from cc_motiongen.types import MotionTrajectory
 from cc_motiongen.validation.sanity import SanityChecker
 
@@ -107,3 +107,22 @@ def test_capture_retimed_to_a_loops_beats_is_on_the_beat(clip: Path) -> None:
         after = body_beats(retimed.joints, 30.0, song.beat_times)
         assert after.music_to_motion >= after.chance + 0.1, (path.name, after)
         assert after.music_to_motion > before.music_to_motion + 0.05, (path.name, before, after)
+
+
+def test_couplings_write_several_dancers_on_one_file(clip: Path, tmp_path: Path) -> None:
+    """``--couplings 3``: three tracks on the same music and beats, each a different dancer
+    (its own seed), every one passing the checks; the first is the one-coupling track."""
+    one = synth_real_corpus(clip, tmp_path / "one", AUDIO, MotionConfig(), progress=False)
+    three = synth_real_corpus(
+        clip, tmp_path / "three", AUDIO, MotionConfig(), couplings=3, progress=False
+    )
+    assert [f.name for f in three.folders] == ["real-garzul", "real-garzul-2", "real-garzul-3"]
+    first = read_track(one.folders[0])[0].motion
+    motions = [read_track(f)[0].motion for f in three.folders]
+    np.testing.assert_array_equal(motions[0], first)
+    assert not np.allclose(motions[1], motions[0]) and not np.allclose(motions[2], motions[1])
+    beats = [read_track(f)[0].beats for f in three.folders]
+    np.testing.assert_array_equal(beats[1], beats[0])
+    assert all(failures(f) == [] for f in three.folders)
+    with pytest.raises(ConfigError, match="at least one coupled dancer"):
+        synth_real_corpus(clip, tmp_path / "none", AUDIO, MotionConfig(), couplings=0)

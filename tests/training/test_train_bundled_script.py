@@ -1,7 +1,8 @@
 """``scripts/train_bundled.sh``, the one command that trains the bundled model, run
 for real on a tiny shared-data folder: one loop to train on, one held-out recording that must
 never enter the corpus, one CMU take of each mocap folder (subject 131; subject 05 on the
-CC_Base skeleton), 2 synthesised tracks and 2 optimizer steps."""
+CC_Base skeleton), 2 synthesised tracks, 2 dancers coupled to the loop and 2 optimizer
+steps."""
 
 from __future__ import annotations
 
@@ -24,6 +25,7 @@ def run_script(out: Path, shared: Path) -> subprocess.CompletedProcess[str]:
     env = {
         **os.environ,
         "TRACKS": "2",
+        "COUPLINGS": "2",
         "CCMG_RUN__MAX_STEPS": "2",
         "BUNDLED_CLI": str(Path(sys.executable).parent / "cc-motiongen"),
     }
@@ -49,6 +51,7 @@ def test_the_script_builds_the_corpus_holds_out_and_trains(tmp_path: Path) -> No
         "mocap-131_01-loop_garzul",
         "mocap-cmu_05_03-loop_garzul",
         "real-loop_garzul",
+        "real-loop_garzul-2",
         "synth-0000",
         "synth-0001",
     ]

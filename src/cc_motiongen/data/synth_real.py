@@ -41,6 +41,7 @@ from cc_motiongen.errors import AudioError, ConfigError, DataError
 
 AUDIO_SUFFIXES = (".wav", ".ogg", ".flac", ".mp3")
 SEED_OFFSET = 7919  # real track k draws its dancer from seed * 100003 + SEED_OFFSET + k
+COUPLING_SEED_STEP = 1009  # its coupling c (from 0) adds c * COUPLING_SEED_STEP
 
 
 @dataclass(frozen=True)
@@ -114,10 +115,19 @@ def synth_real_corpus(
     *,
     seed: int = 0,
     mocap: str | Path | None = None,
+    couplings: int = 1,
     progress: bool = True,
 ) -> RealCorpus:
     """Write ``real-<name>`` for every audio file of ``source`` (and the ``mocap`` takes
-    re-timed to it); see the module docstring."""
+    re-timed to it); see the module docstring. ``couplings > 1`` couples that many of the
+    built-in dancers (each its own seed) to every file: ``real-<name>``, ``real-<name>-2``, ..."""
+    if couplings < 1:
+        raise ConfigError(
+            "each real file needs at least one coupled dancer",
+            key="--couplings",
+            expected=">= 1",
+            found=couplings,
+        )
     takes = sorted(Path(mocap).glob("*.bvh")) if mocap is not None else []
     if mocap is not None and not takes:
         raise DataError("no BVH takes in the mocap folder", file=mocap, expected="*.bvh")
@@ -134,8 +144,10 @@ def synth_real_corpus(
                 skipped.append((path.name, str(exc)))
                 continue
             name = track_id_from_path(path)
-            track_seed = seed * 100003 + SEED_OFFSET + k
-            folders.append(synth_real_track(analysis, root, f"real-{name}", track_seed, motion))
+            for c in range(couplings):
+                track_seed = seed * 100003 + SEED_OFFSET + k + c * COUPLING_SEED_STEP
+                track = f"real-{name}" if c == 0 else f"real-{name}-{c + 1}"
+                folders.append(synth_real_track(analysis, root, track, track_seed, motion))
             folders += _mocap_tracks(takes, analysis, root, name, audio, motion, skipped, read)
     return RealCorpus(folders, skipped)
 
@@ -176,12 +188,20 @@ def _mocap_tracks(
 
 
 def synth_real_command(
-    audio: str | None, out: str | Path, settings: Settings, *, seed: int, mocap: Path | None
+    audio: str | None,
+    out: str | Path,
+    settings: Settings,
+    *,
+    seed: int,
+    mocap: Path | None,
+    couplings: int = 1,
 ) -> str:
     """The ``synth-data --audio/--mocap`` part of the command; returns what it prints."""
     if audio is None:
         raise ConfigError("--mocap re-times the takes to real music: it needs --audio DIR")
-    corpus = synth_real_corpus(audio, out, settings.audio, settings.motion, seed=seed, mocap=mocap)
+    corpus = synth_real_corpus(
+        audio, out, settings.audio, settings.motion, seed=seed, mocap=mocap, couplings=couplings
+    )
     lines = [f"wrote {len(corpus.folders)} tracks on real music to {out}"]
     lines += [f"skipped {name}: {reason}" for name, reason in corpus.skipped]
     return "\n".join(lines)
