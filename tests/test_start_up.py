@@ -117,3 +117,35 @@ def test_the_console_entry_ends_through_leave_with_full_output() -> None:
         env={**env, "CCMG_DIFFUSION__TIMESTEP": "5"},
     )
     assert bad.returncode == 2 and bad.stderr.startswith("error: ")
+
+
+def test_the_command_ends_through_leave_and_a_caller_gets_system_exit() -> None:
+    """As the command (``python -m cc_motiongen``: ``__main__`` is cc_motiongen's) the process
+    ends in the entry, after the ``atexit`` handlers; called from another program the entry
+    raises ``SystemExit`` with the status, and that program goes on."""
+    as_the_command = _python(
+        """
+        import atexit, runpy, sys
+        atexit.register(lambda: print("atexit ran"))
+        sys.argv = ["cc-motiongen", "--version"]
+        runpy.run_module("cc_motiongen", run_name="__main__", alter_sys=True)
+        print("the caller went on")
+        """
+    )
+    assert as_the_command.returncode == 0, as_the_command.stderr
+    assert as_the_command.stdout.splitlines()[-1] == "atexit ran"
+    assert "the caller went on" not in as_the_command.stdout
+    called = _python(
+        """
+        import sys
+        from cc_motiongen.cli import main
+        sys.argv = ["cc-motiongen", "config", "show", "--config", "/nonexistent.yaml"]
+        try:
+            main()
+        except SystemExit as exc:
+            print("SystemExit", exc.code)
+        """
+    )
+    assert called.returncode == 0, called.stderr
+    assert called.stdout.splitlines()[-1] == "SystemExit 2"
+    assert called.stderr.startswith("error: ")

@@ -61,7 +61,7 @@ from cc_motiongen.config import Settings, load_settings, settings_to_dict
 from cc_motiongen.errors import CCMGError, ConfigError
 from cc_motiongen.evaluation.command import evaluate_command
 from cc_motiongen.paths import check_output_folder, check_output_place
-from cc_motiongen.quick_exit import leave
+from cc_motiongen.quick_exit import is_the_command, leave
 from cc_motiongen.render.commands import export_command, render_command
 
 app = typer.Typer(
@@ -111,19 +111,23 @@ def config_show(config: ConfigOption = None) -> None:
 
 
 def main() -> None:
-    """Console entry point: run the app, turning package errors into one clear line; the process
-    then ends without the interpreter's teardown (:func:`cc_motiongen.quick_exit.leave`)."""
+    """Console entry point: run the app, turning package errors into one clear line. When this
+    process is the command (``cc-motiongen``, ``python -m cc_motiongen``) it then ends without
+    the interpreter's teardown (:func:`cc_motiongen.quick_exit.leave`); called from another
+    program (a test, a script) it raises ``SystemExit`` as ``sys.exit`` does."""
     debug = "--debug" in sys.argv
     try:
-        app()  # standalone mode: usage errors are printed by typer and exit with status 2
-    except CCMGError as exc:
-        if debug:
-            raise
-        typer.echo(f"error: {exc}", err=True)
-        leave(2)
+        try:
+            app()  # standalone mode: usage errors are printed by typer and exit with status 2
+        except CCMGError as exc:
+            if debug:
+                raise
+            typer.echo(f"error: {exc}", err=True)
+            sys.exit(2)
     except SystemExit as exc:  # typer ends every command with sys.exit
-        leave(exc.code)
-    leave(0)
+        if is_the_command():
+            leave(exc.code)
+        raise
 
 
 # ---------------------------------------------------------------- commands

@@ -7,7 +7,8 @@ waits for the prompt. :func:`leave` does what the teardown does that anyone can 
 waits for the process's other (non-daemon) threads, runs the ``atexit`` handlers (logging's
 flush, multiprocessing's reaping of its children, temporary folders, torch's own), flushes
 stdout and stderr, and then ends the process with ``os._exit``, leaving the memory to the
-operating system. Only the console entry point calls it; importing the package never does.
+operating system. Only the console entry point calls it, and only when the process is the
+command (:func:`is_the_command`); importing the package never does.
 """
 
 from __future__ import annotations
@@ -16,8 +17,20 @@ import atexit
 import os
 import sys
 import threading
+from pathlib import Path
 
 FLUSH_FAILED = 120  # CPython's exit status when flushing the standard streams fails at exit
+SCRIPT_NAMES = ("cc-motiongen", "cc-motiongen-script.py")  # the installed console script
+
+
+def is_the_command() -> bool:
+    """Whether this process runs ``cc-motiongen`` itself (the console script, or ``python -m
+    cc_motiongen``), not another program (pytest, a user's script) that called its entry."""
+    main = sys.modules.get("__main__")
+    spec = getattr(main, "__spec__", None)
+    if spec is not None and spec.name == "cc_motiongen.__main__":
+        return True
+    return Path(getattr(main, "__file__", None) or "").name in SCRIPT_NAMES
 
 
 def exit_status(code: object) -> int:
