@@ -9,33 +9,38 @@
 # tests/evaluation/test_ablation_configs.py checks that this file differs from bundled.yaml in that
 # key alone.
 diffusion:
-  # x0 prediction: with eps prediction the x0 estimate at near-zero SNR amplifies the eps
-  # error ~34x at the first DDIM steps; an under-trained eps model then locks the sample at
-  # ~3x the data's std (measured), while an x0 model's estimate stays bounded.
-  prediction: x0
+  # v prediction (Salimans & Ho 2022): x0 = sqrt(a) x_t - sqrt(1 - a) v follows its input at low
+  # noise, where an x0 head behind the U-Net's last GroupNorm regressed to the corpus mean (a
+  # dancer who barely left the spot: root speed 0.22x the data's).
+  prediction: v
 unet:
   base_channels: 32
+  conditioner: none  # ablated: bundled.yaml leaves the default, concat
   channel_mults: [1, 2, 4]
   attention_levels: [2]
   attention_heads: 4
   kernel_size: 3
-  conditioner: none  # ablated: bundled.yaml leaves the default, concat
 training:
   batch_size: 32
   lr: 0.0008
-  warmup_steps: 100
+  warmup_steps: 200
   cond_dropout: 0.1
-  ema_decay: 0.995
+  ema_decay: 0.999
   seed: 0
-  loss_velocity: 0.2
-  loss_acceleration: 0.2
+  # No structure losses: on a v model's x0 estimate they are derivatives of the input's noise
+  # at low noise levels (train/loss_velocity 1317 at step 25 against a diffusion loss near 1).
+  loss_velocity: 0.0
+  loss_acceleration: 0.0
 run:
-  max_steps: 1200
-  checkpoint_every: 250
-  val_every: 250
+  max_steps: 10000
+  checkpoint_every: 2000
+  val_every: 2000
   sample_every: 100000
-  log_every: 25
+  log_every: 50
 data:
   cache: memory
   target_frames: 128
   energy_scale: 0.2
+  # each phrase in the floor frame of its first frame: where a phrase starts and which way the
+  # dancer faces are not in the music (data/floor_frame.py)
+  phrase_frame: floor
