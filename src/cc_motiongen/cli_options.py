@@ -161,10 +161,16 @@ class GenerateCommand(typer.core.TyperCommand):
 
 def dance_path(out: str, given: str | None, default: str, key: str) -> Path | None:
     """Where ``--bvh`` / ``--mp4`` write: None when not given, ``OUT/default`` when given
-    without a path, else the path given, checked before any work (``paths``)."""
+    without a path, else the path given: directly inside OUT as it is (OUT may not exist yet),
+    elsewhere checked before any work (``paths``)."""
     if given is None:
         return None
-    return check_output_file(given, key) if given else Path(out) / default
+    if not given:
+        return Path(out) / default
+    path = Path(given)
+    if path.parent.resolve() == Path(out).resolve() and not path.is_dir():
+        return path  # into the generation folder, which generate makes (staged, then swapped in)
+    return check_output_file(path, key)
 
 
 # ---------------------------------------------------------------- train

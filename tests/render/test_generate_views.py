@@ -60,9 +60,12 @@ def folders(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Path]:
     assert f"wrote {bare / 'dance.bvh'}" in done.stdout
     cli("generate", "--audio", song, "--out", named, *FAST,
         "--bvh", root / "mine.bvh", "--mp4", root / "mine.mp4")  # fmt: skip
+    inside = root / "inside"  # not there yet: generate makes it
+    done = cli("generate", "--audio", song, "--out", inside, "--bvh", inside / "mine.bvh", *FAST)
+    assert done.returncode == 0, done.stderr[-2000:]
     cli("export", bare, "--bvh", root / "export.bvh")
     cli("render", bare, "--mp4", root / "render.mp4")
-    return {"root": root, "bare": bare, "named": named}
+    return {"root": root, "bare": bare, "named": named, "inside": inside}
 
 
 def test_bare_options_write_into_the_folder_and_paths_where_named(folders) -> None:
@@ -70,6 +73,8 @@ def test_bare_options_write_into_the_folder_and_paths_where_named(folders) -> No
     assert (bare / "dance.bvh").is_file() and (bare / "dance.mp4").is_file()
     assert (root / "mine.bvh").is_file() and (root / "mine.mp4").is_file()
     assert not (folders["named"] / "dance.bvh").exists()
+    inside = folders["inside"]  # a path inside a folder generate is about to make
+    assert (inside / "mine.bvh").read_bytes() == (root / "mine.bvh").read_bytes()
     take = parse_bvh(bare / "dance.bvh")
     assert take.frames.shape[0] == json.loads((bare / "result.json").read_text())["frames"]
 
