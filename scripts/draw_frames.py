@@ -63,6 +63,7 @@ def main() -> None:
     parser.add_argument("--seconds", type=float, default=0.5)
     parser.add_argument("--count", type=int, default=8)
     parser.add_argument("--start", type=float, default=1.0)
+    parser.add_argument("--dpi", type=int, default=80)
     args = parser.parse_args()
     rows = [r.split("=", 1) for r in args.row]
     fig, axes = plt.subplots(len(rows), args.count, figsize=(1.3 * args.count, 2.0 * len(rows)))
@@ -75,7 +76,7 @@ def main() -> None:
             axes[r, c].set_title(f"{f / fps:.1f} s", fontsize=7)
         axes[r, 0].text(-0.8, 1.7, label, fontsize=8, va="top")
     fig.tight_layout()
-    fig.savefig(args.out, dpi=80)
+    fig.savefig(args.out, dpi=args.dpi)
 
 
 if __name__ == "__main__":
