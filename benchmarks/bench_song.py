@@ -71,18 +71,21 @@ def settings_for(args: argparse.Namespace):
 
 def seam_figures(result: GenerationResult) -> dict[str, float]:
     """Largest rotation step (degrees) and jerk within 3 frames of a seam, and of the song."""
-    from cc_motiongen.validation.sanity import jerk_magnitude, max_rotation_deg, quaternion_norms
+    from cc_motiongen.contract import jerk_magnitude
+    from cc_motiongen.types import MotionDim
+    from cc_motiongen.validation.sanity import max_rotation_deg, quaternion_norms
 
     motion = result.best.motion[None]
+    path = motion[..., MotionDim.POSITION]
     rotation, jerk = [0.0], [0.0]
     for seam in (p.start_frame for p in result.phrases[1:]):
         window = motion[:, max(seam - 4, 0) : seam + 3]  # steps and jerks touching the seam
         rotation.append(float(max_rotation_deg(window, quaternion_norms(window))[0]))
-        jerk.append(float(jerk_magnitude(window, result.fps).max()))
+        jerk.append(float(jerk_magnitude(window[..., MotionDim.POSITION], result.fps).max()))
     song_rotation = max_rotation_deg(motion, quaternion_norms(motion))[0]
     return dict(seam_rotation_deg=round(max(rotation), 2), seam_jerk=round(max(jerk), 1),
                 song_rotation_deg=round(float(song_rotation), 2),
-                song_jerk=round(float(jerk_magnitude(motion, result.fps).max()), 1))  # fmt: skip
+                song_jerk=round(float(jerk_magnitude(path, result.fps).max()), 1))  # fmt: skip
 
 
 def timed_song(args: argparse.Namespace) -> tuple[dict[str, float], GenerationResult, float]:

@@ -37,11 +37,12 @@ import numpy as np
 from scipy.ndimage import gaussian_filter1d
 
 from cc_motiongen.config import Settings, load_settings
+from cc_motiongen.contract import time_derivative
 from cc_motiongen.data.features import compute_features
 from cc_motiongen.data.latents import quat_from_rotvec
 from cc_motiongen.data.synthetic import synth_music
 from cc_motiongen.device import capabilities
-from cc_motiongen.types import AudioCondition, MotionDim, MotionTrajectory, time_derivative
+from cc_motiongen.types import AudioCondition, MotionDim, MotionTrajectory
 from cc_motiongen.validation.beats import beat_alignment_batch
 from cc_motiongen.validation.musicality import MusicalityScorer
 from cc_motiongen.validation.sanity import SanityChecker
@@ -172,8 +173,8 @@ def mocap_motion(
 
 def music_phase_rate(music: list[object], fps: float = 30.0) -> float:
     """Largest relative gap between the tracked beats' rate and the phrase tempo."""
+    from cc_motiongen.contract import phase_rate
     from cc_motiongen.data.latents import phase_from_beats
-    from cc_motiongen.validation.sanity import phase_rate
 
     worst = 0.0
     for song in music:
@@ -181,9 +182,7 @@ def music_phase_rate(music: list[object], fps: float = 30.0) -> float:
             times = np.arange(int(span.duration * fps)) / fps
             if span.beat_times.size < 2 or times.size < 8:
                 continue
-            m = np.zeros((1, times.size, MotionDim.CHANNELS))
-            m[0, :, MotionDim.PHASE] = phase_from_beats(times, span.beat_times)
-            rate = phase_rate(m, fps, 0.5)[0]
+            rate = phase_rate(phase_from_beats(times, span.beat_times), fps, 0.5)
             worst = max(worst, abs(rate / (span.tempo / 60.0) - 1.0))
     return worst
 

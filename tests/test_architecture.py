@@ -21,10 +21,11 @@ PACKAGE = Path(__file__).resolve().parents[1] / "src" / "cc_motiongen"
 # docs/architecture.md states it, from the bottom up (None: the top, which may import anything).
 # A unit missing here is an error: a new package takes its place in the layers, here and in the
 # document, when it is made.
-_FLOOR = {"errors", "types", "results", "atomic", "manifest", "paths", "values"}
+_FLOOR = {"errors", "types", "contract", "results", "atomic", "manifest", "paths", "values"}
 LAYERS: dict[str, set[str] | None] = {
     "errors": set(),
     "types": {"errors"},
+    "contract": {"errors", "types"},
     "results": {"errors", "types"},
     "atomic": {"errors", "types"},
     "manifest": {"errors", "atomic"},

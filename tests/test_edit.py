@@ -13,6 +13,7 @@ import pytest
 from typer.testing import CliRunner
 
 from cc_motiongen.cli import app
+from cc_motiongen.contract import time_derivative
 from cc_motiongen.errors import ConfigError
 from cc_motiongen.inference.edit import (
     EditRequest,
@@ -22,7 +23,7 @@ from cc_motiongen.inference.edit import (
     stretch_frames,
 )
 from cc_motiongen.inference.generation import edit_request, generate_to_folder
-from cc_motiongen.types import MotionDim, time_derivative
+from cc_motiongen.types import MotionDim
 from context_fixtures import write_song
 
 pytestmark = pytest.mark.slow

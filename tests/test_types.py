@@ -8,15 +8,9 @@ import numpy as np
 import pytest
 import torch
 
+from cc_motiongen.contract import time_derivative
 from cc_motiongen.errors import DataError, ShapeError
-from cc_motiongen.types import (
-    AudioFeatures,
-    MotionDim,
-    MotionTrajectory,
-    PhraseData,
-    resample_time,
-    time_derivative,
-)
+from cc_motiongen.types import AudioFeatures, MotionDim, MotionTrajectory, PhraseData, resample_time
 
 
 def _features(frames: int = 10, zcr: bool = False, dtype: type = np.float32) -> AudioFeatures:

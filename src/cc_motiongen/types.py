@@ -3,30 +3,21 @@
 Arrays here are time-major ``(T, C)``. The model works channel-first ``(B, C, T)``; the data
 layer and the sampler convert, nowhere else.
 
-The latent contract, shared by every encoder, the built-in corpus and the sanity checker:
-
-* channels follow :class:`MotionDim` (position, velocity, acceleration, quaternion (w, x, y, z),
-  angular velocity, tension, momentum, curvature, stability, phase, reserved);
-* derivatives are central differences in seconds, ``velocity[t] = (position[t+1] -
-  position[t-1]) * fps / 2`` inside and one-sided at the two ends (:func:`time_derivative`);
-  acceleration is the same derivative of velocity;
-* quaternions are unit and (w, x, y, z); phase is in [0, 1) and completes one cycle per beat;
-* times (beats, bars) are seconds from the phrase start.
+The motion latent's channels follow :class:`MotionDim` (position, velocity, acceleration,
+quaternion (w, x, y, z), angular velocity, tension, momentum, curvature, stability, phase,
+reserved); what ties them (derivatives, jerk, sign continuity, curvature, phase, ranges) is the
+latent contract, :mod:`cc_motiongen.contract`. Times (beats, bars) are seconds from the phrase
+start.
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import TYPE_CHECKING, ClassVar, NamedTuple, TypeVar
+from typing import ClassVar, NamedTuple
 
 import numpy as np
 
 from cc_motiongen.errors import DataError, ShapeError
-
-if TYPE_CHECKING:
-    import torch
-
-Array = TypeVar("Array", "np.ndarray", "torch.Tensor")  # time_derivative: NumPy (dtype kept), torch
 
 
 class MotionDim:
@@ -58,24 +49,6 @@ class MotionDim:
         "phase": slice(22, 23),
         "reserved": RESERVED,
     }
-
-
-def time_derivative(x: Array, fps: float | Array, axis: int = -2) -> Array:
-    """The latent contract's derivative along ``axis`` (-2: ``(..., F, C)``, -1: ``(B, C, T)``)."""
-    if x.shape[axis] < 2:
-        raise ShapeError("a derivative needs at least 2 frames", expected=">= 2", found=x.shape)
-
-    def frames(start: int | None, stop: int | None) -> Array:  # x[..., start:stop, (rest)]
-        return x[(slice(None),) * (axis % x.ndim) + (slice(start, stop),)]
-
-    first = (frames(1, 2) - frames(0, 1)) * fps  # one-sided at the ends; fps may be (B, 1, 1)
-    inner = (frames(2, None) - frames(None, -2)) * (fps / 2.0)  # central inside
-    last = (frames(-1, None) - frames(-2, -1)) * fps
-    if isinstance(x, np.ndarray):
-        return np.concatenate([first, inner, last], axis=axis).astype(x.dtype, copy=False)
-    import torch  # here, not at the top: the light layers (config, data) need no torch
-
-    return torch.cat([first, inner, last], dim=axis)
 
 
 def resample_time(x: np.ndarray, frames: int) -> np.ndarray:

@@ -20,12 +20,13 @@ from phrase_files import (
 )
 
 from cc_motiongen.config import AudioConfig, DataConfig
+from cc_motiongen.contract import time_derivative
 from cc_motiongen.data.augment import AudioLayout, PreparedPhrase, scale_energy, time_stretch
 from cc_motiongen.data.dataset import PhraseDataset, collate_phrases
 from cc_motiongen.data.loader import PhraseLoader
 from cc_motiongen.data.normalize import Normalizer
 from cc_motiongen.errors import DataError
-from cc_motiongen.types import AudioFeatures, MotionDim, time_derivative
+from cc_motiongen.types import AudioFeatures, MotionDim
 
 FRAMES = 32
 

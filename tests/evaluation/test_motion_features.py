@@ -7,7 +7,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from cc_motiongen.data.latents import curvature_vector, quat_from_axis_angle
+from cc_motiongen.contract import curvature, time_derivative
+from cc_motiongen.data.latents import quat_from_axis_angle
 from cc_motiongen.errors import DataError, ShapeError
 from cc_motiongen.evaluation.motion_features import (
     GEOMETRIC_NAMES,
@@ -19,7 +20,7 @@ from cc_motiongen.evaluation.motion_features import (
     kinetic_features,
     phrase_features,
 )
-from cc_motiongen.types import MotionDim, PhraseData, time_derivative
+from cc_motiongen.types import MotionDim, PhraseData
 
 FPS = 30.0
 K = {name: i for i, name in enumerate(KINETIC_NAMES)}
@@ -43,7 +44,7 @@ def latent(
     m[:, MotionDim.QUATERNION] = quat_from_axis_angle(np.broadcast_to(Y_AXIS, (frames, 3)), yaw)
     m[:, MotionDim.TENSION] = 0.5 + 0.1 * np.sin(np.arange(frames) / 7.0)
     m[:, MotionDim.MOMENTUM] = 0.5 * np.sum(v * v, axis=1)
-    m[:, MotionDim.CURVATURE] = curvature_vector(v, a)
+    m[:, MotionDim.CURVATURE] = curvature(v, a)
     m[:, MotionDim.STABILITY] = 0.8
     m[:, MotionDim.PHASE] = np.zeros(frames) if phase is None else phase
     return m

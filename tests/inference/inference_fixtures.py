@@ -1,4 +1,4 @@
-"""Valid motion latents and a matching condition, built by the latent contract (types.py).
+"""Valid motion latents and a matching condition, built by the latent contract (contract.py).
 
 Independent of the other test folders on purpose: these tests pin the inference layer only.
 The motion dances to a 120 bpm piece: speed follows the audio energy and dips on the beats,
@@ -11,7 +11,8 @@ from __future__ import annotations
 import numpy as np
 
 from cc_motiongen.config import SanityConfig
-from cc_motiongen.types import AudioCondition, AudioFeatures, MotionDim, time_derivative
+from cc_motiongen.contract import angular_velocity, curvature, time_derivative
+from cc_motiongen.types import AudioCondition, AudioFeatures, MotionDim
 
 AUDIO_FPS = 22050 / 512
 FPS = 30.0
@@ -48,6 +49,8 @@ def good_motion(frames: int = 120, seed: int = 0) -> np.ndarray:
     m[:, MotionDim.VELOCITY] = time_derivative(m[:, MotionDim.POSITION], FPS)
     m[:, MotionDim.ACCELERATION] = time_derivative(m[:, MotionDim.VELOCITY], FPS)
     m[:, MotionDim.QUATERNION] = _quaternions(0.4 * t + rng.uniform(0, 1), rng.normal(size=3))
+    m[:, MotionDim.ANGULAR_VELOCITY] = angular_velocity(m[:, MotionDim.QUATERNION], FPS)
+    m[:, MotionDim.CURVATURE] = curvature(m[:, MotionDim.VELOCITY], m[:, MotionDim.ACCELERATION])
     m[:, MotionDim.TENSION] = 0.5 + 0.4 * np.sin(2 * np.pi * 0.1 * t)
     beat_phase = np.mod(t / PERIOD, 1.0)
     bumps = np.exp(-0.5 * (np.minimum(beat_phase, 1 - beat_phase) * PERIOD / 0.06) ** 2)

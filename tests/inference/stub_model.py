@@ -21,11 +21,12 @@ from cc_motiongen.config import (
     UNetConfig,
     load_settings,
 )
+from cc_motiongen.contract import time_derivative
 from cc_motiongen.data.normalize import Normalizer
 from cc_motiongen.inference.sampler import SpeculativeSampler
 from cc_motiongen.model.diffusion import GaussianDiffusion
 from cc_motiongen.output.folder import write_generation
-from cc_motiongen.types import MotionDim, time_derivative
+from cc_motiongen.types import MotionDim
 
 SETTINGS = load_settings()
 FRAMES = 120

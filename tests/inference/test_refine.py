@@ -14,14 +14,15 @@ import torch
 from inference_fixtures import FPS, SANITY, TEMPO, condition, good_motion
 
 from cc_motiongen.config import RefineConfig, SanityConfig, load_settings
+from cc_motiongen.contract import derivative_operator, time_derivative
 from cc_motiongen.inference.refine import (
     ProximalRefiner,
     decide,
     max_change,
     refine_candidate,
 )
-from cc_motiongen.model.contract import CoherentProjection, channel_scale, derivative_operator
-from cc_motiongen.types import Candidate, MotionDim, time_derivative
+from cc_motiongen.model.contract import CoherentProjection, channel_scale
+from cc_motiongen.types import Candidate, MotionDim
 from cc_motiongen.validation.beats import beat_alignment
 from cc_motiongen.validation.musicality import MusicalityScorer
 from cc_motiongen.validation.sanity import SanityChecker
@@ -146,7 +147,8 @@ import numpy as np
 from inference_fixtures import FPS, SANITY, TEMPO, good_motion
 from cc_motiongen.config import RefineConfig
 from cc_motiongen.inference.refine import ProximalRefiner
-from cc_motiongen.types import MotionDim, time_derivative
+from cc_motiongen.types import MotionDim
+from cc_motiongen.contract import time_derivative
 
 jerky = good_motion().astype(np.float64)
 jerky[:, MotionDim.POSITION] += np.random.default_rng(2).normal(0, 0.02, (len(jerky), 3))
@@ -163,7 +165,8 @@ print(json.dumps({"before": refiner.violation_values(jerky, FPS)["jerk"],
 def test_the_gradient_stage_removes_jerk_without_importing_torch_dynamo() -> None:
     """L-BFGS alone (no smoothing stage) takes the jerk hinge down, in a fresh process that
     never imports ``torch._dynamo`` (constructing a torch optimizer would: ~1.4 s per run)."""
-    env = {**os.environ, "PYTHONPATH": str(Path(__file__).parent)}
+    paths = [str(Path(__file__).parent), *filter(None, [os.environ.get("PYTHONPATH")])]
+    env = {**os.environ, "PYTHONPATH": os.pathsep.join(paths)}
     done = subprocess.run([sys.executable, "-c", GRADIENT_STAGE], env=env, capture_output=True,
                           text=True, timeout=300, check=True)  # fmt: skip
     found = json.loads(done.stdout.strip().splitlines()[-1])

@@ -13,6 +13,7 @@ from inputs_data import read_track, shared_data
 from scipy.spatial.transform import Rotation
 
 from cc_motiongen.config import AudioConfig, DataConfig, MotionConfig
+from cc_motiongen.contract import angular_velocity, time_derivative
 from cc_motiongen.data.bvh import (
     UNIT_CANDIDATES,
     detect_unit_scale,
@@ -21,10 +22,9 @@ from cc_motiongen.data.bvh import (
     parse_bvh_text,
 )
 from cc_motiongen.data.features import analyze_audio
-from cc_motiongen.data.latents import angular_velocity
 from cc_motiongen.data.mocap import encode_bvh, encode_take, kinematic_beats, take_signals
 from cc_motiongen.errors import DataError
-from cc_motiongen.types import MotionDim, time_derivative
+from cc_motiongen.types import MotionDim
 
 FPS = 30.0
 MAX_SPEED = 5.0  # m/s: nobody in these takes runs faster

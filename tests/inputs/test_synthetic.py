@@ -15,9 +15,9 @@ from scipy.ndimage import gaussian_filter1d
 from scipy.signal import find_peaks
 
 from cc_motiongen.config import AudioConfig, MotionConfig
-from cc_motiongen.data.latents import angular_velocity
+from cc_motiongen.contract import angular_velocity, time_derivative
 from cc_motiongen.data.synthetic import synth_music, synth_track
-from cc_motiongen.types import MotionDim, resample_time, time_derivative
+from cc_motiongen.types import MotionDim, resample_time
 
 FPS = 30.0
 SR = 22050

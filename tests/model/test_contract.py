@@ -17,10 +17,11 @@ import torch
 import cc_motiongen
 import cc_motiongen.model.contract as contract
 from cc_motiongen.config import SanityConfig
+from cc_motiongen.contract import derivative_operator, time_derivative
 from cc_motiongen.data.normalize import Normalizer
 from cc_motiongen.errors import ShapeError
 from cc_motiongen.model.contract import ContractProjection, chain, steps_at_rate
-from cc_motiongen.types import MotionDim, time_derivative
+from cc_motiongen.types import MotionDim
 from cc_motiongen.validation.sanity import SanityChecker
 
 FPS = 30.0
@@ -118,7 +119,7 @@ def test_a_long_motion_takes_the_sparse_solve_with_the_same_projection(
 def test_the_banded_derivative_is_the_contract_derivative_exactly(frames: int) -> None:
     """Entry for entry (so every projection is bit for bit what it was) the derivative of the
     identity, and ``D @ x`` is ``time_derivative(x)`` (up to the rounding of a product)."""
-    d = contract.derivative_operator(frames, 29.97)
+    d = derivative_operator(frames, 29.97)
     dense = time_derivative(np.eye(frames), 29.97, axis=0)
     assert np.array_equal(d.toarray(), dense)
     x = np.random.default_rng(0).standard_normal((frames, 3))
@@ -144,7 +145,7 @@ def test_a_song_length_projection_takes_memory_linear_in_its_frames(projection) 
     assert peak < 64 * 2**20, f"{peak / 2**20:.0f} MB"  # dense: 8 * F^2 = 2100 MB
     assert np.allclose(v, time_derivative(p, FPS, axis=0)) and np.isfinite(a).all()
     with pytest.raises(ShapeError, match="at least 2 frames"):
-        contract.derivative_operator(1, FPS)
+        derivative_operator(1, FPS)
 
 
 def test_projection_is_batched_over_candidates(projection, normalizer) -> None:

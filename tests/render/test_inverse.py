@@ -8,8 +8,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from cc_motiongen.contract import angular_velocity
 from cc_motiongen.data.bvh import parse_bvh_text
-from cc_motiongen.data.latents import angular_velocity
 from cc_motiongen.render.bvh_out import bvh_text
 from cc_motiongen.render.inverse import inverse_report
 from cc_motiongen.types import MotionDim

@@ -9,8 +9,9 @@ from typing import Any
 import numpy as np
 import yaml
 
+from cc_motiongen.contract import time_derivative
 from cc_motiongen.data.writer import PhraseRecord, write_track
-from cc_motiongen.types import AudioFeatures, MotionDim, time_derivative
+from cc_motiongen.types import AudioFeatures, MotionDim
 
 MOTION_FPS = 30.0
 AUDIO_FPS = 22050 / 512

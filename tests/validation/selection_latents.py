@@ -15,7 +15,8 @@ from pathlib import Path
 
 import numpy as np
 
-from cc_motiongen.types import AudioCondition, AudioFeatures, MotionDim, time_derivative
+from cc_motiongen.contract import time_derivative
+from cc_motiongen.types import AudioCondition, AudioFeatures, MotionDim
 
 AUDIO_FPS = 22050 / 512
 SHARED_DATA = (Path(__file__).resolve().parents[2] / ".." / "shared" / "data").resolve()

@@ -12,7 +12,8 @@ from scipy.ndimage import gaussian_filter
 from scipy.signal import argrelextrema
 from selection_latents import Song
 
-from cc_motiongen.types import MotionDim, time_derivative
+from cc_motiongen.contract import time_derivative
+from cc_motiongen.types import MotionDim
 from cc_motiongen.validation.beats import (
     KINEMATIC_SMOOTH_S,
     beat_alignment,

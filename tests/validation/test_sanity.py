@@ -10,8 +10,9 @@ from hypothesis.extra.numpy import arrays
 from selection_latents import SHARED_DATA, Song
 
 from cc_motiongen.config import SanityConfig, load_settings
+from cc_motiongen.contract import time_derivative
 from cc_motiongen.errors import DataError, ShapeError
-from cc_motiongen.types import MotionDim, MotionTrajectory, time_derivative
+from cc_motiongen.types import MotionDim, MotionTrajectory
 from cc_motiongen.validation.sanity import CHECK_NAMES, SanityChecker
 
 FPS = 30.0

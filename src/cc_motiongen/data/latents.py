@@ -1,4 +1,5 @@
-"""The encoder side of the latent contract (``types.py``), shared by every encoder.
+"""The encoder side of the latent contract (its formulas: :mod:`cc_motiongen.contract`),
+shared by every encoder, and the quaternion algebra of the package.
 
 The built-in corpus (:mod:`cc_motiongen.data.synthetic`) and the BVH encoder
 (:mod:`cc_motiongen.data.mocap`) both end in :func:`assemble_latent`, which derives every
@@ -9,7 +10,8 @@ dependent channel the same way, so the contract holds by construction:
   (central differences in seconds, one-sided at the ends), computed per phrase;
 * orientation: unit quaternion (w, x, y, z), sign-continuous (consecutive dot products >= 0);
 * angular velocity (rad/s, world frame) = ``2 * vec(D[q] * conj(q))``, D = ``time_derivative``;
-* curvature (1/m): the path's curvature vector ``a_perp / (|v|^2 + CURVATURE_SPEED_FLOOR^2)``,
+* curvature (1/m): the path's curvature vector ``a_perp / (|v|^2 + CURVATURE_SPEED_FLOOR^2)``
+  (``contract.CURVATURE_SPEED_FLOOR``),
   ``a_perp`` the acceleration normal to the velocity; the floor keeps it finite at rest;
 * tension in [0, 1] (0 curled, 1 fully extended), momentum >= 0 in m^2/s^2 (kinetic energy per
   kilogram), stability in [0, 1] (1 = centre of mass over the support), phase in [0, 1) with one
@@ -20,10 +22,17 @@ from __future__ import annotations
 
 import numpy as np
 
+from cc_motiongen.contract import (
+    angular_velocity,
+    curvature,
+    sign_continuous,
+    time_derivative,
+    unit_quaternions,
+    wrap_phase,
+)
 from cc_motiongen.errors import ShapeError
-from cc_motiongen.types import MotionDim, time_derivative
+from cc_motiongen.types import MotionDim
 
-CURVATURE_SPEED_FLOOR = 1.0  # m/s; below this speed the curvature is damped, not exploded
 IDENTITY = np.array([1.0, 0.0, 0.0, 0.0])
 
 
@@ -66,15 +75,6 @@ def quat_from_rotvec(rotvec: np.ndarray) -> np.ndarray:
     return quat_from_axis_angle(axis, angle)
 
 
-def sign_continuous(q: np.ndarray) -> np.ndarray:
-    """Flip signs along time (axis -2) so consecutive quaternions have non-negative dots."""
-    q = np.array(q, dtype=np.float64, copy=True)
-    dots = np.sum(q[..., 1:, :] * q[..., :-1, :], axis=-1)
-    flips = np.cumsum(dots < 0, axis=-1) % 2
-    sign = np.concatenate([np.ones((*q.shape[:-2], 1)), 1.0 - 2.0 * flips], axis=-1)
-    return q * sign[..., None]
-
-
 def integrate_angular_velocity(
     omega: np.ndarray, dt: float, q0: np.ndarray = IDENTITY
 ) -> np.ndarray:
@@ -96,12 +96,6 @@ def integrate_angular_velocity(
     return sign_continuous(quat_normalize(np.array(out)))
 
 
-def angular_velocity(q: np.ndarray, fps: float) -> np.ndarray:
-    """World-frame angular velocity ``(F, 3)``, rad/s: ``2 vec(D[q] * conj(q))``."""
-    dq = time_derivative(q, fps)
-    return 2.0 * quat_multiply(dq, quat_conjugate(q))[..., 1:]
-
-
 # ---------------------------------------------------------------- other contract channels
 
 
@@ -116,14 +110,6 @@ def phase_from_beats(times: np.ndarray, beat_times: np.ndarray) -> np.ndarray:
     k = np.clip(np.searchsorted(beats, times, side="right") - 1, 0, beats.size - 2)
     cycles = k + (times - beats[k]) / (beats[k + 1] - beats[k])
     return np.mod(cycles, 1.0)
-
-
-def curvature_vector(velocity: np.ndarray, acceleration: np.ndarray) -> np.ndarray:
-    """``(F, 3)`` path curvature vector ``a_perp / (|v|^2 + floor^2)``, 1/m."""
-    speed2 = np.sum(velocity**2, axis=-1, keepdims=True)
-    along = np.sum(acceleration * velocity, axis=-1, keepdims=True) / np.maximum(speed2, 1e-12)
-    normal = acceleration - along * velocity
-    return normal / (speed2 + CURVATURE_SPEED_FLOOR**2)
 
 
 def assemble_latent(
@@ -144,7 +130,7 @@ def assemble_latent(
             expected=f"({frames}, 3), ({frames}, 4)",
             found=(position.shape, quaternion.shape),
         )
-    q = sign_continuous(quat_normalize(quaternion))
+    q = unit_quaternions(np.asarray(quaternion, np.float64))
     velocity = time_derivative(position, fps)
     acceleration = time_derivative(velocity, fps)
     out = np.zeros((frames, MotionDim.CHANNELS))
@@ -155,10 +141,9 @@ def assemble_latent(
     out[:, MotionDim.ANGULAR_VELOCITY] = angular_velocity(q, fps)
     out[:, MotionDim.TENSION] = tension
     out[:, MotionDim.MOMENTUM] = momentum
-    out[:, MotionDim.CURVATURE] = curvature_vector(velocity, acceleration)
+    out[:, MotionDim.CURVATURE] = curvature(velocity, acceleration)
     out[:, MotionDim.STABILITY] = stability
-    out[:, MotionDim.PHASE] = np.mod(phase, 1.0)
+    out[:, MotionDim.PHASE] = wrap_phase(phase)
     out = out.astype(np.float32)
-    wrapped = out[:, MotionDim.PHASE] >= 1.0  # 1 - 1e-9 rounds to 1.0 in float32: a wrap
-    out[wrapped, MotionDim.PHASE] = 0.0
+    out[:, MotionDim.PHASE] = wrap_phase(out[:, MotionDim.PHASE])  # 1 - 1e-9 is 1.0 in float32
     return out

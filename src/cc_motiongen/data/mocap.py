@@ -27,6 +27,7 @@ from scipy.ndimage import gaussian_filter1d
 from scipy.signal import find_peaks
 
 from cc_motiongen.config import AudioConfig
+from cc_motiongen.contract import sign_continuous, time_derivative
 from cc_motiongen.data.bvh import (
     BvhTake,
     detect_unit_scale,
@@ -42,17 +43,12 @@ from cc_motiongen.data.features import (
     split_beats,
     track_id_from_path,
 )
-from cc_motiongen.data.latents import (
-    assemble_latent,
-    phase_from_beats,
-    quat_normalize,
-    sign_continuous,
-)
+from cc_motiongen.data.latents import assemble_latent, phase_from_beats, quat_normalize
 from cc_motiongen.data.retarget import mirror_cmu, to_cmu
 from cc_motiongen.data.retime import BeatWarp, beat_warp
 from cc_motiongen.data.writer import PhraseRecord, write_track
 from cc_motiongen.errors import DataError
-from cc_motiongen.types import AudioFeatures, time_derivative
+from cc_motiongen.types import AudioFeatures
 
 SMOOTH_S = 1.0 / 30.0  # Gaussian sigma of the low-pass before resampling and differencing
 STABILITY_SCALE_M = 0.15
@@ -127,7 +123,9 @@ def take_signals(
     keep = shown <= last
     times, shown = times[keep], shown[keep]
     joints = _smooth_resample(joints, take.fps, shown)
-    quat = quat_normalize(_smooth_resample(sign_continuous(root_q), take.fps, shown))
+    quat = quat_normalize(
+        _smooth_resample(sign_continuous(np.asarray(root_q, np.float64)), take.fps, shown)
+    )
     is_end = np.array([j.end_site for j in take.joints])
     chain = _chain_lengths(take) * scale
     reach = np.linalg.norm(joints - joints[:, :1], axis=2)  # (F, J)

@@ -16,8 +16,8 @@ from __future__ import annotations
 import numpy as np
 from scipy.ndimage import gaussian_filter1d
 
+from cc_motiongen.contract import time_derivative
 from cc_motiongen.errors import DataError, ShapeError
-from cc_motiongen.types import time_derivative
 
 KINEMATIC_SMOOTH_S = 5.0 / 60.0  # AIST++/Bailando: gaussian_filter(speed, 5) at 60 fps
 

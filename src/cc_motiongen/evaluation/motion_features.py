@@ -37,7 +37,7 @@ Geometric features (``GEOMETRIC_NAMES``, Dg = 11); a phrase's speed scale is
                              ψ the unwrapped heading (yaw of the body's forward axis R(q) e_z
                              about y), w = TURN_WINDOW_S · fps frames (at most F - 1)
     curvature_extreme_rate = #peaks of |κ| (as accents, with c for σ and CURVATURE_LEVEL) / T
-    phase_wrap_rate        = #phase wraps / T (a drop >= wrap_min, sanity.phase_steps)
+    phase_wrap_rate        = #phase wraps / T (a drop >= wrap_min, contract.phase_wraps)
     phase_landing          = #wraps within ±LANDING_TOL_S of a kinematic beat or an accent
                              / max(#wraps, 1)   (0 when the phase never wraps)
     pause_share            = mean_t [s_t < PAUSE_LEVEL σ]
@@ -60,9 +60,10 @@ from collections.abc import Sequence
 import numpy as np
 from scipy.ndimage import maximum_filter1d, minimum_filter1d
 
+from cc_motiongen.contract import phase_wraps, time_derivative
 from cc_motiongen.data.latents import quat_conjugate, quat_multiply
 from cc_motiongen.errors import DataError, ShapeError
-from cc_motiongen.types import MotionDim, time_derivative
+from cc_motiongen.types import MotionDim
 from cc_motiongen.validation.beats import (
     check_fps,
     check_motion_batch,
@@ -70,7 +71,7 @@ from cc_motiongen.validation.beats import (
     local_maxima,
     speed_batch,
 )
-from cc_motiongen.validation.sanity import NORM_EPS, phase_steps, quaternion_norms
+from cc_motiongen.validation.sanity import NORM_EPS, quaternion_norms
 
 KINETIC_NAMES: tuple[str, ...] = (
     "ke_horizontal",
@@ -237,7 +238,7 @@ def phase_landing(
     motion: np.ndarray, events: np.ndarray, fps: float, wrap_min: float
 ) -> tuple[np.ndarray, np.ndarray]:
     """``(N,)`` wrap counts and the fraction of wraps within ``LANDING_TOL_S`` of an event."""
-    wraps = phase_steps(motion) <= -wrap_min  # (N, F - 1): the wrap lands on frame t + 1
+    wraps = phase_wraps(np.diff(motion[..., MotionDim.PHASE], axis=1), wrap_min)  # (N, F - 1)
     size = 2 * round(LANDING_TOL_S * fps) + 1
     near = maximum_filter1d(events.astype(np.uint8), size=size, axis=1, mode="constant") > 0
     count = wraps.sum(axis=1)

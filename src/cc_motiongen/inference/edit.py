@@ -28,6 +28,7 @@ import numpy as np
 import torch
 
 from cc_motiongen.config import SamplingConfig
+from cc_motiongen.contract import time_derivative
 from cc_motiongen.data.condition import song_condition
 from cc_motiongen.data.features import SongAnalysis
 from cc_motiongen.data.floor_frame import FloorFrame, frame_at, from_floor, to_floor
@@ -36,7 +37,7 @@ from cc_motiongen.inference.sampler import MIN_FRAMES, SpeculativeSampler, resam
 from cc_motiongen.inference.song import song_context, song_spans
 from cc_motiongen.output.folder import ReportData
 from cc_motiongen.results import GenerationResult, Verdict
-from cc_motiongen.types import AudioCondition, Candidate, MotionDim, time_derivative
+from cc_motiongen.types import AudioCondition, Candidate, MotionDim
 from cc_motiongen.validation.beats import beat_alignment_batch
 
 RAMP_FRAMES = 24  # cross-fade inside the stretch at each seam (fewer in a short stretch)

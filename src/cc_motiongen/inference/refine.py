@@ -7,20 +7,20 @@ violations of the sanity checks plus a proximity term to the sample::
     L(x) = sum_k violation_k(x) + refine_proximity * mean(((x - P(x0)) / s) ** 2)
 
 ``x0`` is the sample, ``s`` the per-channel scale (the data's std when given, else the
-sample's own) and ``P`` the projection onto the latent contract (types.py): quaternions
-normalised and sign-aligned to their predecessor, phase unwrapped, held where it would move
-backward and wrapped into [0, 1), velocity and acceleration the time derivatives of position and
-velocity. For the sample itself, position, velocity and acceleration are replaced by the nearest
-coherent triple (:class:`~cc_motiongen.model.contract.CoherentProjection`, weighted least
-squares in the scale ``s``; the solver the in-loop projection shares), so
-neither the stated position nor the stated derivatives are trusted blindly; after the
-iterations ``x`` is projected again, its derivatives following the moved position.
+sample's own) and ``P`` the projection onto the latent contract, the one the sampler applies
+(:class:`~cc_motiongen.model.contract.ContractProjection`, in the metric ``s``): quaternions
+unit and sign-continuous, angular velocity and curvature derived, tension, momentum and
+stability in their ranges, phase monotone, at the tempo's rate when it is known, in [0, 1).
+For the sample itself, position, velocity and acceleration are replaced by the nearest coherent
+triple (weighted least squares in the scale ``s``), so neither the stated position nor the
+stated derivatives are trusted blindly; after the iterations ``x`` is projected again with its
+position kept, the derivatives following the moved position.
 
 The violations (quaternion norm, sign and step; velocity and acceleration coherence; backward
 phase; jerk above half the checker's percentile threshold) are zero at a projected point except
-jerk and rotation steps, which the gradient reduces. The phase rate against the tempo is not
-refined. The refined motion is re-checked and re-scored and kept only if it passes and its
-musicality does not fall by more than ``refine_score_margin`` (:func:`refine_candidate`).
+jerk and rotation steps, which the gradient reduces. The refined motion is re-checked and
+re-scored and kept only if it passes and its musicality does not fall by more than
+``refine_score_margin`` (:func:`refine_candidate`).
 """
 
 from __future__ import annotations
@@ -34,25 +34,12 @@ import scipy.optimize
 import torch
 
 from cc_motiongen.config import RefineConfig, SanityConfig
+from cc_motiongen.contract import jerk_magnitude, phase_steps, time_derivative
 from cc_motiongen.errors import ShapeError
 from cc_motiongen.inference.smoothing import least_smoothing
-from cc_motiongen.model.contract import (
-    CoherentProjection,
-    channel_scale,
-    monotone_phase,
-    one_thread,
-    phase_steps,
-    unit_quaternions,
-)
+from cc_motiongen.model.contract import ContractProjection, channel_scale, one_thread
 from cc_motiongen.results import RefinementRecord
-from cc_motiongen.types import (
-    AudioCondition,
-    Candidate,
-    MotionDim,
-    MusicalityScore,
-    SanityReport,
-    time_derivative,
-)
+from cc_motiongen.types import AudioCondition, Candidate, MotionDim, MusicalityScore, SanityReport
 
 JERK_TARGET = 0.5  # aim the jerk hinge at this fraction of the sanity percentile threshold
 ANGLE_TARGET = 0.5  # aim the rotation-step hinge at this fraction of the sanity maximum
@@ -60,6 +47,8 @@ GRADIENT_TERMS = ("jerk", "quat_step")  # the violations projection cannot remov
 LBFGS_HISTORY = 20
 LBFGS_TOLERANCE = 1e-9
 LBFGS_EVALUATIONS = 2  # objective evaluations per iteration at most (line search included)
+JERK_EPS = 1e-12  # inside the jerk's square root: smooth at 0, no NaN gradient
+PROJECTIONS_KEPT = 4  # metrics whose projection (and its linear maps) a refiner keeps
 
 
 class _Checker(Protocol):
@@ -72,12 +61,6 @@ class _Scorer(Protocol):
     def score_batch(
         self, motion: np.ndarray, fps: float, condition: AudioCondition
     ) -> list[MusicalityScore]: ...
-
-
-def _jerk(position: torch.Tensor, fps: float) -> torch.Tensor:
-    """|third difference of position| per frame, dt = 1/fps, ``(F - 3,)`` (as the checker)."""
-    jerk = torch.diff(position, n=3, dim=0) * fps**3
-    return torch.sqrt(torch.sum(jerk**2, dim=1) + 1e-12)  # smooth at 0: no NaN gradient
 
 
 def _relative(err: torch.Tensor, ref: torch.Tensor, floor: float) -> torch.Tensor:
@@ -94,6 +77,7 @@ class ProximalRefiner:
         self.proximity = refine.proximity
         self.smooth = refine.smooth
         self.sanity = sanity
+        self._projections: dict[bytes, ContractProjection] = {}
 
     def violations(self, x: torch.Tensor, fps: float) -> dict[str, torch.Tensor]:
         """Each constraint's violation as a scalar tensor (zero when satisfied)."""
@@ -112,46 +96,46 @@ class ProximalRefiner:
         # through the difference would make position jagged, the adjoint being high-frequency).
         dv = time_derivative(pos, fps).detach()
         da = time_derivative(vel, fps).detach()
+        jerk = jerk_magnitude(pos, fps, eps=JERK_EPS)
+        phase = x[:, MotionDim.PHASE]
         return {
             "quat_norm": torch.mean((norm - 1.0) ** 2),
             "quat_sign": torch.mean(torch.relu(-dots) ** 2),
             "quat_step": torch.mean(torch.relu(cos_target - dots.abs()) ** 2),
             "velocity": _relative(vel - dv, dv, cfg.coherence_floor),
             "acceleration": _relative(acc - da, da, cfg.coherence_floor),
-            "phase_backward": torch.mean(
-                torch.relu(-self._phase_steps(x[:, MotionDim.PHASE])) ** 2
-            ),
-            "jerk": torch.mean(torch.relu(_jerk(pos, fps) - jerk_target) ** 2) / jerk_target**2,
+            "phase_backward": torch.mean(torch.relu(-phase_steps(phase, cfg.phase_wrap_min)) ** 2),
+            "jerk": torch.mean(torch.relu(jerk - jerk_target) ** 2) / jerk_target**2,
         }
 
-    def _phase_steps(self, phase: torch.Tensor) -> torch.Tensor:
-        """Frame-to-frame phase change, a drop of at least ``phase_wrap_min`` read as a wrap
-        (the checker's rule)."""
-        return phase_steps(phase, self.sanity.phase_wrap_min)
+    def projection(self, scale: np.ndarray) -> ContractProjection:
+        """The contract's projection in the metric ``scale`` ``(25,)`` (one kept per metric:
+        its linear maps are built once per frame count)."""
+        key = np.asarray(scale, np.float64).tobytes()
+        if key not in self._projections:
+            if len(self._projections) >= PROJECTIONS_KEPT:
+                self._projections.clear()
+            self._projections[key] = ContractProjection(self.sanity, None, scale)
+        return self._projections[key]
 
     def project(
-        self, x: torch.Tensor, fps: float, coherence: CoherentProjection | None = None
+        self,
+        x: torch.Tensor,
+        fps: float,
+        scale: np.ndarray | None = None,
+        tempo: float | None = None,
+        keep_position: bool = False,
     ) -> torch.Tensor:
-        """Project onto the latent contract: unit sign-continuous quaternions, coherent
-        derivatives, monotone phase in [0, 1). Idempotent.
-
-        Derivatives come from ``coherence`` (the nearest coherent triple) when given, else
-        they are rebuilt from position (what the steps after the anchor use: the anchor is
-        coherent and the gradient moves position, so its derivatives follow it).
-        """
-        x = x.detach().clone()
-        # Unit and sign-aligned: q and -q are one rotation (the shared contract, time last).
-        x[:, MotionDim.QUATERNION] = unit_quaternions(x[:, MotionDim.QUATERNION].T).T
-        if coherence is None:  # derivatives rebuilt from position
-            x[:, MotionDim.VELOCITY] = time_derivative(x[:, MotionDim.POSITION], fps)
-            x[:, MotionDim.ACCELERATION] = time_derivative(x[:, MotionDim.VELOCITY], fps)
-        else:  # the nearest coherent (position, velocity, acceleration)
-            groups = (MotionDim.POSITION, MotionDim.VELOCITY, MotionDim.ACCELERATION)
-            values = coherence(*(x[:, g].numpy() for g in groups))
-            for group, value in zip(groups, values, strict=True):
-                x[:, group] = torch.as_tensor(value, dtype=x.dtype)
-        x[:, MotionDim.PHASE] = monotone_phase(x[:, MotionDim.PHASE], self.sanity.phase_wrap_min)
-        return x
+        """``(F, 25)`` motion projected onto the latent contract (the sampler's projection,
+        :meth:`ContractProjection.physical`, in the metric ``scale``; None: the motion's own
+        std). Idempotent up to float rounding. ``keep_position``: derivatives rebuilt from the
+        stated position (what the steps after the anchor use: the gradient moved position,
+        so its derivatives follow it) instead of the nearest coherent triple."""
+        x = x.detach()
+        scales = channel_scale(x.numpy() if scale is None else None, scale)
+        with torch.no_grad():
+            out = self.projection(scales).physical(x.T[None], fps, tempo, keep_position)
+        return out[0].T.contiguous()
 
     def refine(
         self,
@@ -173,15 +157,13 @@ class ProximalRefiner:
         if self.smooth:  # stage 1: the least low-pass filtering meeting jerk and rotation bounds
             motion, _ = least_smoothing(motion, fps, self.sanity, tempo)
         scales = channel_scale(motion, scale)
-        coherence = CoherentProjection(motion.shape[0], fps, scales)
-        anchor = self.project(torch.as_tensor(np.asarray(motion, np.float64)), fps, coherence)
+        anchor = self.project(torch.as_tensor(np.asarray(motion, np.float64)), fps, scales, tempo)
         with torch.no_grad():
             active = float(sum(self.violations(anchor, fps)[k] for k in GRADIENT_TERMS))
         if active == 0.0:  # nothing left that needs a gradient: the projection is the answer
             return anchor.numpy().astype(np.float32)
         moved = self._descend(anchor, torch.as_tensor(scales), fps)
-        with torch.no_grad():  # the projection: derivatives follow the moved position
-            refined = self.project(moved, fps)
+        refined = self.project(moved, fps, scales, tempo, keep_position=True)
         return refined.numpy().astype(np.float32)
 
     def _descend(self, anchor: torch.Tensor, s: torch.Tensor, fps: float) -> torch.Tensor:

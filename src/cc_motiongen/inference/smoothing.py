@@ -28,7 +28,8 @@ import numpy as np
 from scipy.ndimage import gaussian_filter1d
 
 from cc_motiongen.config import SanityConfig
-from cc_motiongen.types import MotionDim, time_derivative
+from cc_motiongen.contract import jerk_magnitude, unit_quaternions, wrap_phase
+from cc_motiongen.types import MotionDim
 from cc_motiongen.validation.sanity import max_rotation_deg, quaternion_norms
 
 BOUND_MARGIN = 1e-3  # relative: clamped values sit this far inside the bound
@@ -43,18 +44,10 @@ SMOOTHED_GROUPS = (
 SIGMAS_S = (0.0, 0.033, 0.05, 0.067, 0.1, 0.133, 0.2)  # filter widths tried, seconds
 
 
-def align_quaternions(quat: np.ndarray) -> np.ndarray:
-    """Unit quaternions ``(F, 4)`` with signs flipped so consecutive dot products are >= 0."""
-    quat = quat / np.maximum(np.linalg.norm(quat, axis=1, keepdims=True), 1e-8)
-    flips = np.sum(quat[1:] * quat[:-1], axis=1) < 0
-    signs = np.concatenate([[1.0], np.cumprod(np.where(flips, -1.0, 1.0))])
-    return quat * signs[:, None]
-
-
 def jerk_values(position: np.ndarray, fps: float, quantile: float) -> tuple[float, float]:
-    """(max, quantile) of the jerk magnitude of ``(F, 3)`` position, as the checker measures."""
-    jerk = time_derivative(time_derivative(time_derivative(position[None], fps), fps), fps)[0]
-    mag = np.linalg.norm(jerk, axis=1)
+    """(max, quantile) of the jerk magnitude of ``(F, 3)`` position: the checker's reading
+    (:func:`cc_motiongen.contract.jerk_magnitude`, the third difference)."""
+    mag = jerk_magnitude(position, fps)
     return float(mag.max()), float(np.percentile(mag, quantile))
 
 
@@ -71,8 +64,7 @@ def tempo_phase(phase: np.ndarray, fps: float, tempo: float) -> np.ndarray:
     ramp = t * tempo / 60.0
     angle = 2 * np.pi * (phase - ramp)
     offset = np.arctan2(np.mean(np.sin(angle)), np.mean(np.cos(angle))) / (2 * np.pi)
-    out = np.mod(offset + ramp, 1.0)
-    return np.where(out >= 1.0, 0.0, out)
+    return wrap_phase(offset + ramp)
 
 
 def low_pass(x: np.ndarray, sigma: float) -> np.ndarray:
@@ -95,12 +87,12 @@ def smooth(motion: np.ndarray, fps: float, sigma_s: float) -> np.ndarray:
     Gaussian-filtered (width in seconds). Coherence of the derivatives is left to the
     refiner's projection, which weighs the stated position against the stated derivatives."""
     x = np.asarray(motion, dtype=np.float64).copy()
-    x[:, MotionDim.QUATERNION] = align_quaternions(x[:, MotionDim.QUATERNION])
+    x[:, MotionDim.QUATERNION] = unit_quaternions(x[:, MotionDim.QUATERNION])
     if sigma_s > 0:
         sigma = sigma_s * fps
         for group in SMOOTHED_GROUPS:
             x[:, group] = low_pass(x[:, group], sigma)
-        x[:, MotionDim.QUATERNION] = align_quaternions(x[:, MotionDim.QUATERNION])
+        x[:, MotionDim.QUATERNION] = unit_quaternions(x[:, MotionDim.QUATERNION])
     return x
 
 

@@ -1,18 +1,20 @@
-"""The latent contract as a projection, in the sampling loop and in refinement.
+"""The one projection onto the latent contract, in the sampling loop and in refinement.
 
 The x0 clamp (``clamp.py``) bounds every channel; :class:`ContractProjection` goes
-further and moves an x0 estimate onto the latent contract (``types.py``), batched over
-candidates, on the estimate's device, channel-first ``(B, 25, T)``:
+further and moves motion onto the latent contract (its formulas: :mod:`cc_motiongen.contract`),
+batched over candidates, on the motion's device, channel-first ``(B, 25, T)``. The sampler
+applies it to every step's x0 estimate (:meth:`ContractProjection.normalised`) and to the
+drawn motion; refinement (``inference/refine.py``) to its anchor and to its result:
 
 * quaternions normalised and sign-continuous (consecutive dot products >= 0);
 * position, velocity, acceleration replaced by the nearest coherent triple in the std-weighted
-  least squares of :class:`CoherentProjection` (the same solver refinement uses; here its
-  factorisation is applied as one dense linear map per axis, one ``bmm`` per candidate so that a
-  candidate's rounding does not depend on its batch);
-  velocity and acceleration are then exactly ``time_derivative`` of position and velocity;
+  least squares of :class:`CoherentProjection` (its factorisation applied as one dense linear
+  map per axis, one ``bmm`` per candidate so that a candidate's rounding does not depend on its
+  batch), or, with ``keep_position``, the stated position kept and the derivatives rebuilt from
+  it; velocity and acceleration are then exactly ``time_derivative`` of position and velocity;
 * angular velocity ``2 vec(D[q] conj(q))`` of the projected quaternion, curvature
-  ``a_perp / (|v|^2 + 1)`` of the projected derivatives (``data/latents.py``), its magnitude
-  held within ``sanity.curvature_max``;
+  ``a_perp / (|v|^2 + 1)`` of the projected derivatives, its magnitude held within
+  ``sanity.curvature_max``;
 * tension and stability clamped into [0, 1], momentum to >= 0;
 * phase unwrapped, every backward step held, and with a tempo its least-squares rate pulled into
   ``tempo / 60 * (1 +- PHASE_RATE_TARGET * phase_rate_tol)``, then wrapped into [0, 1).
@@ -34,15 +36,25 @@ from scipy.sparse.linalg import splu
 from torch import Tensor
 
 from cc_motiongen.config import SanityConfig
+from cc_motiongen.contract import (
+    RANGES,
+    angular_velocity,
+    curvature,
+    derivative_operator,
+    least_squares_slope,
+    phase_steps,
+    time_derivative,
+    unit_quaternions,
+    wrap_phase,
+)
 from cc_motiongen.errors import ShapeError
 from cc_motiongen.model.clamp import Clip
-from cc_motiongen.types import MotionDim, time_derivative
+from cc_motiongen.types import MotionDim
 
 SCALE_FLOOR = 1e-3  # smallest channel scale, so a constant channel is not blown up
 PHASE_STEP_CAP = 0.999  # of the longest forward phase step that cannot read as backward
 PHASE_RATE_TARGET = 0.5  # pull the phase rate within this fraction of sanity.phase_rate_tol
 CURVATURE_MARGIN = 1e-3  # relative: held curvature sits this far inside the sanity bound
-CURVATURE_SPEED_FLOOR = 1.0  # m/s, as data/latents.py (which the model layer cannot import)
 MAP_CACHE = 8  # (frames, fps, device, dtype) linear maps kept
 DENSE_MAX_FRAMES = 512  # longer motions (a whole song) use the sparse factorisation, O(frames)
 
@@ -58,25 +70,6 @@ def one_thread() -> Iterator[None]:
         yield
     finally:
         torch.set_num_threads(threads)
-
-
-def derivative_operator(frames: int, fps: float) -> sparse.csr_matrix:
-    """The latent contract's derivative as a sparse banded ``(F, F)`` matrix: ``D @ x`` equals
-    :func:`cc_motiongen.types.time_derivative` of ``x (F, C)`` (one-sided at the two ends,
-    central inside), built from its ``2F`` entries alone: O(F) memory for a song of any length.
-    """
-    if frames < 2:
-        raise ShapeError("a derivative needs at least 2 frames", expected=">= 2", found=frames)
-    inner = np.arange(1, frames - 1)
-    rows = np.concatenate([[0, 0], inner, inner, [frames - 1, frames - 1]])
-    cols = np.concatenate([[0, 1], inner - 1, inner + 1, [frames - 2, frames - 1]])
-    half = fps / 2.0
-    values = np.concatenate(
-        [[-fps, fps], np.full(inner.size, -half), np.full(inner.size, half), [-fps, fps]]
-    ).astype(np.float64)
-    d = sparse.csr_matrix((values, (rows, cols)), shape=(frames, frames))
-    d.sort_indices()
-    return d
 
 
 def channel_scale(motion: np.ndarray | None, scale: np.ndarray | None) -> np.ndarray:
@@ -138,22 +131,6 @@ class CoherentProjection:
 # ---------------------------------------------------------------- the contract, time last
 
 
-def unit_quaternions(q: Tensor) -> Tensor:
-    """``(..., 4, T)`` normalised and sign-aligned along time (consecutive dots >= 0)."""
-    q = q / torch.linalg.vector_norm(q, dim=-2, keepdim=True).clamp_min(1e-8)
-    flips = torch.sum(q[..., 1:] * q[..., :-1], dim=-2) < 0  # (..., T - 1)
-    first = torch.ones_like(flips[..., :1], dtype=q.dtype)
-    signs = torch.cat([first, torch.cumprod(1.0 - 2.0 * flips.to(q.dtype), -1)], dim=-1)
-    return q * signs[..., None, :]
-
-
-def phase_steps(phase: Tensor, wrap_min: float) -> Tensor:
-    """``(..., T - 1)`` frame-to-frame phase change; a drop of at least ``wrap_min`` is a wrap
-    (the checker's rule)."""
-    steps = torch.diff(phase, dim=-1)
-    return torch.where(steps <= -wrap_min, steps + 1.0, steps)
-
-
 def monotone_steps(phase: Tensor, wrap_min: float) -> Tensor:
     """``(..., T)`` forward steps (the first 0): every backward step held (running maximum),
     each step capped just below ``1 - wrap_min`` (a longer one would wrap into a drop that the
@@ -164,26 +141,12 @@ def monotone_steps(phase: Tensor, wrap_min: float) -> Tensor:
     return torch.diff(held, dim=-1, prepend=held[..., :1]).clamp_max(cap)
 
 
-def wrap_phase(start: Tensor, steps: Tensor) -> Tensor:
-    """``start (..., 1) + cumsum(steps)`` wrapped into [0, 1)."""
-    wrapped = torch.remainder(start + torch.cumsum(steps, -1), 1.0)
-    return torch.where(wrapped >= 1.0, wrapped - 1.0, wrapped)  # remainder(-tiny) == 1.0
-
-
-def monotone_phase(phase: Tensor, wrap_min: float) -> Tensor:
-    """``(..., T)`` phase unwrapped, backward steps held, wrapped into [0, 1) again."""
-    return wrap_phase(phase[..., :1], monotone_steps(phase, wrap_min))
-
-
 def steps_at_rate(steps: Tensor, low: float, high: float, cap: float) -> Tensor:
     """``(..., T)`` monotone steps (first 0) whose least-squares phase slope (cycles per frame)
     lies in ``[low, high]``: a slope above is scaled down (steps stay >= 0), one below gets a
     constant added to every step (a ramp adds its slope exactly); inside, steps are kept."""
-    frames = steps.shape[-1]
-    t = torch.arange(frames, dtype=steps.dtype, device=steps.device)
-    tc = t - t.mean()
-    u = torch.cumsum(steps, -1)
-    slope = ((u - u.mean(-1, keepdim=True)) * tc).sum(-1, keepdim=True) / (tc * tc).sum()
+    t = torch.arange(steps.shape[-1], dtype=steps.dtype, device=steps.device)
+    slope = least_squares_slope(torch.cumsum(steps, -1), t, keepdims=True)
     scale = torch.where(slope > high, high / slope.clamp_min(1e-30), torch.ones_like(slope))
     ramp = torch.where(slope < low, low - slope, torch.zeros_like(slope))
     moved = (steps * scale + ramp * (t > 0).to(steps.dtype)).clamp_max(cap)
@@ -191,19 +154,8 @@ def steps_at_rate(steps: Tensor, low: float, high: float, cap: float) -> Tensor:
     return torch.where(inside, steps, moved)
 
 
-def quaternion_rate(q: Tensor, fps: float) -> Tensor:
-    """World angular velocity ``2 vec(D[q] conj(q))`` of unit ``(..., 4, T)`` -> ``(..., 3, T)``."""
-    dq = time_derivative(q, fps, axis=-1)
-    w, v = q[..., :1, :], q[..., 1:, :]
-    dw, dv = dq[..., :1, :], dq[..., 1:, :]
-    return 2.0 * (w * dv - dw * v - torch.linalg.cross(dv, v, dim=-2))
-
-
-def curvature(velocity: Tensor, acceleration: Tensor, bound: float) -> Tensor:
-    """``a_perp / (|v|^2 + floor^2)`` of ``(..., 3, T)``, magnitude held within ``bound``."""
-    speed2 = torch.sum(velocity * velocity, dim=-2, keepdim=True)
-    along = torch.sum(acceleration * velocity, dim=-2, keepdim=True) / speed2.clamp_min(1e-12)
-    value = (acceleration - along * velocity) / (speed2 + CURVATURE_SPEED_FLOOR**2)
+def held_norm(value: Tensor, bound: float) -> Tensor:
+    """``(..., 3, T)`` vectors scaled down where their magnitude exceeds ``bound``."""
     norm = torch.linalg.vector_norm(value, dim=-2, keepdim=True)
     return value * (bound / norm.clamp_min(bound)).clamp_max(1.0)
 
@@ -213,18 +165,21 @@ class ContractProjection:
 
     ``motion_mean``/``motion_std`` ``(25,)`` are the normaliser's: the std is the metric of the
     coherent triple (normalised units), and :meth:`normalised` wraps the projection for the
-    sampler's normalised x0 estimates. Linear maps are built once per (frames, fps, device).
+    sampler's normalised x0 estimates. Refinement, which works in physical units alone, passes
+    its own metric as ``motion_std`` and None as the mean. Linear maps are built once per
+    (frames, fps, device, dtype).
     """
 
     def __init__(self, sanity: SanityConfig, motion_mean, motion_std) -> None:
         self.sanity = sanity
-        self.mean = np.asarray(motion_mean, np.float64).reshape(-1)
         self.std = np.asarray(motion_std, np.float64).reshape(-1)
-        if not self.mean.shape == self.std.shape == (MotionDim.CHANNELS,):
+        self.mean = None if motion_mean is None else np.asarray(motion_mean, np.float64).ravel()
+        shapes = {self.std.shape, self.std.shape if self.mean is None else self.mean.shape}
+        if shapes != {(MotionDim.CHANNELS,)}:
             raise ShapeError(
                 "the projection needs one mean and std per motion channel",
                 expected=(MotionDim.CHANNELS,),
-                found=(self.mean.shape, self.std.shape),
+                found=sorted(shapes),
             )
         self.scale = channel_scale(None, self.std)
         self._maps: dict[tuple, Tensor] = {}
@@ -239,8 +194,13 @@ class ContractProjection:
             self._maps[key] = torch.as_tensor(maps).to(like.device, like.dtype)
         return self._maps[key]
 
-    def physical(self, x: Tensor, fps: float, tempo: float | None = None) -> Tensor:
-        """Projected copy of physical ``(B, 25, T)`` motion at ``fps`` (tempo in bpm or None)."""
+    def physical(
+        self, x: Tensor, fps: float, tempo: float | None = None, keep_position: bool = False
+    ) -> Tensor:
+        """Projected copy of physical ``(B, 25, T)`` motion at ``fps`` (tempo in bpm or None).
+        ``keep_position``: the stated position is kept and its derivatives rebuilt from it (what
+        refinement needs after its gradient moved the position), instead of the nearest
+        coherent triple."""
         if x.ndim != 3 or x.shape[1] != MotionDim.CHANNELS or x.shape[2] < 4:
             raise ShapeError(
                 "the contract projection expects (B, 25, T >= 4) motion",
@@ -249,19 +209,18 @@ class ContractProjection:
             )
         cfg = self.sanity
         out = x.clone()
-        quat = unit_quaternions(x[:, MotionDim.QUATERNION])
+        quat = unit_quaternions(x[:, MotionDim.QUATERNION], axis=-1)
         out[:, MotionDim.QUATERNION] = quat
-        out[:, MotionDim.ANGULAR_VELOCITY] = quaternion_rate(quat, fps)
-        position = self.positions(x, fps)  # (B, 3, F)
-        velocity = time_derivative(position, fps, axis=-1)
+        out[:, MotionDim.ANGULAR_VELOCITY] = angular_velocity(quat, fps, axis=-1)
+        position = x[:, MotionDim.POSITION] if keep_position else self.positions(x, fps)
+        velocity = time_derivative(position, fps, axis=-1)  # (B, 3, F)
         acceleration = time_derivative(velocity, fps, axis=-1)
         for group, value in zip(_TRIPLE, (position, velocity, acceleration), strict=True):
             out[:, group] = value
         bound = cfg.curvature_max * (1.0 - CURVATURE_MARGIN)
-        out[:, MotionDim.CURVATURE] = curvature(velocity, acceleration, bound)
-        out[:, MotionDim.TENSION] = x[:, MotionDim.TENSION].clamp(0.0, 1.0)
-        out[:, MotionDim.MOMENTUM] = x[:, MotionDim.MOMENTUM].clamp_min(0.0)
-        out[:, MotionDim.STABILITY] = x[:, MotionDim.STABILITY].clamp(0.0, 1.0)
+        out[:, MotionDim.CURVATURE] = held_norm(curvature(velocity, acceleration, axis=-1), bound)
+        for channel, (low, high) in RANGES.items():
+            out[:, channel] = x[:, channel].clamp(low, high)
         out[:, MotionDim.PHASE] = self.phase(x[:, MotionDim.PHASE], fps, tempo)
         return out
 
@@ -298,10 +257,13 @@ class ContractProjection:
             slack = PHASE_RATE_TARGET * self.sanity.phase_rate_tol
             cap = (1.0 - wrap_min) * PHASE_STEP_CAP
             steps = steps_at_rate(steps, rate * (1 - slack), rate * (1 + slack), cap)
-        return wrap_phase(phase[..., :1], steps)
+        return wrap_phase(phase[..., :1] + torch.cumsum(steps, -1))
 
     def normalised(self, frames: int, fps: float, tempo: float | None = None) -> Clip:
         """The in-loop projection of normalised x0 estimates ``(B, 25, frames)`` at ``fps``."""
+        if self.mean is None:
+            raise ShapeError("normalised x0 needs the normaliser's mean", key="motion_mean")
+        units = (self.mean, self.std)
         cache: dict[tuple, tuple[Tensor, Tensor]] = {}
 
         def project(x0: Tensor) -> Tensor:
@@ -314,8 +276,7 @@ class ContractProjection:
             key = (x0.device, x0.dtype)
             if key not in cache:
                 cache[key] = tuple(  # type: ignore[assignment]
-                    torch.as_tensor(v).to(x0.device, x0.dtype)[:, None]
-                    for v in (self.mean, self.std)
+                    torch.as_tensor(v).to(x0.device, x0.dtype)[:, None] for v in units
                 )
             mean, std = cache[key]
             with one_thread() if x0.device.type == "cpu" else nullcontext():

@@ -17,13 +17,14 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.ndimage import gaussian_filter1d
 
+from cc_motiongen.contract import sign_continuous, time_derivative
 from cc_motiongen.data.bvh import parse_bvh_text
-from cc_motiongen.data.latents import quat_normalize, sign_continuous
+from cc_motiongen.data.latents import quat_normalize
 from cc_motiongen.data.mocap import SMOOTH_S, kinematic_beats, take_signals
 from cc_motiongen.render.bvh_out import bvh_text
 from cc_motiongen.render.decode import DecodedMotion
 from cc_motiongen.render.quat import heading
-from cc_motiongen.types import MotionDim, time_derivative
+from cc_motiongen.types import MotionDim
 
 REL_FLOOR = {"tension": 0.05, "momentum": 0.01, "stability": 0.05}
 CONTACT_M = 0.02  # a foot joint this close to the floor is in contact

@@ -15,8 +15,9 @@ from __future__ import annotations
 
 import numpy as np
 
+from cc_motiongen.contract import time_derivative
 from cc_motiongen.render import quat
-from cc_motiongen.types import MotionDim, time_derivative
+from cc_motiongen.types import MotionDim
 
 FUTURE_S = (1.0 / 3.0, 2.0 / 3.0, 1.0)
 MOMENTUM_SCALE = 0.05  # m^2/s^2: log1p(momentum / scale)

@@ -25,8 +25,9 @@ import torch
 import torch.nn.functional as F
 
 from cc_motiongen.config import TrainingConfig
+from cc_motiongen.contract import time_derivative
 from cc_motiongen.errors import ShapeError
-from cc_motiongen.types import MotionDim, time_derivative
+from cc_motiongen.types import MotionDim
 
 Fps = float | torch.Tensor  # a scalar, or (B,) per sample
 

@@ -26,9 +26,10 @@ from typing import Literal, get_args
 import numpy as np
 from scipy.ndimage import gaussian_filter1d, maximum_filter1d, minimum_filter1d
 
+from cc_motiongen.contract import time_derivative
 from cc_motiongen.data.motion_beats import KINEMATIC_SMOOTH_S, check_fps, local_minima
 from cc_motiongen.errors import DataError, ShapeError
-from cc_motiongen.types import AudioCondition, BeatAlignment, MotionDim, time_derivative
+from cc_motiongen.types import AudioCondition, BeatAlignment, MotionDim
 
 Direction = Literal["music_to_motion", "motion_to_music"]
 DIRECTIONS: tuple[str, ...] = get_args(Direction)

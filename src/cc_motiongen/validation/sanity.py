@@ -42,14 +42,16 @@ from collections.abc import Callable
 import numpy as np
 
 from cc_motiongen.config import SanityConfig
-from cc_motiongen.errors import DataError
-from cc_motiongen.types import (
-    CheckResult,
-    MotionDim,
-    MotionTrajectory,
-    SanityReport,
+from cc_motiongen.contract import (
+    RANGES,
+    jerk_magnitude,
+    phase_rate,
+    phase_wraps,
+    range_excess,
     time_derivative,
 )
+from cc_motiongen.errors import DataError
+from cc_motiongen.types import CheckResult, MotionDim, MotionTrajectory, SanityReport
 from cc_motiongen.validation.beats import check_fps, check_motion_batch
 
 CHECK_NAMES: tuple[str, ...] = (
@@ -73,15 +75,10 @@ MIN_FRAMES = 4  # a third difference needs four frames
 SECONDS_PER_MINUTE = 60.0
 COMPUTE_DTYPE = np.float32
 NORM_EPS = 1e-12  # quaternions shorter than this are treated as zero (continuity angle 180)
+BOUNDED = (MotionDim.TENSION, MotionDim.MOMENTUM, MotionDim.STABILITY)  # the *_range order
 
 
 # ---------------------------------------------------------------- measurements, (N, F, 25) -> (N,)
-
-
-def jerk_magnitude(motion: np.ndarray, fps: float) -> np.ndarray:
-    """``(N, F - 3)`` |third derivative of position|, dt = 1/fps."""
-    jerk = np.diff(motion[..., MotionDim.POSITION], n=3, axis=1) * fps**3
-    return np.sqrt(np.sum(jerk * jerk, axis=-1))
 
 
 def quaternion_norms(motion: np.ndarray) -> np.ndarray:
@@ -101,27 +98,6 @@ def max_rotation_deg(motion: np.ndarray, norms: np.ndarray) -> np.ndarray:
     return np.degrees(2.0 * np.arccos(np.clip(dots.min(axis=1), 0.0, 1.0)))
 
 
-def phase_steps(motion: np.ndarray) -> np.ndarray:
-    """``(N, F - 1)`` frame-to-frame phase change."""
-    return np.diff(motion[..., MotionDim.PHASE], axis=1)
-
-
-def unwrapped_phase(motion: np.ndarray, wrap_min: float) -> np.ndarray:
-    """``(N, F)`` phase with one cycle added at every wrap-around (a drop >= ``wrap_min``)."""
-    wraps = phase_steps(motion) <= -wrap_min
-    cycles = np.concatenate([np.zeros((motion.shape[0], 1)), np.cumsum(wraps, axis=1)], axis=1)
-    return motion[..., MotionDim.PHASE] + cycles
-
-
-def phase_rate(motion: np.ndarray, fps: float, wrap_min: float) -> np.ndarray:
-    """``(N,)`` cycles per second: least-squares slope of the unwrapped phase over time."""
-    u = unwrapped_phase(motion, wrap_min)
-    t = np.arange(motion.shape[1]) / fps
-    tc = t - t.mean()
-    # Row-wise sums, not a matmul: BLAS would sum differently for N = 1 and N > 1.
-    return ((u - u.mean(axis=1, keepdims=True)) * tc).sum(axis=1) / (tc * tc).sum()
-
-
 def coherence_error(stated: np.ndarray, source: np.ndarray, fps: float, floor: float) -> np.ndarray:
     """``(N,)`` worst-frame ‖stated - D[source]‖ relative to the clip's rms ‖D[source]‖ + floor."""
     reference = time_derivative(source, fps)
@@ -139,7 +115,7 @@ def _max_abs(m: np.ndarray, fps: float, tempo: float | None, c: SanityConfig) ->
 
 
 def _jerk(m: np.ndarray, fps: float, tempo: float | None, c: SanityConfig) -> Values:
-    jerk = jerk_magnitude(m, fps)
+    jerk = jerk_magnitude(m[..., MotionDim.POSITION], fps)
     return jerk.max(axis=1), np.percentile(jerk, c.jerk_quantile, axis=1)
 
 
@@ -151,13 +127,14 @@ def _quaternion(m: np.ndarray, fps: float, tempo: float | None, c: SanityConfig)
 def _phase(m: np.ndarray, fps: float, tempo: float | None, c: SanityConfig) -> Values:
     phase = m[..., MotionDim.PHASE]
     outside = np.maximum(np.maximum(-phase.min(axis=1), phase.max(axis=1) - 1.0), 0.0)
-    steps = phase_steps(m)
-    backward = np.where(steps > -c.phase_wrap_min, -steps, 0.0)  # wraps are not backward
+    steps = np.diff(phase, axis=1)
+    backward = np.where(phase_wraps(steps, c.phase_wrap_min), 0.0, -steps)  # not backward
     monotonic = np.maximum(backward.max(axis=1), 0.0)
     if tempo is None:
         return outside, monotonic, np.full(m.shape[0], np.nan)
     expected = tempo / SECONDS_PER_MINUTE  # one phase cycle per beat
-    return outside, monotonic, np.abs(phase_rate(m, fps, c.phase_wrap_min) / expected - 1.0)
+    rate = phase_rate(phase, fps, c.phase_wrap_min)
+    return outside, monotonic, np.abs(rate / expected - 1.0)
 
 
 def _velocity(m: np.ndarray, fps: float, tempo: float | None, c: SanityConfig) -> Values:
@@ -172,21 +149,10 @@ def _acceleration(m: np.ndarray, fps: float, tempo: float | None, c: SanityConfi
     return (coherence_error(acc, vel, fps, c.coherence_floor),)
 
 
-def outside(values: np.ndarray, low: float, high: float | None) -> np.ndarray:
-    """``(N,)`` how far ``(N, F)`` values leave ``[low, high]`` (``high`` None: unbounded)."""
-    below = low - values.min(axis=1)
-    above = values.max(axis=1) - high if high is not None else np.zeros_like(below)
-    return np.maximum(np.maximum(below, above), 0.0)
-
-
 def _ranges(m: np.ndarray, fps: float, tempo: float | None, c: SanityConfig) -> Values:
     curvature = m[..., MotionDim.CURVATURE]
-    return (
-        outside(m[..., MotionDim.TENSION], 0.0, 1.0),
-        outside(m[..., MotionDim.MOMENTUM], 0.0, None),
-        outside(m[..., MotionDim.STABILITY], 0.0, 1.0),
-        np.sqrt(np.sum(curvature * curvature, axis=-1).max(axis=1)),
-    )
+    bounded = tuple(range_excess(m[..., ch], *RANGES[ch]) for ch in BOUNDED)
+    return (*bounded, np.sqrt(np.sum(curvature * curvature, axis=-1).max(axis=1)))
 
 
 Measure = Callable[[np.ndarray, float, float | None, SanityConfig], Values]
