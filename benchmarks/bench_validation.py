@@ -111,7 +111,7 @@ def sampling_seconds(settings: Settings, n: int, frames: int, steps: int) -> flo
     generators = [torch.Generator().manual_seed(k) for k in range(n)]
     start = time.perf_counter()
     with torch.no_grad():
-        diffusion.ddim_sample(
+        diffusion.sample(
             model,
             (n, MotionDim.CHANNELS, frames),
             audio=audio,

@@ -27,7 +27,7 @@ def check_model(path: str, frames: int, candidates: int, steps: int, seed: int) 
     audio = torch.zeros(candidates, unet.audio_channels, frames)  # the unconditional branch
     gens = [torch.Generator().manual_seed(seed + k) for k in range(candidates)]
     with torch.no_grad():
-        x = loaded.diffusion.ddim_sample(
+        x = loaded.diffusion.sample(
             loaded.denoiser, shape, audio=audio, generators=gens, steps=steps, eta=0.0,
             guidance_scale=1.0, clip=None,
         )  # fmt: skip

@@ -1,6 +1,7 @@
-"""Test-only fault injection: kill or pause a real training process at a chosen point.
+"""Test-only hooks in a real training process: kill or pause it at a chosen point, or dump
+every rank's final weights.
 
-The package has no fault hooks; this launcher wraps three of its functions in the process it
+The package has no test hooks; this launcher wraps some of its functions in the process it
 starts (and, under torchrun, in every rank) and then runs the command-line interface::
 
     python tests/training/faults.py train --data ... --out ...   # for python -m cc_motiongen
@@ -12,7 +13,10 @@ right after optimizer step ``<step>`` (before that step's logging and checkpoint
 ``<where>:<step>:pause`` instead writes the file named by ``MOTIONGEN_TEST_FAULT_MARKER`` and
 waits there until a test deletes it (to go on) or kills the process, so that kill points and
 signals are deterministic. ``MOTIONGEN_TEST_FAULT_RANK=<r>`` limits the fault to the process
-whose torchrun ``RANK`` is ``r`` (default: any process). Without ``MOTIONGEN_TEST_FAULT`` the
+whose torchrun ``RANK`` is ``r`` (default: any process).
+``MOTIONGEN_TEST_STATE_DIR=<dir>``: every rank writes its final weights (those it holds when the
+trainer finishes, before the last checkpoint) to ``<dir>/rank<r>.safetensors``, outside the run
+folder, so that a test can compare the ranks of a torchrun job. Without either variable the
 launcher is the plain CLI.
 """
 
@@ -30,6 +34,7 @@ from typing import Any
 FAULT_ENV = "MOTIONGEN_TEST_FAULT"
 FAULT_MARKER_ENV = "MOTIONGEN_TEST_FAULT_MARKER"
 FAULT_RANK_ENV = "MOTIONGEN_TEST_FAULT_RANK"
+STATE_DUMP_ENV = "MOTIONGEN_TEST_STATE_DIR"
 FAULT_POLL_S = 0.05
 LAUNCHER = Path(__file__).resolve()
 
@@ -85,10 +90,25 @@ def install() -> None:
     _before(BucketMirror, "_upload", before_upload)
 
 
+def install_state_dump(folder: Path) -> None:
+    """Wrap the trainer's finish so that each rank first writes its weights into ``folder``."""
+    from safetensors.torch import save_file
+
+    from cc_motiongen.checkpoint.tensors import unwrapped_state
+    from cc_motiongen.training.trainer import Trainer
+
+    def dump(trainer: Trainer, *args: Any, **kwargs: Any) -> None:
+        state = unwrapped_state(trainer.model)
+        weights = {k: v.detach().cpu().contiguous() for k, v in state.items()}
+        save_file(weights, str(folder / f"rank{trainer.dist.rank}.safetensors"))
+
+    _before(Trainer, "_finish", dump)
+
+
 def cli_args(*args: str, env: Mapping[str, str]) -> list[str]:
     """``cc-motiongen <args>`` as arguments of python (or torchrun): through this launcher when
-    ``env`` names a fault, else the plain ``-m cc_motiongen``."""
-    if env.get(FAULT_ENV):
+    ``env`` names a fault or a state folder, else the plain ``-m cc_motiongen``."""
+    if env.get(FAULT_ENV) or env.get(STATE_DUMP_ENV):
         return [str(LAUNCHER), *args]
     return ["-m", "cc_motiongen", *args]
 
@@ -96,6 +116,8 @@ def cli_args(*args: str, env: Mapping[str, str]) -> list[str]:
 if __name__ == "__main__":
     if os.environ.get(FAULT_ENV):
         install()
+    if os.environ.get(STATE_DUMP_ENV):
+        install_state_dump(Path(os.environ[STATE_DUMP_ENV]))
     from cc_motiongen.cli import main
 
     main()

@@ -149,7 +149,7 @@ def test_exported_context_model_samples_as_in_memory(trained) -> None:
         with torch.no_grad():
             context = model.context_embedding(history)
             gens = [torch.Generator().manual_seed(s) for s in (5, 6)]
-            return diffusion.ddim_sample(model, (2, 25, 32), audio=audio, generators=gens,
+            return diffusion.sample(model, (2, 25, 32), audio=audio, generators=gens,
                                          steps=3, eta=0.0, guidance_scale=1.5, clip=None,
                                          context=context)  # fmt: skip
 

@@ -21,8 +21,8 @@ from cc_motiongen.config import UNetConfig, load_settings, settings_to_dict
 from cc_motiongen.data.normalize import Normalizer
 from cc_motiongen.model.conditioning import AudioConditioner
 from cc_motiongen.model.denoiser import AudioFreeDenoiser, build_denoiser
-from cc_motiongen.model.guidance import guided_prediction
 from cc_motiongen.model.unet import TemporalAttention, TemporalUNet
+from diffusion_reference import guided_prediction
 
 CONFIGS = Path(__file__).resolve().parents[2] / "configs"
 BUNDLED = CONFIGS / "bundled.yaml"

@@ -188,14 +188,14 @@ def test_diffusion_clip_value_reaches_the_sampler() -> None:
 
 def test_projection_off_is_the_clamp_only_sampler_bit_for_bit() -> None:
     """``sampling.project_x0 = false`` draws exactly what the sampler drew before the in-loop
-    projection existed: ``ddim_sample`` with the x0 clamp as its only hook."""
+    projection existed: ``GaussianDiffusion.sample`` with the x0 clamp as its only hook."""
     loaded = load_model(BUNDLED_MODEL)
     sampler = SpeculativeSampler.from_model(loaded)
     width = loaded.settings.unet.audio_channels
     audio = torch.randn(1, width, 64, generator=torch.Generator().manual_seed(1))
     cfg = sampler.sampling.model_copy(update={"steps": 5, "project_x0": False})
     drawn = sampler.draw(audio, None, [0, 1], 64, cfg, tempo=120.0)
-    before = loaded.diffusion.ddim_sample(
+    before = loaded.diffusion.sample(
         sampler.denoiser,
         (2, MotionDim.CHANNELS, 64),
         audio=audio,

@@ -54,7 +54,7 @@ def wild_samples(diffusion: DiffusionConfig, sanity: SanityConfig, sign: float) 
     norm = normalizer()
     clip = x0_clamp(diffusion, sanity, norm)
     wild = lambda x, t, audio, context: sign * 1e3 * torch.ones_like(x)  # noqa: E731
-    x = GaussianDiffusion(diffusion).ddim_sample(
+    x = GaussianDiffusion(diffusion).sample(
         wild, (2, 25, 8), audio=None, generators=generators([0, 1]), steps=3, eta=0.0,
         guidance_scale=1.0, clip=clip,
     )  # fmt: skip

@@ -6,6 +6,8 @@ from __future__ import annotations
 import pytest
 import torch
 
+from diffusion_reference import ddim_step
+
 diffusers = pytest.importorskip("diffusers")
 
 from cc_motiongen.config import DiffusionConfig  # noqa: E402
@@ -66,7 +68,7 @@ def test_ddpm_posterior_step_matches_ddpm_scheduler(schedule: str, prediction: s
         x_t, out = sample_and_output(t)
         expected = sched.step(out, t, x_t, generator=torch.Generator().manual_seed(t)).prev_sample
         noise = torch.randn(SHAPE, generator=torch.Generator().manual_seed(t))
-        got = d.ddim_step(out, x_t, t, t - 1, eta=1.0, noise=noise).prev_sample
+        got, _ = ddim_step(d, out, x_t, t, t - 1, eta=1.0, noise=noise)
         torch.testing.assert_close(got, expected, **TOL)
 
 
@@ -87,7 +89,7 @@ def test_ddim_steps_match_ddim_scheduler(schedule, prediction, eta, spacing) -> 
         x_t, out = sample_and_output(1000 + t)
         noise = torch.randn(SHAPE, generator=torch.Generator().manual_seed(t))
         expected = sched.step(out, t, x_t, eta=eta, variance_noise=noise).prev_sample
-        got = d.ddim_step(out, x_t, t, t_prev, eta=eta, noise=noise).prev_sample
+        got, _ = ddim_step(d, out, x_t, t, t_prev, eta=eta, noise=noise)
         torch.testing.assert_close(got, expected, **TOL)
 
 
@@ -100,7 +102,7 @@ def test_full_ddim_loop_matches_a_diffusers_loop() -> None:
     def model(x, t, audio=None, context=None):
         return 0.9 * x + 0.01 * (t.float() / 1000).view(-1, 1, 1)
 
-    got = d.ddim_sample(
+    got = d.sample(
         model,
         SHAPE,
         audio=None,

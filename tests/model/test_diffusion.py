@@ -16,6 +16,7 @@ from cc_motiongen.errors import ConfigError, ShapeError
 from cc_motiongen.model.clamp import PhysicalClip, sanity_bounds
 from cc_motiongen.model.diffusion import GaussianDiffusion, ddim_timesteps
 from cc_motiongen.types import MotionDim
+from diffusion_reference import ddim_step, ddpm_sample, posterior
 
 SHAPE = (3, 25, 32)
 
@@ -50,13 +51,11 @@ def test_cosine_schedule_follows_the_squared_cosine() -> None:
 
 def test_buffers_are_float32_and_named_like_the_formulas() -> None:
     d = GaussianDiffusion(DiffusionConfig(timesteps=10))
-    names = {"betas", "alphas_cumprod", "alphas_cumprod_prev", "sqrt_alphas_cumprod",
-             "sqrt_one_minus_alphas_cumprod", "posterior_variance", "posterior_mean_coef1",
-             "posterior_mean_coef2", "posterior_log_variance_clipped"}  # fmt: skip
+    names = {"betas", "alphas_cumprod", "sqrt_alphas_cumprod", "sqrt_one_minus_alphas_cumprod",
+             "sqrt_recip_alphas_cumprod", "sqrt_recipm1_alphas_cumprod"}  # fmt: skip
     buffers = dict(d.named_buffers())
-    assert names <= set(buffers)
+    assert names == set(buffers)
     assert all(b.dtype == torch.float32 and b.shape == (10,) for b in buffers.values())
-    assert d.alphas_cumprod_prev[0].item() == 1.0
 
 
 @pytest.mark.parametrize("prediction", ["eps", "x0", "v"])
@@ -76,8 +75,10 @@ def test_eps_x0_and_v_conversions_agree() -> None:
     x0, eps = torch.randn(SHAPE, generator=g), torch.randn(SHAPE, generator=g)
     t = torch.tensor([10, 40, 80])
     x_t = d.q_sample(x0, t, eps)
-    torch.testing.assert_close(d.predict_eps(x_t, t, x0), eps, rtol=1e-4, atol=1e-4)
     a = d.alphas_cumprod[t].view(-1, 1, 1)
+    torch.testing.assert_close(
+        (x_t / a.sqrt() - x0) / (1 / a - 1).sqrt(), eps, rtol=1e-4, atol=1e-4
+    )
     v = d.velocity(x0, eps, t)
     torch.testing.assert_close(a.sqrt() * x_t - (1 - a).sqrt() * v, x0, rtol=1e-5, atol=1e-5)
     torch.testing.assert_close((1 - a).sqrt() * x_t + a.sqrt() * v, eps, rtol=1e-5, atol=1e-5)
@@ -99,19 +100,19 @@ def test_ddim_with_eta_one_every_step_is_the_ddpm_posterior(prediction: str) -> 
         t = torch.full((SHAPE[0],), step)
         x_t = d.q_sample(x0, t, eps)
         out = {"eps": eps, "x0": x0, "v": d.velocity(x0, eps, t)}[prediction]
-        result = d.ddim_step(out, x_t, step, step - 1, eta=1.0, noise=z)
-        mean, var, _ = d.q_posterior_mean_variance(x0, x_t, t)
-        assert result.std**2 == pytest.approx(var[0].item(), rel=1e-5)
-        torch.testing.assert_close(result.prev_sample, mean + var.sqrt() * z, rtol=1e-4, atol=1e-5)
+        x_prev, sigma = ddim_step(d, out, x_t, step, step - 1, eta=1.0, noise=z)
+        mean, var = posterior(d, x0, x_t, step)
+        assert sigma**2 == pytest.approx(var, rel=1e-5)
+        torch.testing.assert_close(x_prev, mean + var**0.5 * z, rtol=1e-4, atol=1e-5)
 
 
 def test_ddim_with_eta_zero_adds_no_noise_and_needs_none() -> None:
     d = GaussianDiffusion(DiffusionConfig(timesteps=100))
     x = torch.randn(SHAPE, generator=torch.Generator().manual_seed(3))
-    result = d.ddim_step(torch.zeros(SHAPE), x, 50, 30, eta=0.0)
-    assert result.std == 0.0
+    _, sigma = ddim_step(d, torch.zeros(SHAPE), x, 50, 30, eta=0.0)
+    assert sigma == 0.0
     with pytest.raises(ShapeError, match="eta > 0"):
-        d.ddim_step(torch.zeros(SHAPE), x, 50, 30, eta=0.5)
+        ddim_step(d, torch.zeros(SHAPE), x, 50, 30, eta=0.5)
 
 
 def test_training_loss_is_zero_for_an_oracle_and_reports_x0() -> None:
@@ -134,7 +135,7 @@ def test_candidate_is_bit_identical_alone_or_among_eight(unet, diffusion, guidan
     audio = torch.randn(1, AUDIO, 32, generator=torch.Generator().manual_seed(6))
 
     def draw(seeds: list[int]) -> torch.Tensor:
-        return diffusion.ddim_sample(
+        return diffusion.sample(
             unet, (len(seeds), 25, 32), audio=audio, generators=generators(seeds), steps=6,
             eta=eta, guidance_scale=guidance, clip=None,
         )  # fmt: skip
@@ -146,7 +147,7 @@ def test_candidate_is_bit_identical_alone_or_among_eight(unet, diffusion, guidan
 
 
 def test_samples_leave_inference_mode_and_build_no_graph(unet, diffusion) -> None:
-    x = diffusion.ddim_sample(
+    x = diffusion.sample(
         unet, (2, 25, 16), audio=None, generators=generators([0, 1]), steps=3, eta=0.0,
         guidance_scale=2.0, clip=None,
     )  # fmt: skip
@@ -156,14 +157,14 @@ def test_samples_leave_inference_mode_and_build_no_graph(unet, diffusion) -> Non
 
 def test_sampler_checks_generators_and_audio_batch(diffusion) -> None:
     with pytest.raises(ShapeError, match="one torch.Generator per candidate"):
-        diffusion.ddim_sample(analytic_model, (3, 25, 8), audio=None, generators=generators([0]),
+        diffusion.sample(analytic_model, (3, 25, 8), audio=None, generators=generators([0]),
                               steps=2, eta=0.0, guidance_scale=1.0, clip=None)  # fmt: skip
     with pytest.raises(ShapeError, match="audio batch"):
-        diffusion.ddim_sample(analytic_model, (3, 25, 8), audio=torch.zeros(2, 4, 8),
+        diffusion.sample(analytic_model, (3, 25, 8), audio=torch.zeros(2, 4, 8),
                               generators=generators([0, 1, 2]), steps=2, eta=0.0,
                               guidance_scale=2.0, clip=None)  # fmt: skip
     with pytest.raises(ConfigError, match="sampling steps"):
-        diffusion.ddim_sample(analytic_model, (1, 25, 8), audio=None, generators=generators([0]),
+        diffusion.sample(analytic_model, (1, 25, 8), audio=None, generators=generators([0]),
                               steps=101, eta=0.0, guidance_scale=1.0, clip=None)  # fmt: skip
 
 
@@ -182,7 +183,7 @@ GOLDEN_DDPM = (-17.589929580688477, -0.043974824249744415)
 def test_full_ddim_loop_with_the_analytic_model_matches_golden() -> None:
     d = GaussianDiffusion(DiffusionConfig(timesteps=1000, schedule="linear"))
     audio = torch.linspace(-1, 1, 4 * 8).reshape(1, 4, 8)
-    x = d.ddim_sample(analytic_model, (2, 25, 8), audio=audio, generators=generators([0, 1]),
+    x = d.sample(analytic_model, (2, 25, 8), audio=audio, generators=generators([0, 1]),
                       steps=10, eta=0.5, guidance_scale=2.0, clip=None)  # fmt: skip
     assert x.sum().item() == pytest.approx(GOLDEN_DDIM[0], rel=1e-4)
     assert x.mean().item() == pytest.approx(GOLDEN_DDIM[1], rel=1e-4)
@@ -190,8 +191,8 @@ def test_full_ddim_loop_with_the_analytic_model_matches_golden() -> None:
 
 def test_full_ddpm_loop_with_the_analytic_model_matches_golden() -> None:
     d = GaussianDiffusion(DiffusionConfig(timesteps=50, schedule="linear", beta_end=0.2))
-    x = d.ddpm_sample(analytic_model, (2, 25, 8), audio=None, generators=generators([3, 4]),
-                      guidance_scale=1.0, clip=None)  # fmt: skip
+    x = ddpm_sample(d, analytic_model, (2, 25, 8), audio=None, generators=generators([3, 4]),
+                    guidance_scale=1.0, clip=None)  # fmt: skip
     assert x.sum().item() == pytest.approx(GOLDEN_DDPM[0], rel=1e-4)
     assert x.mean().item() == pytest.approx(GOLDEN_DDPM[1], rel=1e-4)
 
@@ -203,7 +204,7 @@ def test_inpaint_keeps_the_known_frames_exactly(unet, diffusion) -> None:
     known = torch.randn(1, 25, 32, generator=torch.Generator().manual_seed(7))
     mask = torch.zeros(1, 1, 32)
     mask[..., :8] = 1.0
-    x = diffusion.ddim_sample(
+    x = diffusion.sample(
         unet, (3, 25, 32), audio=None, generators=generators([0, 1, 2]), steps=5, eta=0.3,
         guidance_scale=1.0, clip=None, inpaint=(known, mask),
     )  # fmt: skip
@@ -216,7 +217,7 @@ def test_clipped_sampling_stays_inside_the_physical_bounds() -> None:
     sanity = SanityConfig(max_abs=2.0, phase_tol=0.05)
     clip = PhysicalClip(np.zeros(25), np.ones(25), *sanity_bounds(sanity))
     wild = lambda x, t, audio=None, context=None: 100 * torch.ones_like(x)  # noqa: E731
-    x = d.ddim_sample(wild, (2, 25, 8), audio=None, generators=generators([0, 1]), steps=4,
+    x = d.sample(wild, (2, 25, 8), audio=None, generators=generators([0, 1]), steps=4,
                       eta=0.0, guidance_scale=1.0, clip=clip)  # fmt: skip
     assert math.isclose(x.max().item(), 2.0, rel_tol=1e-5)
     assert x[:, MotionDim.PHASE].max().item() == pytest.approx(1.05, rel=1e-5)

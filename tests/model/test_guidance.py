@@ -8,7 +8,8 @@ import torch
 from model_fixtures import AUDIO
 
 from cc_motiongen.errors import ShapeError
-from cc_motiongen.model.guidance import Guidance, expand_batch, guided_prediction
+from cc_motiongen.model.guidance import Guidance, expand_batch
+from diffusion_reference import guided_prediction
 
 
 class Recorder:

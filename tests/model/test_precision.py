@@ -20,7 +20,7 @@ def sample(unet, precision: str) -> torch.Tensor:
     d = GaussianDiffusion(DiffusionConfig())
     audio = torch.randn(1, AUDIO, 64, generator=torch.Generator().manual_seed(0))
     clip = PhysicalClip(np.zeros(25), np.ones(25), *sanity_bounds(SanityConfig()))
-    return d.ddim_sample(
+    return d.sample(
         unet, (4, 25, 64), audio=audio, generators=generators(range(4)), steps=20, eta=0.0,
         guidance_scale=2.5, clip=clip, precision=DTYPES[precision],
     )  # fmt: skip

@@ -124,10 +124,10 @@ def test_solver_inpainting_keeps_the_known_frames_exactly(solver: str) -> None:
     assert not torch.allclose(x[:, :, 4:], known[:, :, 4:].expand(2, -1, -1))
 
 
-def test_ddim_solver_through_the_shared_signature_is_ddim_sample() -> None:
+def test_the_default_solver_is_ddim() -> None:
     d = GaussianDiffusion(DiffusionConfig(prediction="eps"))
     kw = dict(audio=None, steps=7, eta=0.4, guidance_scale=1.0, clip=None)
-    a = d.ddim_sample(analytic_model, SHAPE, generators=generators([1, 2]), **kw)
+    a = d.sample(analytic_model, SHAPE, generators=generators([1, 2]), **kw)
     b = d.sample(analytic_model, SHAPE, generators=generators([1, 2]), solver="ddim", **kw)
     assert torch.equal(a, b)
 

@@ -3,7 +3,8 @@ process, rank 0 alone writing, and a killed rank taking the job down.
 
 The end-to-end tests launch real processes with ``python -m torch.distributed.run --standalone
 --nproc_per_node 2`` (torchrun) and ``OMP_NUM_THREADS=1``; every rank dumps its final weights
-through the test-only ``MOTIONGEN_TEST_STATE_DIR`` hook (outside the run folder).
+through the test launcher's ``MOTIONGEN_TEST_STATE_DIR`` hook (tests/faults.py, outside the
+run folder).
 """
 
 from __future__ import annotations
@@ -31,8 +32,7 @@ from cc_motiongen.training.distributed import (
     unpack_files,
 )
 from cc_motiongen.training.train_data import prepare_train_data
-from cc_motiongen.training.trainer import STATE_DUMP_ENV
-from faults import FAULT_ENV, FAULT_RANK_ENV, cli_args
+from faults import FAULT_ENV, FAULT_RANK_ENV, STATE_DUMP_ENV, cli_args
 
 RUN_TIMEOUT_S = 300
 KILLED_JOB_BOUND_S = 120  # the job must end this soon after a rank dies (it takes ~10 s)

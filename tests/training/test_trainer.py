@@ -175,7 +175,7 @@ def test_model_widths_come_from_the_data_and_load_model_reads_the_export(
     for key, value in loaded.denoiser.state_dict().items():
         assert torch.equal(value, ema[key]), key
     gens = [torch.Generator().manual_seed(k) for k in range(2)]
-    x = loaded.diffusion.ddim_sample(
+    x = loaded.diffusion.sample(
         loaded.denoiser,
         (2, 25, 16),
         audio=torch.zeros(2, 163, 16),

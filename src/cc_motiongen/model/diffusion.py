@@ -1,4 +1,4 @@
-"""Gaussian diffusion as a scheduler: schedules, q_sample, the loss, DDIM/DDPM steps.
+"""Gaussian diffusion as a scheduler: schedules, q_sample, the loss, the sampling loop.
 
 DDPM: Ho et al. 2020; DDIM: Song et al. 2021; the cosine schedule: Nichol & Dhariwal 2021.
 
@@ -10,9 +10,10 @@ cumulative product of ``1 - betas``; ``v = sqrt(alphas_cumprod) eps - sqrt(1 - a
   the sampler reads its per-step scalars from the float64 values.
 * ``training_losses`` is the MSE of the model output against the eps, x0 or v target;
   :meth:`GaussianDiffusion.predict_x0` is the one conversion of a model output to x0.
-* One update, :meth:`GaussianDiffusion.ddim_step`, serves both samplers: DDIM with ``eta``,
-  and the full DDPM reverse process as that step with ``eta = 1`` over every step, which equals the
-  DDPM posterior ``q(x_{t-1} | x_t, x0)``.
+* :meth:`GaussianDiffusion.sample` is the one sampling loop. Its DDIM update
+  (``solvers.ddim_update``) with ``eta = 1`` over every training step is the full DDPM reverse
+  process, each step the DDPM posterior ``q(x_{t-1} | x_t, x0)`` (tested against the posterior
+  and against diffusers' schedulers).
 * The sampling loop evaluates the denoiser through classifier-free guidance (``guidance.py``),
   clamps each x0 estimate with the clamp it is given (``clamp.py``) and hands that
   x0 model to a solver (``solvers.py``: DDIM, DPM-Solver++ 2M), inpainting after every step.
@@ -38,7 +39,7 @@ from cc_motiongen.errors import ConfigError, ShapeError
 from cc_motiongen.model.clamp import Clip
 from cc_motiongen.model.guidance import Denoiser, Guidance, expand_batch
 from cc_motiongen.model.noise import CandidateNoise, check_sample_shape
-from cc_motiongen.model.solvers import Solver, SolverHooks, ddim, ddim_update, get_solver
+from cc_motiongen.model.solvers import Solver, SolverHooks, get_solver
 
 MAX_BETA = 0.999  # cosine schedule cap, so the last steps stay invertible (Nichol & Dhariwal)
 SPACINGS = ("leading", "trailing")
@@ -87,7 +88,7 @@ def ddim_timesteps(timesteps: int, steps: int, spacing: str) -> list[int]:
 
 
 class SampleInputs(NamedTuple):
-    """What a sampler call is conditioned on, as passed to ``ddim_sample``/``ddpm_sample``."""
+    """What a sampler call is conditioned on, as passed to :meth:`GaussianDiffusion.sample`."""
 
     audio: Tensor | None
     generators: list[torch.Generator]
@@ -107,12 +108,6 @@ class LossTerms(NamedTuple):
     per_sample: Tensor  # (B,) MSE of each sample
 
 
-class DDIMStep(NamedTuple):
-    prev_sample: Tensor  # (B, C, T) x at the previous (less noisy) step
-    pred_x0: Tensor  # (B, C, T) x0 estimate, after clipping
-    std: float  # standard deviation of the noise added (0 for eta = 0)
-
-
 class GaussianDiffusion(nn.Module):
     """Schedule buffers plus the loss and samplers; the denoiser is passed to each method."""
 
@@ -123,24 +118,14 @@ class GaussianDiffusion(nn.Module):
         self.prediction = config.prediction
         betas = make_betas(config)  # float64 throughout, stored float32
         alphas_cumprod = torch.cumprod(1 - betas, dim=0)
-        prev = torch.cat([torch.ones(1, dtype=torch.float64), alphas_cumprod[:-1]])
-        posterior_variance = betas * (1 - prev) / (1 - alphas_cumprod)
         self._alphas_cumprod64 = alphas_cumprod.tolist()  # per-step scalars of the sampler
         tables = {
             "betas": betas,
             "alphas_cumprod": alphas_cumprod,
-            "alphas_cumprod_prev": prev,
             "sqrt_alphas_cumprod": alphas_cumprod.sqrt(),
             "sqrt_one_minus_alphas_cumprod": (1 - alphas_cumprod).sqrt(),
             "sqrt_recip_alphas_cumprod": (1 / alphas_cumprod).sqrt(),
             "sqrt_recipm1_alphas_cumprod": (1 / alphas_cumprod - 1).sqrt(),
-            "posterior_variance": posterior_variance,
-            # log of the variance with step 0 (variance 0) replaced by step 1, as in DDPM
-            "posterior_log_variance_clipped": torch.log(
-                torch.cat([posterior_variance[1:2], posterior_variance[1:]])
-            ),
-            "posterior_mean_coef1": betas * prev.sqrt() / (1 - alphas_cumprod),
-            "posterior_mean_coef2": (1 - prev) * (1 - betas).sqrt() / (1 - alphas_cumprod),
         }
         for name, value in tables.items():
             self.register_buffer(name, value.float())
@@ -182,31 +167,11 @@ class GaussianDiffusion(nn.Module):
             - self._extract("sqrt_one_minus_alphas_cumprod", t, x_t) * model_output
         )
 
-    def predict_eps(self, x_t: Tensor, t: Tensor, x_start: Tensor) -> Tensor:
-        """eps implied by x_t and an x0 estimate: ``(x_t / sqrt(a) - x0) / sqrt(1/a - 1)``."""
-        return (self._extract("sqrt_recip_alphas_cumprod", t, x_t) * x_t - x_start) / self._extract(
-            "sqrt_recipm1_alphas_cumprod", t, x_t
-        )
-
     def velocity(self, x_start: Tensor, noise: Tensor, t: Tensor) -> Tensor:
         """The v target: ``sqrt(a) eps - sqrt(1 - a) x0``."""
         return (
             self._extract("sqrt_alphas_cumprod", t, x_start) * noise
             - self._extract("sqrt_one_minus_alphas_cumprod", t, x_start) * x_start
-        )
-
-    def q_posterior_mean_variance(
-        self, x_start: Tensor, x_t: Tensor, t: Tensor
-    ) -> tuple[Tensor, Tensor, Tensor]:
-        """Mean, variance and clipped log variance of ``q(x_{t-1} | x_t, x0)`` (DDPM eq. 7)."""
-        mean = (
-            self._extract("posterior_mean_coef1", t, x_t) * x_start
-            + self._extract("posterior_mean_coef2", t, x_t) * x_t
-        )
-        return (
-            mean,
-            self._extract("posterior_variance", t, x_t),
-            self._extract("posterior_log_variance_clipped", t, x_t),
         )
 
     # ------------------------------------------------------------------ training
@@ -235,37 +200,7 @@ class GaussianDiffusion(nn.Module):
         x0_pred = self.predict_x0(out, x_t.float(), t)
         return LossTerms(loss, loss.detach(), x0_pred, per_sample)
 
-    # ------------------------------------------------------------------ one reverse step
-
-    def ddim_step(
-        self,
-        model_output: Tensor,
-        x_t: Tensor,
-        t: int,
-        t_prev: int,
-        *,
-        eta: float,
-        noise: Tensor | None = None,
-        clip: Clip | None = None,
-    ) -> DDIMStep:
-        """One DDIM update from step ``t`` to ``t_prev`` (``-1`` = clean; DDIM eq. 12).
-
-        ``x_prev = sqrt(a_prev) x0 + sqrt(1 - a_prev - sigma^2) eps + sigma z`` with
-        ``sigma = eta sqrt((1 - a_prev) / (1 - a_t)) sqrt(1 - a_t / a_prev)``. With ``eta = 1`` and
-        ``t_prev = t - 1`` this is the DDPM posterior: mean ``coef1 x0 + coef2 x_t``, variance
-        ``posterior_variance``. After clipping x0, eps is recomputed from x_t and the clipped x0
-        so that the update stays on the line through them.
-        """
-        a_t = self._alphas_cumprod64[t]
-        a_prev = self._alphas_cumprod64[t_prev] if t_prev >= 0 else 1.0
-        steps = torch.full((x_t.shape[0],), t, dtype=torch.long, device=x_t.device)
-        x0 = self.predict_x0(model_output, x_t, steps)
-        if clip is not None:
-            x0 = clip(x0)
-        x_prev, sigma = ddim_update(x0, x_t, a_t, a_prev, eta, noise)
-        return DDIMStep(x_prev, x0, sigma)
-
-    # ------------------------------------------------------------------ samplers
+    # ------------------------------------------------------------------ the sampler
 
     def sample(
         self,
@@ -298,8 +233,6 @@ class GaussianDiffusion(nn.Module):
         inputs = SampleInputs(audio, generators, guidance_scale, clip, context, inpaint, precision)
         return self._sample_loop(model, shape, pairs, eta, inputs, update)
 
-    ddim_sample = sample  # the name every caller used before the solvers (default: DDIM)
-
     def with_spacing(self, user: DiffusionConfig) -> GaussianDiffusion:
         """Itself, or a copy on ``user``'s timesteps where ``user`` sets ``timestep_spacing``
         (a sampling choice: training never reads it)."""
@@ -308,24 +241,6 @@ class GaussianDiffusion(nn.Module):
         config = self.config.model_copy(update={"timestep_spacing": user.timestep_spacing})
         return GaussianDiffusion(config).to(cast(Tensor, self.betas).device)
 
-    def ddpm_sample(
-        self,
-        model: Denoiser,
-        shape: Sequence[int],
-        *,
-        audio: Tensor | None,
-        generators: list[torch.Generator],
-        guidance_scale: float,
-        clip: Clip | None,
-        context: Tensor | None = None,
-        inpaint: tuple[Tensor, Tensor] | None = None,
-        precision: torch.dtype | None = None,
-    ) -> Tensor:
-        """The full DDPM reverse process: :meth:`ddim_step` with ``eta = 1`` over every step."""
-        pairs = [(t, t - 1) for t in reversed(range(self.num_timesteps))]
-        inputs = SampleInputs(audio, generators, guidance_scale, clip, context, inpaint, precision)
-        return self._sample_loop(model, shape, pairs, 1.0, inputs)
-
     def _sample_loop(
         self,
         model: Denoiser,
@@ -333,7 +248,7 @@ class GaussianDiffusion(nn.Module):
         pairs: list[tuple[int, int]],
         eta: float,
         inputs: SampleInputs,
-        update: Solver = ddim,
+        update: Solver,
     ) -> Tensor:
         """The reverse loop over ``(t, t_prev)`` pairs; returns a normal (non-inference) tensor."""
         n = check_sample_shape(shape, inputs.generators)

@@ -69,19 +69,6 @@ class Guidance:
         return torch.lerp(uncond, cond, self.scale)  # uncond + w (cond - uncond), one pass
 
 
-def guided_prediction(
-    model: Denoiser,
-    x: Tensor,
-    t: int,
-    audio: Tensor | None,
-    guidance_scale: float,
-    context: Tensor | None = None,
-) -> Tensor:
-    """One guided denoiser evaluation at step ``t``, as the samplers make at every step."""
-    with torch.inference_mode():
-        return Guidance(model, audio, context, guidance_scale, x.shape[0])(x, t)
-
-
 def expand_batch(x: Tensor, n: int, name: str) -> Tensor:
     """``x (1 or n, ...)`` -> a view ``(n, ...)``: a condition shared by, or one per, candidate."""
     if x.shape[0] not in (1, n):

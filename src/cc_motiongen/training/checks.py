@@ -72,7 +72,7 @@ def sample_check(
         torch.Generator(device).manual_seed(sample_seed(seed, STREAM_SAMPLING, step, k))
         for k in range(shape[0])
     ]
-    x = diffusion.ddim_sample(
+    x = diffusion.sample(
         module,
         shape,
         audio=audio,

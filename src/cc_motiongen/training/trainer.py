@@ -26,7 +26,6 @@ from __future__ import annotations
 import itertools
 import json
 import math
-import os
 from collections.abc import Iterable, Iterator
 from contextlib import AbstractContextManager, nullcontext
 from dataclasses import dataclass
@@ -59,10 +58,6 @@ from cc_motiongen.training.preemption import StopRequest, sigterm_stops
 from cc_motiongen.training.schedule import EMA, amp_dtype, lr_factor, planned_steps
 from cc_motiongen.training.tally import Meter, MicroBatch, StepTotals, Window
 from cc_motiongen.training.train_data import TrainData, batch_loader, with_context
-
-# Test-only: every rank writes its final weights to
-# ``<dir>/rank<r>.safetensors`` so that a test can compare the ranks of a torchrun job.
-STATE_DUMP_ENV = "MOTIONGEN_TEST_STATE_DIR"
 
 
 @dataclass(frozen=True)
@@ -286,7 +281,6 @@ class Trainer:
 
     def _finish(self, monitor: Monitor, preempted: bool, loss: float) -> TrainResult:
         self.dist.check_in_sync(self.model)  # what rank 0 saves is what every rank holds
-        _dump_state_for_tests(self.model, self.dist.rank)
         checkpoint = self.save()  # always a checkpoint at the last step
         monitor.flush()
         model_dir = None
@@ -387,13 +381,3 @@ class Trainer:
             consumed += len(batch["t"]) * world
             self.epoch, self.position = divmod(consumed, size)
             yield batch
-
-
-def _dump_state_for_tests(model: torch.nn.Module, rank: int) -> None:
-    """Test-only (``MOTIONGEN_TEST_STATE_DIR``): this rank's final weights, outside the run."""
-    folder = os.environ.get(STATE_DUMP_ENV)
-    if folder:
-        from safetensors.torch import save_file
-
-        state = {k: v.detach().cpu().contiguous() for k, v in unwrapped_state(model).items()}
-        save_file(state, str(Path(folder) / f"rank{rank}.safetensors"))
