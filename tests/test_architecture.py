@@ -6,12 +6,16 @@ fake packages built in ``tmp_path``. Every import counts: at module level, insid
 under ``if TYPE_CHECKING:`` (a cycle dodged with a typing-only import is still a cycle).
 
 Files are cut by concept, not by a line count: there is no length limit. What is enforced instead
-is the layering docs/architecture.md states, package by package (``LAYERS``).
+is the layering docs/architecture.md states, package by package (``LAYERS``), and that no two
+functions of the package have the same body (``duplicate_bodies``: an ast hash of each body, so a
+copy-pasted sibling is found whatever its name, docstring, comments or formatting).
 """
 
 from __future__ import annotations
 
 import ast
+import hashlib
+from collections import defaultdict
 from pathlib import Path
 from textwrap import dedent
 
@@ -191,6 +195,38 @@ def layer_violations(graph: Graph, layers: dict[str, set[str] | None]) -> list[s
     return found
 
 
+# Bodies smaller than this many ast nodes are idioms, not logic (``...`` of a protocol,
+# ``return self`` of ``__enter__``, ``return self._x``); from ``return a - b`` on they count.
+MIN_BODY_NODES = 6
+
+
+def body_hash(node: ast.FunctionDef | ast.AsyncFunctionDef) -> str | None:
+    """SHA-256 of the function's body (its docstring left out) as ast, or None below
+    :data:`MIN_BODY_NODES`; the function's name, arguments, decorators, docstring, comments
+    and formatting do not count (its local names do)."""
+    body = node.body
+    first = body[0] if body else None
+    if isinstance(first, ast.Expr) and isinstance(first.value, ast.Constant):
+        body = body[1:] if isinstance(first.value.value, str) else body
+    module = ast.Module(body=body, type_ignores=[])
+    if sum(1 for _ in ast.walk(module)) < MIN_BODY_NODES:
+        return None
+    return hashlib.sha256(ast.dump(module, annotate_fields=False).encode()).hexdigest()
+
+
+def duplicate_bodies(root: Path) -> list[list[str]]:
+    """Groups of ``file:line name`` of the functions under ``root`` that share a body."""
+    found: dict[str, list[str]] = defaultdict(list)
+    for path in sorted(root.rglob("*.py")):
+        for node in ast.walk(ast.parse(path.read_text(), filename=str(path))):
+            if isinstance(node, ast.FunctionDef | ast.AsyncFunctionDef):
+                digest = body_hash(node)
+                if digest is not None:
+                    where = path.relative_to(root.parent).as_posix()
+                    found[digest].append(f"{where}:{node.lineno} {node.name}")
+    return sorted(group for group in found.values() if len(group) > 1)
+
+
 def write_package(root: Path, files: dict[str, str]) -> Path:
     """A fake package under ``root``: relative file name -> source; returns the package folder."""
     for name, source in files.items():
@@ -274,6 +310,47 @@ def test_layer_violations_name_the_import_and_the_unknown_unit(tmp_path) -> None
     assert layer_violations(import_graph(pkg), {**layers, "low": {"high"}, "stray": {"low"}}) == []
 
 
+def test_duplicate_bodies_are_found_whatever_their_names_docstrings_and_layout(tmp_path) -> None:
+    pkg = write_package(
+        tmp_path,
+        {
+            "pkg/__init__.py": "",
+            "pkg/a.py": """
+                def speed(v, fps):
+                    \"\"\"One docstring.\"\"\"
+                    return (v[1:] - v[:-1]) * fps  # a comment
+
+
+                class Thing:
+                    def __enter__(self):
+                        return self
+
+                    def stub(self): ...
+            """,
+            "pkg/sub/__init__.py": "",
+            "pkg/sub/b.py": """
+                def rate(v, fps):
+                    \"\"\"Another docstring.\"\"\"
+                    return (v[1:] - v[:-1]) * (
+                        fps
+                    )
+
+
+                def other(v, fps):
+                    return (v[1:] - v[:-1]) / fps
+
+
+                class Other:
+                    def __enter__(self):
+                        return self
+
+                    def stub(self): ...
+            """,
+        },
+    )
+    assert duplicate_bodies(pkg) == [["pkg/a.py:2 speed", "pkg/sub/b.py:2 rate"]]
+
+
 # --- the package ----------------------------------------------------------------------------
 
 
@@ -290,4 +367,11 @@ def test_the_package_follows_the_layers_of_docs_architecture() -> None:
     violations = layer_violations(import_graph(PACKAGE), LAYERS)
     assert not violations, "imports against the layers of docs/architecture.md:\n" + "\n".join(
         violations
+    )
+
+
+def test_no_two_functions_of_the_package_have_the_same_body() -> None:
+    groups = duplicate_bodies(PACKAGE)
+    assert not groups, "functions with the same body (make one serve):\n" + "\n".join(
+        ", ".join(group) for group in groups
     )

@@ -79,6 +79,31 @@ AUDIO_FIELDS: tuple[str, ...] = (
 FLOAT_DTYPES = (np.float16, np.float32, np.float64)
 
 
+class TimeSpan:
+    """A mixin of records with ``start_time`` and ``end_time`` (seconds): their duration."""
+
+    start_time: float
+    end_time: float
+
+    @property
+    def duration(self) -> float:
+        return self.end_time - self.start_time
+
+
+class FramesAtRate:
+    """A mixin of records with ``frames`` at ``fps``: their duration in seconds."""
+
+    fps: float
+
+    @property
+    def frames(self) -> int:
+        raise NotImplementedError
+
+    @property
+    def duration(self) -> float:
+        return self.frames / self.fps
+
+
 @dataclass(frozen=True)
 class AudioFeatures:
     """Per-frame audio features; ``stack()`` gives the ``(T, 163)`` condition."""
@@ -211,7 +236,7 @@ class PhraseData:
 
 
 @dataclass(frozen=True)
-class MotionTrajectory:
+class MotionTrajectory(FramesAtRate):
     """A motion latent sequence ``(F, 25)`` at ``fps`` with accessors per MotionDim group."""
 
     data: np.ndarray
@@ -228,10 +253,6 @@ class MotionTrajectory:
     @property
     def frames(self) -> int:
         return int(self.data.shape[0])
-
-    @property
-    def duration(self) -> float:
-        return self.frames / self.fps
 
     @property
     def times(self) -> np.ndarray:

@@ -29,7 +29,7 @@ from cc_motiongen.data.tempo import BeatTrack, track_beats
 from cc_motiongen.data.writer import PhraseRecord, write_track
 from cc_motiongen.errors import AudioError
 from cc_motiongen.paths import check_input_file
-from cc_motiongen.types import AudioFeatures
+from cc_motiongen.types import AudioFeatures, TimeSpan
 
 SUPPORTED_FORMATS = ("wav", "ogg", "flac", "mp3")
 STAGES = ("decode", "spectrogram", "features", "beats")
@@ -40,7 +40,7 @@ A440_TUNING = 0.0  # chroma bins at A = 440 Hz; estimating tuning costs a pitch 
 
 
 @dataclass(frozen=True)
-class PhraseSpan:
+class PhraseSpan(TimeSpan):
     """One phrase of a song: seconds in the song, bars, beats relative to its start."""
 
     index: int
@@ -54,10 +54,6 @@ class PhraseSpan:
     @property
     def phrase_id(self) -> str:
         return PHRASE_ID_FORMAT.format(self.index)
-
-    @property
-    def duration(self) -> float:
-        return self.end_time - self.start_time
 
 
 @dataclass(frozen=True)

@@ -22,7 +22,7 @@ import numpy as np
 
 from cc_motiongen.atomic import write_atomic
 from cc_motiongen.errors import DataError, ShapeError
-from cc_motiongen.types import AUDIO_FIELDS, AudioFeatures, MotionDim
+from cc_motiongen.types import AUDIO_FIELDS, AudioFeatures, MotionDim, TimeSpan
 
 ID_PATTERN = re.compile(r"[A-Za-z0-9][A-Za-z0-9._-]{0,127}", re.ASCII)  # used with fullmatch
 METADATA_NAME = "metadata.json"
@@ -32,7 +32,7 @@ TIME_DECIMALS = 6  # microsecond precision in metadata.json
 
 
 @dataclass(frozen=True)
-class PhraseRecord:
+class PhraseRecord(TimeSpan):
     """One phrase to write: timing (seconds in the track), audio features, optional motion.
 
     ``beat_times`` are seconds from the phrase start; ``motion`` is ``(F, 25)`` or None for an
@@ -49,10 +49,6 @@ class PhraseRecord:
     beat_times: np.ndarray | None
     tempo: float | None = None
     section: str | None = None
-
-    @property
-    def duration(self) -> float:
-        return self.end_time - self.start_time
 
 
 def check_id(value: str, key: str) -> str:

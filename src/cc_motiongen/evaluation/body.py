@@ -19,6 +19,7 @@ skeleton, and measured on SMPL's 24 joints (``render.smpl``) by ``validation.bod
 
 from __future__ import annotations
 
+import functools
 import hashlib
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
@@ -31,6 +32,7 @@ from cc_motiongen.evaluation.stats import (
     bootstrap_statistic,
     frechet_distance,
     kernel_distance,
+    member_rows,
 )
 from cc_motiongen.render.decode import DecodedMotion, decode_motion
 from cc_motiongen.render.smpl import ANKLES, ROOT, TOES, smpl24_joints
@@ -168,8 +170,7 @@ def distance_estimates(
     resampled; FID is NaN below ``FID_MIN_RATIO`` x d rows on either side."""
     n_rows = int(sum(x.shape[0] for x in members))
 
-    def rows(idx: np.ndarray) -> np.ndarray:
-        return np.concatenate([members[i] for i in idx])
+    rows = functools.partial(member_rows, members)
 
     kid = bootstrap_statistic(lambda idx: kernel_distance(rows(idx), target), len(members), seed)
     kid = Estimate(kid.value, kid.low, kid.high, n_rows)

@@ -27,7 +27,7 @@ so distances are only comparable at equal ``n`` and ``d``; docs/evaluation.md sa
 from __future__ import annotations
 
 import math
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, replace
 from statistics import NormalDist
 from typing import Literal, get_args
@@ -253,6 +253,11 @@ def bootstrap_mean(
         return Estimate(value, value, value, 1)
     idx = np.random.default_rng(seed).integers(0, n, size=(resamples, n))  # (R, n)
     return _interval(value, x[idx].mean(axis=1), n, level)
+
+
+def member_rows(members: Sequence[np.ndarray], idx: np.ndarray) -> np.ndarray:
+    """The rows of the members ``idx`` (a bootstrap draw of phrases), concatenated in order."""
+    return np.concatenate([members[i] for i in idx])
 
 
 def bootstrap_statistic(

@@ -15,6 +15,7 @@ resample the phrases (the seeds of a phrase travel together; paired ground truth
 
 from __future__ import annotations
 
+import functools
 import warnings
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, replace
@@ -33,6 +34,7 @@ from cc_motiongen.evaluation.stats import (
     bootstrap_statistic,
     diversity,
     frechet_distance,
+    member_rows,
 )
 from cc_motiongen.types import AudioCondition, SanityReport
 from cc_motiongen.validation.beats import beat_alignment_batch
@@ -149,9 +151,7 @@ def _set_statistics(
     """FID and Div of the generated rows of the phrases in an index array (bootstrap-ready):
     ``owner[r]`` is the phrase of row ``r``; paired ``real`` rows are resampled with them."""
     members = [np.flatnonzero(owner == i) for i in range(int(owner.max()) + 1)]
-
-    def rows(idx: np.ndarray) -> np.ndarray:
-        return np.concatenate([members[i] for i in idx])
+    rows = functools.partial(member_rows, members)
 
     def fid(idx: np.ndarray) -> float:
         return frechet_distance(gen[rows(idx)], reference if real is None else real[idx])

@@ -38,7 +38,7 @@ from cc_motiongen.render.ik import lock_feet
 from cc_motiongen.render.match_features import root_yaw
 from cc_motiongen.render.matching import Schedule, match
 from cc_motiongen.render.skeleton import Skeleton, cmu, fk_matrices
-from cc_motiongen.types import MotionDim
+from cc_motiongen.types import FramesAtRate, MotionDim
 
 TORSO_SMOOTH_S = 0.1
 
@@ -57,7 +57,7 @@ class DecodeStats:
 
 
 @dataclass(frozen=True)
-class DecodedMotion:
+class DecodedMotion(FramesAtRate):
     """An animated skeleton: root (world, metres, floor at y = 0) and local joint rotations."""
 
     skeleton: Skeleton
@@ -72,10 +72,6 @@ class DecodedMotion:
     @property
     def frames(self) -> int:
         return int(self.root_position.shape[0])
-
-    @property
-    def duration(self) -> float:
-        return self.frames / self.fps
 
 
 def sample(db: MotionDatabase, values: np.ndarray, index: np.ndarray) -> np.ndarray:
