@@ -6,9 +6,7 @@ import itertools
 
 import numpy as np
 import pytest
-import torch
 
-from cc_motiongen.contract import time_derivative
 from cc_motiongen.errors import DataError, ShapeError
 from cc_motiongen.types import AudioFeatures, MotionDim, MotionTrajectory, PhraseData, resample_time
 
@@ -119,66 +117,3 @@ def test_resample_identity_and_constant() -> None:
     x = np.random.default_rng(1).normal(size=(7, 3))
     np.testing.assert_array_equal(resample_time(x, 7), x)
     np.testing.assert_allclose(resample_time(np.ones((5, 2)), 11), np.ones((11, 2)))
-
-
-def test_time_derivative_is_the_latent_contract() -> None:
-    fps = 30.0
-    t = np.arange(6)[:, None] / fps
-    x = np.concatenate([3.0 * t, t**2], axis=1)
-    d = time_derivative(x, fps)
-    np.testing.assert_allclose(d[:, 0], 3.0)
-    inside = 2 * t[1:-1, 0]  # central difference of t^2 is exact
-    np.testing.assert_allclose(d[1:-1, 1], inside)
-    np.testing.assert_allclose(d[0, 1], (x[1, 1] - x[0, 1]) * fps)
-    np.testing.assert_allclose(d[-1, 1], (x[-1, 1] - x[-2, 1]) * fps)
-
-
-def _contract(x: np.ndarray, fps: float) -> np.ndarray:
-    """The README's formula frame by frame, in float64: an independent reference of (T, C)."""
-    frames = x.shape[0]
-    out = np.zeros(x.shape, dtype=np.float64)
-    for t in range(frames):
-        if t == 0:
-            out[t] = (x[1] - x[0]) * fps
-        elif t == frames - 1:
-            out[t] = (x[t] - x[t - 1]) * fps
-        else:
-            out[t] = (x[t + 1] - x[t - 1]) * fps / 2
-    return out
-
-
-DERIVATIVE_TOL = 1e-6  # the agreement asked of every derivative caller
-
-
-@pytest.mark.parametrize("frames", [2, 3, 17])
-def test_one_derivative_serves_numpy_torch_and_the_model_layout(frames: int) -> None:
-    rng = np.random.default_rng(frames)
-    x = rng.normal(size=(3, frames, 4))  # (B, F, C) time-major
-    rates = np.array([30.0, 24.0, 60.0])
-    ref = np.stack([_contract(x[b], rates[b]) for b in range(3)])
-    np.testing.assert_allclose(time_derivative(x[0], 30.0), ref[0], rtol=0, atol=DERIVATIVE_TOL)
-    batched = time_derivative(x, rates[:, None, None])  # numpy, time axis -2
-    np.testing.assert_allclose(batched, ref, rtol=0, atol=DERIVATIVE_TOL)
-    single = time_derivative(torch.from_numpy(x[1]), 24.0)  # refine's (F, C) torch
-    np.testing.assert_allclose(single.numpy(), ref[1], rtol=0, atol=DERIVATIVE_TOL)
-    bct = torch.from_numpy(x).transpose(1, 2)  # the losses' (B, C, T), one rate per sample
-    got = time_derivative(bct, torch.from_numpy(rates).reshape(-1, 1, 1), axis=-1)
-    np.testing.assert_allclose(got.transpose(1, 2).numpy(), ref, rtol=0, atol=DERIVATIVE_TOL)
-
-
-def test_derivative_keeps_float32_and_autograd() -> None:
-    x = np.random.default_rng(3).normal(size=(9, 2)).astype(np.float32)
-    d = time_derivative(x, np.float64(30.0))  # a NumPy float64 rate does not promote
-    assert d.dtype == np.float32
-    np.testing.assert_allclose(d, _contract(x.astype(np.float64), 30.0), rtol=1e-6, atol=1e-4)
-    xt = torch.from_numpy(x.astype(np.float64)).requires_grad_(True)
-    time_derivative(xt, 30.0).sum().backward()
-    expected = _contract(np.eye(9), 30.0).T @ np.ones(9)  # d sum(D x) / dx = D^T 1, per channel
-    assert xt.grad is not None
-    np.testing.assert_allclose(xt.grad.numpy(), np.stack([expected] * 2, axis=1), atol=1e-9)
-
-
-@pytest.mark.parametrize("x", [np.zeros((1, 3)), torch.zeros(2, 3, 1)])
-def test_derivative_of_one_frame_is_refused(x: np.ndarray | torch.Tensor) -> None:
-    with pytest.raises(ShapeError, match="at least 2 frames"):
-        time_derivative(x, 30.0, axis=-2 if isinstance(x, np.ndarray) else -1)

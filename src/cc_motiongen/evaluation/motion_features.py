@@ -7,7 +7,7 @@ geometric events counted over time). We have no skeleton, only the 25-channel la
 (:class:`~cc_motiongen.types.MotionDim`), so both are transposed to it. Every feature is
 computed per phrase of an ``(N, F, 25)`` batch in float64; the output is ``(N, D)``.
 Notation: ``p_t`` root position (m, y up), ``D`` the latent contract's derivative
-(:func:`~cc_motiongen.types.time_derivative`), ``v = D[p]``, ``a = D[v]`` (both *derived* from
+(:func:`~cc_motiongen.contract.time_derivative`), ``v = D[p]``, ``a = D[v]`` (both *derived* from
 position, never the stated velocity and acceleration channels, so an incoherent latent cannot
 fake them), ``s_t = |v_t|`` the speed, ``T = F / fps`` the duration, ``mean_t`` / ``std_t`` over
 frames (population std).

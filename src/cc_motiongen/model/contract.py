@@ -128,7 +128,7 @@ class CoherentProjection:
         return np.stack(maps)
 
 
-# ---------------------------------------------------------------- the contract, time last
+# ---------------------------------------------------------------- phase steps and bounds, time last
 
 
 def monotone_steps(phase: Tensor, wrap_min: float) -> Tensor:

@@ -2,7 +2,7 @@
 
 The diffusion loss is a plain MSE; these optional terms, each weighted in ``TrainingConfig``
 (``loss_velocity``, ``loss_acceleration``, ``loss_quat_norm``, ``loss_phase_range``; all off by
-default), push the estimate ``x0`` towards the latent contract of ``types.py``:
+default), push the estimate ``x0`` towards the latent contract (``contract.py``):
 
 * velocity equals the central difference of position (seconds, one-sided at the ends),
 * acceleration equals the central difference of velocity,
