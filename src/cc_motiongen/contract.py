@@ -56,10 +56,6 @@ RANGES: dict[int, tuple[float, float | None]] = {
 # ---------------------------------------------------------------- NumPy or torch, one call each
 
 
-def _is_numpy(x: object) -> bool:
-    return isinstance(x, np.ndarray)
-
-
 def _axes(x: Array, axis: int) -> tuple[int, int]:
     """(time, component) axes, both negative: ``axis`` -2 is time-major, -1 channel-first."""
     if axis not in (-2, -1):
@@ -73,7 +69,7 @@ def _frames(x: Array, axis: int, start: int | None, stop: int | None) -> Array:
 
 
 def _cat(parts: list, axis: int):
-    if _is_numpy(parts[0]):
+    if isinstance(parts[0], np.ndarray):
         return np.concatenate(parts, axis=axis)
     import torch  # only when given tensors: the light layers (config, data) need no torch
 
@@ -81,19 +77,19 @@ def _cat(parts: list, axis: int):
 
 
 def _sum(x: Array, axis: int, keepdims: bool = False) -> Array:
-    if _is_numpy(x):
+    if isinstance(x, np.ndarray):
         return np.sum(x, axis=axis, keepdims=keepdims)
     return x.sum(dim=axis, keepdim=keepdims)
 
 
 def _mean(x: Array, axis: int, keepdims: bool = False) -> Array:
-    if _is_numpy(x):
+    if isinstance(x, np.ndarray):
         return x.mean(axis=axis, keepdims=keepdims)
     return x.mean(dim=axis, keepdim=keepdims)
 
 
 def _diff(x: Array, n: int, axis: int) -> Array:
-    if _is_numpy(x):
+    if isinstance(x, np.ndarray):
         return np.diff(x, n=n, axis=axis)
     import torch
 
@@ -101,7 +97,7 @@ def _diff(x: Array, n: int, axis: int) -> Array:
 
 
 def _where(condition, a, b):
-    if _is_numpy(condition):
+    if isinstance(condition, np.ndarray):
         return np.where(condition, a, b)
     import torch
 
@@ -109,13 +105,13 @@ def _where(condition, a, b):
 
 
 def _clamp(x: Array, low: float | None, high: float | None) -> Array:
-    if _is_numpy(x):
+    if isinstance(x, np.ndarray):
         return np.clip(x, low, high)
     return x.clamp(low, high)
 
 
 def _sqrt(x: Array) -> Array:
-    return np.sqrt(x) if _is_numpy(x) else x.sqrt()
+    return np.sqrt(x) if isinstance(x, np.ndarray) else x.sqrt()
 
 
 # ---------------------------------------------------------------- derivatives
@@ -130,7 +126,7 @@ def time_derivative(x: Array, fps: float | Array, axis: int = -2) -> Array:
     inner = (_frames(x, axis, 2, None) - _frames(x, axis, None, -2)) * (fps / 2.0)  # central
     last = (_frames(x, axis, -1, None) - _frames(x, axis, -2, -1)) * fps
     out = _cat([first, inner, last], axis)
-    return out.astype(x.dtype, copy=False) if _is_numpy(x) else out
+    return out.astype(x.dtype, copy=False) if isinstance(x, np.ndarray) else out
 
 
 def derivative_operator(frames: int, fps: float) -> sparse.csr_matrix:
@@ -168,23 +164,24 @@ def sign_continuous(q: Array, axis: int = -2) -> Array:
     """``q`` with signs flipped along time so consecutive quaternions have dot products >= 0
     (q and -q are one rotation); the first frame keeps its sign."""
     time, component = _axes(q, axis)
-    flips = _sum(_frames(q, time, 1, None) * _frames(q, time, None, -1), component) < 0
-    if _is_numpy(q):
-        first = np.ones((*flips.shape[:-1], 1), dtype=q.dtype)
-        steps = (1.0 - 2.0 * flips).astype(q.dtype)
+    dots = _sum(_frames(q, time, 1, None) * _frames(q, time, None, -1), component)  # (..., T-1)
+    if isinstance(dots, np.ndarray):
+        steps = (1.0 - 2.0 * (dots < 0)).astype(q.dtype)
+        first = np.ones_like(dots[..., :1], dtype=q.dtype)
         signs = np.concatenate([first, np.cumprod(steps, axis=-1)], axis=-1)
         return q * np.expand_dims(signs, component)
     import torch
 
-    first = torch.ones_like(flips[..., :1], dtype=q.dtype)
-    signs = torch.cat([first, torch.cumprod(1.0 - 2.0 * flips.to(q.dtype), -1)], dim=-1)
-    return q * signs.unsqueeze(component)
+    flips = (dots < 0).to(q.dtype)
+    ones = torch.ones_like(flips[..., :1])
+    kept = torch.cat([ones, torch.cumprod(1.0 - 2.0 * flips, -1)], dim=-1)
+    return q * kept.unsqueeze(component)
 
 
 def unit_quaternions(q: Array, axis: int = -2) -> Array:
     """``q`` normalised (lengths floored at :data:`QUATERNION_NORM_FLOOR`) and sign-continuous."""
     _, component = _axes(q, axis)
-    if _is_numpy(q):
+    if isinstance(q, np.ndarray):
         norm = np.maximum(np.linalg.norm(q, axis=component, keepdims=True), QUATERNION_NORM_FLOOR)
     else:
         import torch
@@ -201,7 +198,7 @@ def angular_velocity(q: Array, fps: float, axis: int = -2) -> Array:
     dq = time_derivative(q, fps, axis=time)
     w, v = _frames(q, component, 0, 1), _frames(q, component, 1, None)
     dw, dv = _frames(dq, component, 0, 1), _frames(dq, component, 1, None)
-    if _is_numpy(q):
+    if isinstance(q, np.ndarray):
         turn = np.cross(dv, v, axis=component)
     else:
         import torch
@@ -240,7 +237,7 @@ def phase_steps(phase: Array, wrap_min: float) -> Array:
 def unwrap_phase(phase: Array, wrap_min: float) -> Array:
     """``(..., T)`` phase with one cycle added at every wrap-around, counted from the start."""
     wraps = phase_wraps(_diff(phase, 1, -1), wrap_min)
-    if _is_numpy(phase):
+    if isinstance(phase, np.ndarray):
         zero = np.zeros((*phase.shape[:-1], 1))
         return phase + np.concatenate([zero, np.cumsum(wraps, axis=-1)], axis=-1)
     import torch
@@ -263,7 +260,7 @@ def phase_rate(phase: np.ndarray, fps: float, wrap_min: float) -> np.ndarray:
 
 def wrap_phase(cycles: Array) -> Array:
     """``cycles`` modulo one, into [0, 1) (a remainder of a tiny negative rounds to 1.0)."""
-    if _is_numpy(cycles):
+    if isinstance(cycles, np.ndarray):
         wrapped = np.mod(cycles, 1.0)
     else:
         import torch
