@@ -13,8 +13,9 @@ unit and sign-continuous, angular velocity and curvature derived, tension, momen
 stability in their ranges, phase monotone, at the tempo's rate when it is known, in [0, 1).
 For the sample itself, position, velocity and acceleration are replaced by the nearest coherent
 triple (weighted least squares in the scale ``s``), so neither the stated position nor the
-stated derivatives are trusted blindly; after the iterations ``x`` is projected again with its
-position kept, the derivatives following the moved position.
+stated derivatives are trusted blindly (the quaternion likewise against its angular velocity);
+after the iterations ``x`` is projected again with its position and quaternion kept, their
+derivatives following the moved path.
 
 The violations (quaternion norm, sign and step; velocity and acceleration coherence; backward
 phase; jerk above half the checker's percentile threshold) are zero at a projected point except
@@ -124,17 +125,17 @@ class ProximalRefiner:
         fps: float,
         scale: np.ndarray | None = None,
         tempo: float | None = None,
-        keep_position: bool = False,
+        keep_path: bool = False,
     ) -> torch.Tensor:
         """``(F, 25)`` motion projected onto the latent contract (the sampler's projection,
         :meth:`ContractProjection.physical`, in the metric ``scale``; None: the motion's own
-        std). Idempotent up to float rounding. ``keep_position``: derivatives rebuilt from the
-        stated position (what the steps after the anchor use: the gradient moved position,
-        so its derivatives follow it) instead of the nearest coherent triple."""
+        std). Idempotent up to float rounding. ``keep_path``: derivatives rebuilt from the
+        stated position and quaternion (what the steps after the anchor use: the gradient moved
+        them, so their derivatives follow) instead of the nearest coherent paths."""
         x = x.detach()
         scales = channel_scale(x.numpy() if scale is None else None, scale)
         with torch.no_grad():
-            out = self.projection(scales).physical(x.T[None], fps, tempo, keep_position)
+            out = self.projection(scales).physical(x.T[None], fps, tempo, keep_path=keep_path)
         return out[0].T.contiguous()
 
     def refine(
@@ -163,7 +164,7 @@ class ProximalRefiner:
         if active == 0.0:  # nothing left that needs a gradient: the projection is the answer
             return anchor.numpy().astype(np.float32)
         moved = self._descend(anchor, torch.as_tensor(scales), fps)
-        refined = self.project(moved, fps, scales, tempo, keep_position=True)
+        refined = self.project(moved, fps, scales, tempo, keep_path=True)
         return refined.numpy().astype(np.float32)
 
     def _descend(self, anchor: torch.Tensor, s: torch.Tensor, fps: float) -> torch.Tensor:
