@@ -27,7 +27,7 @@ drawn motion; refinement (``inference/refine.py``) to its anchor and to its resu
   decoder times the body's speed dips by its wraps (docs/inputs.md, "The beat in motion").
 
 The projection is idempotent up to float rounding and leaves ground truth unchanged up to it
-(tests/model/test_contract.py). What it cannot give (jerk, rotation step size, ``max_abs`` of a
+(tests/model/test_projection.py). What it cannot give (jerk, rotation step size, ``max_abs`` of a
 derivative of a jerky position) remains the model's to pass (docs/inference.md).
 """
 
