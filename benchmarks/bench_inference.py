@@ -33,8 +33,9 @@ from cc_motiongen.data.loader import PhraseLoader
 from cc_motiongen.data.normalize import Normalizer
 from cc_motiongen.data.synthetic import synth_corpus
 from cc_motiongen.device import capabilities
-from cc_motiongen.inference.refine import ProximalRefiner, refine_candidate
+from cc_motiongen.inference.proximal import ProximalRefiner
 from cc_motiongen.inference.sampler import SpeculativeSampler
+from cc_motiongen.inference.select import Assessor
 from cc_motiongen.model.denoiser import build_denoiser
 from cc_motiongen.model.diffusion import GaussianDiffusion
 from cc_motiongen.types import Candidate, PhraseData
@@ -102,7 +103,16 @@ def refine_study(
 ) -> list[dict]:
     checker, scorer = SanityChecker(settings.sanity), MusicalityScorer(settings.musicality)
     refiner = ProximalRefiner(settings.refine, settings.sanity)
-    fps, margin = settings.motion.fps, settings.refine.score_margin
+    fps = settings.motion.fps
+    assessor = Assessor(
+        checker,
+        scorer,
+        refiner,
+        fps=fps,
+        config=settings.refine,
+        bas_sigma=settings.musicality.bas_sigma_s,
+        scale=scale,
+    )
     chosen = phrases[:count]
     rows = []
     for level in NOISE_LEVELS:
@@ -114,23 +124,15 @@ def refine_study(
             cond = phrase.to_condition()
             report = checker.check_batch(noisy[None], fps, cond.tempo)[0]
             score = scorer.score_batch(noisy[None], fps, cond)[0]  # scored even when failing
-            out = refine_candidate(
-                Candidate(0, 0, noisy, report, score if report.passed else None),
-                refiner,
-                checker,
-                scorer,
-                cond,
-                fps,
-                margin,
-                scale,
-            )
+            drawn = Candidate(0, 0, noisy, report, score if report.passed else None)
+            out = assessor.refine(drawn, cond)
             refined = scorer.score_batch(out.candidate.motion[None], fps, cond)[0].total
             stats["passed_before"].append(report.passed)
             stats["passed_after"].append(out.candidate.sanity.passed)
-            stats["kept"].append(out.accepted)
+            stats["kept"].append(out.record.accepted)
             stats["failed"] += list(report.failed)
             stats["dscore"].append(refined - score.total)
-            stats["dpos"].append(out.max_change["position"])
+            stats["dpos"].append(out.record.max_change["position"])
             stats["seconds"].append(out.time_s)
         rows.append(study_row(level, stats))
     return rows

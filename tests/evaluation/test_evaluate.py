@@ -14,10 +14,11 @@ from cc_motiongen.checkpoint.exported import LoadedModel
 from cc_motiongen.config import Settings
 from cc_motiongen.errors import ConfigError, DataError
 from cc_motiongen.evaluation.cells import Cell, Selectors, scaled_sanity
-from cc_motiongen.evaluation.draws import PhraseDraws, draw_phrases, round_ends
+from cc_motiongen.evaluation.draws import draw_phrases
 from cc_motiongen.evaluation.evaluate import Grid, all_cells, base_cell
 from cc_motiongen.evaluation.runner import mismatched
 from cc_motiongen.evaluation.sets import EvalPhrase, data_set, pick_round_robin
+from cc_motiongen.inference.draw import Drawn
 from cc_motiongen.inference.generation import sampling_with
 from cc_motiongen.inference.sampler import SpeculativeSampler
 from cc_motiongen.types import MotionDim
@@ -52,12 +53,6 @@ def test_shared_draws_give_each_count_the_samples_generate_draws(phrase, setting
     assert shared.seconds_for(1) < shared.seconds_for(4)
 
 
-def test_round_ends_split_at_every_count_and_at_the_batch_size() -> None:
-    assert round_ends([16, 1, 4], 16) == [1, 4, 16]
-    assert round_ends([40], 16) == [16, 32, 40]
-    assert round_ends([1, 40], 16) == [1, 17, 33, 40]
-
-
 def test_no_sanity_returns_the_highest_scoring_candidate_whatever_its_checks(
     phrase, settings, bundled
 ) -> None:
@@ -67,16 +62,16 @@ def test_no_sanity_returns_the_highest_scoring_candidate_whatever_its_checks(
     selectors = Selectors(bundled, settings)
     drawn = draw_phrases(selectors.shipped, [phrase], [6], sampling, phrase_batch=64)[0]
     sampler = selectors.shipped
-    scores = sampler.scorer.score_batch(drawn.motions, sampler.fps, phrase.condition)
+    scores = sampler.assessor.scorer.score_batch(drawn.motions, sampler.fps, phrase.condition)
     top = drawn.motions[int(np.argmax([s.total for s in scores]))]
     broken = top.copy()
     broken[:, MotionDim.QUATERNION] *= 1.1
     motions = np.concatenate([broken[None], drawn.motions])
-    reports = sampler.checker.check_batch(motions, sampler.fps, phrase.condition.tempo)
+    reports = sampler.assessor.check(motions, phrase.condition)
     assert not reports[0].passed and "quaternion_norm" in reports[0].failed
-    draws = PhraseDraws(motions, list(range(7)), reports, (7,), (0.0,))
+    draws = Drawn(motions, list(range(7)), reports, (7,), (0.0,), (0.0,))
     out = selectors.outcome(Cell(7, 3, 2.5, "no-sanity"), draws, phrase, seed=0)
-    rescored = sampler.scorer.score_batch(motions, sampler.fps, phrase.condition)
+    rescored = sampler.assessor.scorer.score_batch(motions, sampler.fps, phrase.condition)
     assert rescored[0].total == max(s.total for s in rescored)
     assert np.array_equal(out.motion, broken) and not out.passed and not out.refined
     shipped = selectors.outcome(Cell(7, 3, 2.5, "no-refinement"), draws, phrase, seed=0)

@@ -28,8 +28,8 @@ from cc_motiongen.config import SamplingConfig, load_settings
 from cc_motiongen.errors import ConfigError
 from cc_motiongen.inference.generation import BUNDLED_MODEL
 from cc_motiongen.inference.plan import plan
-from cc_motiongen.inference.ranking import rank_candidates
 from cc_motiongen.inference.sampler import SpeculativeSampler
+from cc_motiongen.inference.select import rank_candidates
 from cc_motiongen.output.folder import jsonable
 from cc_motiongen.types import MotionDim
 

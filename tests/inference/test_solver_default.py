@@ -14,6 +14,7 @@ from cc_motiongen.checkpoint.exported import load_model
 from cc_motiongen.config import SamplingConfig, load_settings
 from cc_motiongen.data.condition import song_condition
 from cc_motiongen.data.features import analyze_audio
+from cc_motiongen.inference.draw import draw_round
 from cc_motiongen.inference.generation import BUNDLED_MODEL
 from cc_motiongen.inference.sampler import SpeculativeSampler
 
@@ -41,8 +42,8 @@ def raw_passes(sampler: SpeculativeSampler, song, cfg: SamplingConfig) -> int:
             condition, sampler.draw_frames(frames, song.tempo)
         )
         seeds = list(range(CANDIDATES))
-        batch = sampler.draw_round(audio, context, condition, frames, seeds, cfg)
-        passed += sum(r.passed for r in sampler.checker.check_batch(batch, sampler.fps, song.tempo))
+        batch = draw_round(sampler, audio, context, frames, condition.tempo, seeds, cfg)
+        passed += sum(r.passed for r in sampler.assessor.check(batch, condition))
     return passed
 
 

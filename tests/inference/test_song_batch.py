@@ -9,7 +9,6 @@ from __future__ import annotations
 
 import itertools
 import json
-import math
 from pathlib import Path
 
 import numpy as np
@@ -31,14 +30,11 @@ from cc_motiongen.config import (
 from cc_motiongen.data.condition import song_condition
 from cc_motiongen.data.features import PhraseSpan, SongAnalysis
 from cc_motiongen.errors import ConfigError
-from cc_motiongen.inference.batching import PhraseRows, draw_batched
+from cc_motiongen.inference.draw import phrase_sampling
+from cc_motiongen.inference.inpaint import seam_inpaint
 from cc_motiongen.inference.sampler import MIN_FRAMES, SpeculativeSampler
 from cc_motiongen.inference.song import SongResult, generate_song, phrase_ranges, song_spans
-from cc_motiongen.inference.song_batch import (
-    phrase_sampling,
-    seam_inpaint,
-    span_groups,
-)
+from cc_motiongen.inference.song_batch import span_groups
 from cc_motiongen.model.denoiser import build_denoiser
 from cc_motiongen.model.diffusion import GaussianDiffusion
 from cc_motiongen.output.folder import write_generation
@@ -154,27 +150,6 @@ def test_a_phrase_drawn_in_the_batch_equals_it_drawn_alone(tiny_run: TinyRun) ->
         np.testing.assert_allclose(by_seed(song.phrases[1].result)[seed], drawn, atol=1e-4)
 
 
-def test_rows_of_a_batch_are_independent(tiny_run: TinyRun) -> None:
-    sampler, song_analysis = tiny_sampler(tiny_run), analysis()
-    frames = 40
-    grid = sampler.draw_frames(frames, song_analysis.tempo)
-    rows = []
-    for k, (seeds, start) in enumerate((([3, 4], 0.0), ([9], 3.0), ([5, 6, 7], 6.0))):
-        cond = song_condition(song_analysis, (start, start + frames / FPS))
-        block = np.random.default_rng(k).normal(size=(4, MotionDim.CHANNELS)).astype(np.float32)
-        inpaint = seam_inpaint(
-            sampler, frames, block, block[::-1].copy(), frames - 4, tempo=song_analysis.tempo
-        )
-        rows.append(PhraseRows(sampler.condition_tensors(cond, grid)[0], seeds, inpaint))
-    together = draw_batched(sampler, rows, frames, cond, sampler.sampling, max_rows=64)
-    chunked = draw_batched(sampler, rows, frames, cond, sampler.sampling, max_rows=3)
-    for row, (batch, share), (again, _) in zip(rows, together, chunked, strict=True):
-        alone, _ = draw_batched(sampler, [row], frames, cond, sampler.sampling, max_rows=64)[0]
-        assert batch.shape == (len(row.seeds), frames, MotionDim.CHANNELS) and share > 0
-        np.testing.assert_allclose(batch, alone, atol=1e-4)
-        np.testing.assert_allclose(again, alone, atol=1e-4)
-
-
 def in_order_reference(
     sampler: SpeculativeSampler, song: SongAnalysis, sampling: SamplingConfig
 ) -> np.ndarray:
@@ -206,26 +181,6 @@ def test_in_order_is_the_loop_as_it_was(tiny_run: TinyRun) -> None:
     np.testing.assert_array_equal(song.result.best.motion, reference)
     two_pass = song_of(tiny_sampler(tiny_run)).result.best.motion
     assert not np.array_equal(two_pass, reference)  # the schedules differ after phrase 0
-
-
-def test_seam_inpaint_left_block_on_the_grid(tiny_run: TinyRun) -> None:
-    """The left block alone: grid frames 0 .. ceil((L - 1) G / F) hold it (its last frame
-    included), the rest are free; a right block at frame a from floor(a G / F) to the end."""
-    sampler = tiny_sampler(tiny_run)
-    block = np.random.default_rng(0).normal(size=(8, MotionDim.CHANNELS)).astype(np.float32)
-    values, mask = seam_inpaint(sampler, 120, block, tempo=None) or (None, None)
-    grid = sampler.draw_frames(120)
-    assert values is not None and mask is not None
-    assert values.shape == (1, MotionDim.CHANNELS, grid) and mask.shape == (1, 1, grid)
-    known = math.ceil(7 * grid / 120) + 1
-    assert mask[0, 0].tolist() == [1.0] * known + [0.0] * (grid - known)
-    last = sampler.normalizer.normalize_motion(block[-1:])[0, :3]  # the seam's own frame
-    np.testing.assert_allclose(values[0, :3, known - 1].numpy(), last, atol=1e-5)
-    both = seam_inpaint(sampler, 120, block, block, 112, tempo=None)
-    right = grid - math.floor(112 * grid / 120)
-    assert both is not None and both[1][0, 0, -right:].tolist() == [1.0] * right
-    assert both[1].sum() == known + right and torch.equal(both[0][..., :known], values[..., :known])
-    assert seam_inpaint(sampler, 120, None, tempo=None) is None
 
 
 def test_span_groups_pad_by_at_most_two_frames() -> None:

@@ -32,10 +32,10 @@ import numpy as np
 from cc_motiongen.checkpoint.exported import LoadedModel
 from cc_motiongen.config import SanityConfig, Settings
 from cc_motiongen.errors import ConfigError
-from cc_motiongen.evaluation.draws import PhraseDraws
 from cc_motiongen.evaluation.sets import EvalPhrase
-from cc_motiongen.inference.ranking import rank_candidates
+from cc_motiongen.inference.draw import Drawn
 from cc_motiongen.inference.sampler import SpeculativeSampler
+from cc_motiongen.inference.select import rank_candidates
 from cc_motiongen.types import Candidate, SanityReport
 
 ABLATIONS = (
@@ -105,7 +105,7 @@ class Selectors:
             for name, factor in THRESHOLD_SCALES.items()
         }
         for sampler in (self.shipped, self.plain, self.unranked, *self.scaled.values()):
-            sampler.refinement.memo = {}  # a candidate is refined once per condition
+            sampler.assessor.memo = {}  # a candidate is refined once per condition
 
     def _variant(self, loaded: LoadedModel, **sections: dict[str, object]) -> SpeculativeSampler:
         """A sampler whose settings differ from the shipped ones in the given section fields."""
@@ -115,7 +115,7 @@ class Selectors:
         }
         return SpeculativeSampler.from_model(loaded, self.settings.model_copy(update=update))
 
-    def outcome(self, cell: Cell, draws: PhraseDraws, phrase: EvalPhrase, seed: int) -> Outcome:
+    def outcome(self, cell: Cell, draws: Drawn, phrase: EvalPhrase, seed: int) -> Outcome:
         """The motion ``cell`` returns for ``phrase`` from its ``draws``."""
         n = cell.candidates
         if n > draws.motions.shape[0]:
@@ -125,7 +125,7 @@ class Selectors:
             return self._by_score(motions, reports, phrase, draws.seconds_for(n))
         sampler = self._sampler(cell.ablation)
         if sampler is not self.shipped:
-            reports = sampler.checker.check_batch(motions, sampler.fps, phrase.condition.tempo)
+            reports = sampler.assessor.check(motions, phrase.condition)
         order = _random_first(seed) if cell.ablation == "no-ranking" else rank_candidates
         result = sampler.select(motions, list(seeds), list(reports), phrase.condition, order=order)
         # The selection's own clock: memoised refinements count what they cost when they ran.
@@ -153,7 +153,7 @@ class Selectors:
         drawn_s: float,
     ) -> Outcome:
         """``no-sanity``: the highest musicality of all candidates, returned as drawn."""
-        scorer, fps = self.shipped.scorer, self.shipped.fps
+        scorer, fps = self.shipped.assessor.scorer, self.shipped.fps
         finite = [i for i in range(len(motions)) if np.isfinite(motions[i]).all()]
         pool = finite or list(range(len(motions)))
         tick = time.perf_counter()

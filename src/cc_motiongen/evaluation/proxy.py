@@ -30,10 +30,11 @@ import numpy as np
 from scipy.stats import spearmanr
 
 from cc_motiongen.evaluation.body import BodyDecoder, verdict_measures
-from cc_motiongen.evaluation.draws import PhraseDraws
 from cc_motiongen.evaluation.sets import EvalPhrase
 from cc_motiongen.evaluation.stats import Estimate, bootstrap_mean, bootstrap_statistic
+from cc_motiongen.inference.draw import Drawn
 from cc_motiongen.render.smpl import smpl24_joints
+from cc_motiongen.types import SanityReport
 from cc_motiongen.validation.body_beats import body_beats, jitter
 from cc_motiongen.validation.musicality import MusicalityScorer
 from cc_motiongen.validation.sanity import SanityChecker
@@ -60,12 +61,13 @@ def phrase_pairs(
     bounds: dict[str, float],
     phrase: EvalPhrase,
     candidates: np.ndarray,
+    reports: Sequence[SanityReport],
 ) -> CandidatePairs:
-    """Proxies and body measures of one phrase's ``(N, F, 25)`` candidates."""
+    """Proxies and body measures of one phrase's ``(N, F, 25)`` candidates and their sanity
+    ``reports`` (as drawn)."""
     fps, cond = decoder.fps, phrase.condition
     scores = scorer.score_batch(candidates, fps, cond)
     measures = checker.measure(candidates, fps, cond.tempo)
-    reports = checker.check_batch(candidates, fps, cond.tempo)
     bas, shake, body_ok = [], [], []
     for z in candidates:
         decoded = decoder.decoded(z)
@@ -127,13 +129,15 @@ def proxy_record(
     checker: SanityChecker,
     bounds: dict[str, float],
     phrases: Sequence[EvalPhrase],
-    draws: Sequence[PhraseDraws],
+    draws: Sequence[Drawn],
     candidates: int,
     seed: int,
 ) -> dict[str, Any]:
     """``proxy_validation`` of a set: the estimates, the bounds and the scatter points."""
     pairs = [
-        phrase_pairs(decoder, scorer, checker, bounds, p, d.motions[:candidates])
+        phrase_pairs(
+            decoder, scorer, checker, bounds, p, d.motions[:candidates], d.reports[:candidates]
+        )
         for p, d in zip(phrases, draws, strict=True)
     ]
     estimates = proxy_estimates(pairs, seed)

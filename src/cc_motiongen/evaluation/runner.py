@@ -19,7 +19,7 @@ from tqdm import tqdm
 from cc_motiongen.config import SamplingConfig
 from cc_motiongen.evaluation.body import BodyContext
 from cc_motiongen.evaluation.cells import Cell, Outcome, Selectors
-from cc_motiongen.evaluation.draws import PhraseDraws, draw_phrases
+from cc_motiongen.evaluation.draws import draw_phrases
 from cc_motiongen.evaluation.proxy import proxy_record
 from cc_motiongen.evaluation.ratios import median_ratios
 from cc_motiongen.evaluation.sets import EvalPhrase, EvalSet
@@ -33,6 +33,7 @@ from cc_motiongen.evaluation.summary import (
     set_estimates,
     to_json,
 )
+from cc_motiongen.inference.draw import Drawn
 from cc_motiongen.inference.generation import sampling_with
 from cc_motiongen.validation.sanity import CHECK_NAMES
 
@@ -57,7 +58,7 @@ class SetContext:
     @property
     def scoring(self) -> Scoring:
         sampler = self.selectors.shipped
-        return Scoring(sampler.scorer, sampler.bas_sigma, sampler.fps)
+        return Scoring(sampler.assessor.scorer, sampler.assessor.bas_sigma, sampler.fps)
 
 
 def unconditional(cell: Cell) -> Cell:
@@ -77,7 +78,7 @@ def mismatched(phrases: Sequence[EvalPhrase]) -> list[int | None]:
     return out
 
 
-def draw_all(ctx: SetContext, eset: EvalSet, cells: Sequence[Cell]) -> dict[Any, list[PhraseDraws]]:
+def draw_all(ctx: SetContext, eset: EvalSet, cells: Sequence[Cell]) -> dict[Any, list[Drawn]]:
     """Draws per (seed, steps, guidance), each for every candidate count that uses it."""
     counts: dict[tuple[int, float], set[int]] = {}
     for cell in cells:
@@ -126,7 +127,7 @@ def evaluate_set(ctx: SetContext, eset: EvalSet, cells: Sequence[Cell], base: Ce
 
 
 def proxy_validation(
-    ctx: SetContext, eset: EvalSet, draws: list[PhraseDraws], base: Cell
+    ctx: SetContext, eset: EvalSet, draws: list[Drawn], base: Cell
 ) -> dict[str, Any] | None:
     """Do the latent proxies follow the decoded body (evaluation/proxy.py)? None without body."""
     if ctx.body is None:
@@ -134,8 +135,8 @@ def proxy_validation(
     sampler = ctx.selectors.shipped
     return proxy_record(
         ctx.body.decoder,
-        sampler.scorer,
-        sampler.checker,
+        sampler.assessor.scorer,
+        sampler.assessor.checker,
         ctx.body.bounds,
         eset.phrases,
         draws,
@@ -148,7 +149,7 @@ def cell_record(
     ctx: SetContext,
     eset: EvalSet,
     cell: Cell,
-    draws: dict[Any, list[PhraseDraws]],
+    draws: dict[Any, list[Drawn]],
     outcomes: dict[tuple[Cell, int, int], Outcome],
 ) -> dict[str, Any]:
     """One cell: per-phrase metrics (seeds averaged), set metrics, time."""
@@ -224,11 +225,11 @@ def phrase_row(
 
 def ground_truth_record(ctx: SetContext, eset: EvalSet) -> dict[str, Any]:
     """The set's ground truth measured like a cell's returned motion."""
-    scoring, checker = ctx.scoring, ctx.selectors.shipped.checker
+    scoring, assessor = ctx.scoring, ctx.selectors.shipped.assessor
     rows = []
     for i, phrase in zip(mismatched(eset.phrases), eset.phrases, strict=True):
         assert phrase.truth is not None
-        report = checker.check_batch(phrase.truth[None], scoring.fps, phrase.condition.tempo)
+        report = assessor.check(phrase.truth[None], phrase.condition)
         rows.append(
             check_pass_rates(report, CHECK_NAMES)
             | scoring.musicality(phrase.truth, phrase.condition)
@@ -247,7 +248,7 @@ def ground_truth_record(ctx: SetContext, eset: EvalSet) -> dict[str, Any]:
 
 
 def measures_record(
-    ctx: SetContext, eset: EvalSet, draws: list[PhraseDraws], base: Cell
+    ctx: SetContext, eset: EvalSet, draws: list[Drawn], base: Cell
 ) -> dict[str, Any]:
     """The constraint measures of every raw candidate of the base cell (first seed) and of
     ground truth, with the thresholds: the histograms of the page."""
@@ -257,13 +258,14 @@ def measures_record(
     for phrase, d in zip(eset.phrases, draws, strict=True):
         tempo = phrase.condition.tempo
         _extend(
-            generated, sampler.checker.measure(d.motions[: base.candidates], sampler.fps, tempo)
+            generated,
+            sampler.assessor.checker.measure(d.motions[: base.candidates], sampler.fps, tempo),
         )
         if phrase.truth is not None:
-            _extend(truth, sampler.checker.measure(phrase.truth[None], sampler.fps, tempo))
+            _extend(truth, sampler.assessor.checker.measure(phrase.truth[None], sampler.fps, tempo))
     cell = replace(base, ablation=None)
     return {
-        "thresholds": sampler.checker.thresholds(),
+        "thresholds": sampler.assessor.checker.thresholds(),
         "cell": {"candidates": cell.candidates, "steps": cell.steps, "guidance": cell.guidance},
         "generated": generated,
         "ground_truth": truth if eset.has_ground_truth else None,

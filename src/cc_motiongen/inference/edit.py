@@ -25,19 +25,18 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-import torch
 
 from cc_motiongen.config import SamplingConfig
 from cc_motiongen.data.condition import song_condition
 from cc_motiongen.data.features import SongAnalysis
 from cc_motiongen.data.floor_frame import FloorFrame, frame_at, from_floor, to_floor
 from cc_motiongen.errors import ConfigError, DataError
-from cc_motiongen.inference.sampler import MIN_FRAMES, SpeculativeSampler, resample_motion_frames
+from cc_motiongen.inference.inpaint import edit_inpaint
+from cc_motiongen.inference.sampler import MIN_FRAMES, SpeculativeSampler
 from cc_motiongen.inference.song import song_context, song_spans
 from cc_motiongen.output.folder import ReportData
 from cc_motiongen.results import GenerationResult, Verdict
 from cc_motiongen.types import AudioCondition, Candidate, MotionDim, time_derivative
-from cc_motiongen.validation.beats import beat_alignment_batch
 
 RAMP_FRAMES = 24  # cross-fade inside the stretch at each seam (fewer in a short stretch)
 HELD_EDGE = 2  # frames at each end of the stretch kept as they were (derivatives reach 2 in)
@@ -161,30 +160,6 @@ def edit_window(f0: int, f1: int, total: int, pad: int) -> tuple[int, int]:
     return w0, w1
 
 
-def edit_inpaint(
-    sampler: SpeculativeSampler,
-    window: np.ndarray,
-    a: int,
-    b: int,
-    held: list[int],
-    *,
-    tempo: float | None,
-) -> tuple[torch.Tensor, torch.Tensor]:
-    """Known values ``(1, 25, G)`` normalised and mask ``(1, 25, G)`` on the draw grid at
-    ``tempo`` (:meth:`SpeculativeSampler.draw_frames`, as ``generate`` draws it): every
-    channel outside output frames ``a:b`` of ``window (W, 25)``, the held channels inside."""
-    frames = window.shape[0]
-    grid = sampler.draw_frames(frames, tempo)
-    on_grid = window if grid == frames else resample_motion_frames(window, grid)
-    values = sampler.normalizer.normalize_motion(on_grid).astype(np.float32)
-    times = np.arange(grid) * (frames / grid)  # in output frames
-    outside = (times < a) | (times > b - 1)
-    mask = np.zeros((1, MotionDim.CHANNELS, grid), dtype=np.float32)
-    mask[..., outside] = 1.0
-    mask[:, held, :] = 1.0
-    return torch.as_tensor(values.T[None].copy()), torch.as_tensor(mask)
-
-
 def edit_song(
     sampler: SpeculativeSampler,
     analysis: SongAnalysis,
@@ -266,13 +241,13 @@ def _splice_best(
         # the fade's own slope enters D[position]: derive velocity/acceleration after it
         songs[k] = coherent(songs[k], f0, f1, sampler.fps, held)
     condition = song_condition(analysis, (0.0, analysis.duration))
-    reports = sampler.checker.check_batch(songs, sampler.fps, condition.tempo)
+    reports = sampler.assessor.check(songs, condition)
     k = next((i for i, r in enumerate(reports) if r.passed), 0)
-    score = sampler.scorer.score_batch(songs[k : k + 1], sampler.fps, condition)[0]
-    bas = beat_alignment_batch(songs[k : k + 1], sampler.fps, condition, sampler.bas_sigma)[0]
-    song = Candidate(order[k].index, order[k].seed, songs[k], reports[k],
-                     score if reports[k].passed else None, bas)  # fmt: skip
-    return song, order[k]
+    chosen = order[k]
+    song = sampler.assessor.candidates(
+        songs[k : k + 1], [chosen.seed], condition, [reports[k]], [chosen.index]
+    )[0]
+    return song, chosen
 
 
 def coherent(motion: np.ndarray, f0: int, f1: int, fps: float, held: list[int]) -> np.ndarray:

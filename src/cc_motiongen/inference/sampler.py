@@ -5,11 +5,11 @@
 1. the condition's audio features are resampled to the requested motion frames, normalised with
    the model's statistics and expanded over the candidates of a round;
 2. candidate ``k`` is drawn by DDIM with its own generator, ``seed = sampling.seed + k``, in
-   rounds of at most ``sampling.max_batch``, de-normalised to physical units;
-3. every candidate is sanity-checked; the passing ones are scored for musicality and every one
-   gets the Beat Alignment Score both ways;
-4. candidates are ranked passed-before-failed, then by score (failed ones from least to most
-   bad), and the best is optionally refined (inference/refine.py).
+   rounds of at most ``sampling.max_batch``, de-normalised to physical units and sanity-checked
+   (the round loop, ``inference/draw.py``);
+3. the passing ones are scored for musicality and every one gets the Beat Alignment Score both
+   ways; candidates are ranked passed-before-failed, then by score (failed ones from least to
+   most bad), and the best is optionally refined (the assessor, ``inference/select.py``).
 
 Adaptive mode (``min_passing`` K, ``max_candidates`` M) keeps drawing rounds until K candidates
 pass or M are drawn; seeds keep counting. When none passes, the result's ``verdict`` says so
@@ -36,27 +36,18 @@ from cc_motiongen.config import (
     Settings,
     UNetConfig,
 )
-from cc_motiongen.data.augment import resample_motion
 from cc_motiongen.data.normalize import Normalizer
 from cc_motiongen.device import resolve_precision
 from cc_motiongen.errors import ShapeError
+from cc_motiongen.inference.draw import DrawJob, Inpaint, Rounds, draw_jobs
 from cc_motiongen.inference.plan import plan
-from cc_motiongen.inference.ranking import rank_candidates, verdict
-from cc_motiongen.inference.refine import ProximalRefiner, RefinementOutcome
-from cc_motiongen.inference.refinement import RankedRefinement
+from cc_motiongen.inference.proximal import ProximalRefiner
+from cc_motiongen.inference.select import Assessor, RefinementOutcome, rank_candidates, verdict
 from cc_motiongen.model.clamp import Clip, x0_clamp
 from cc_motiongen.model.contract import ContractProjection, chain
 from cc_motiongen.model.diffusion import GaussianDiffusion
 from cc_motiongen.results import GenerationMetrics, GenerationResult
-from cc_motiongen.types import (
-    AudioCondition,
-    Candidate,
-    MotionDim,
-    MusicalityScore,
-    SanityReport,
-    resample_time,
-)
-from cc_motiongen.validation.beats import beat_alignment_batch
+from cc_motiongen.types import AudioCondition, Candidate, MotionDim, SanityReport, resample_time
 from cc_motiongen.validation.musicality import MusicalityScorer
 from cc_motiongen.validation.sanity import SanityChecker
 
@@ -96,20 +87,16 @@ class SpeculativeSampler:
         self.normalizer = normalizer
         self.fps = float(fps)
         self.sampling = sampling
-        self.checker = SanityChecker(sanity)
-        self.scorer = MusicalityScorer(musicality)
         self.refine = refine or RefineConfig()
-        self.refiner = ProximalRefiner(self.refine, sanity)
-        self.refinement = RankedRefinement(
-            self.refiner,
-            self.checker,
-            self.scorer,
+        self.assessor = Assessor(
+            SanityChecker(sanity),
+            MusicalityScorer(musicality),
+            ProximalRefiner(self.refine, sanity),
             fps=self.fps,
             config=self.refine,
-            scale=normalizer.motion_std,
             bas_sigma=musicality.bas_sigma_s,
+            scale=normalizer.motion_std,
         )
-        self.bas_sigma = musicality.bas_sigma_s
         self.clip = clip
         self.projection = ContractProjection(sanity, normalizer.motion_mean, normalizer.motion_std)
         # Resolved once, so a precision this device cannot compute natively fails before sampling.
@@ -165,7 +152,7 @@ class SpeculativeSampler:
         condition: AudioCondition,
         frames: int,
         sampling: SamplingConfig | None = None,
-        inpaint: tuple[torch.Tensor, torch.Tensor] | None = None,
+        inpaint: Inpaint | None = None,
     ) -> GenerationResult:
         """Generate one phrase of ``frames`` motion frames for ``condition``.
 
@@ -179,9 +166,17 @@ class SpeculativeSampler:
             )
         cfg = sampling or self.sampling
         start = time.perf_counter()
-        timer = dict.fromkeys(TIMER_KEYS, 0.0)
-        motions, seeds, reports = self._draw_until_done(condition, frames, cfg, inpaint, timer)
-        return self.select(motions, seeds, reports, condition, cfg, timer=timer, start=start)
+        job = DrawJob(condition, frames, cfg.seed, inpaint)
+        drawn = draw_jobs(self, [job], cfg, Rounds.of(plan(cfg)), cfg.max_batch)[0]
+        return self.select(
+            drawn.motions,
+            drawn.seeds,
+            drawn.reports,
+            condition,
+            cfg,
+            timer=drawn.timer(),
+            start=start,
+        )
 
     def select(
         self,
@@ -204,11 +199,13 @@ class SpeculativeSampler:
         cfg = cfg or self.sampling
         start = time.perf_counter() if start is None else start
         timer = timer or dict.fromkeys(TIMER_KEYS, 0.0)
-        candidates = self._assess(motions, seeds, reports, condition, timer)
+        tick = time.perf_counter()
+        candidates = self.assessor.candidates(motions, seeds, condition, reports)
+        timer["validation"] += time.perf_counter() - tick
         ranked = order(candidates)
         best, outcome = ranked[0], None
         if self.refine.enabled:
-            best, outcome = self.refinement.refine_ranked(ranked, condition, timer)
+            best, outcome = self.assessor.refine_ranked(ranked, condition, timer)
         metrics = self._metrics(candidates, best, outcome, timer, time.perf_counter() - start)
         shown = tuple(ranked) if cfg.return_all else (ranked[0],)
         return GenerationResult(
@@ -219,58 +216,6 @@ class SpeculativeSampler:
             verdict=verdict(candidates, best, outcome),
             refinement=None if outcome is None else outcome.record,
         )
-
-    def _draw_until_done(
-        self,
-        condition: AudioCondition,
-        frames: int,
-        cfg: SamplingConfig,
-        inpaint: tuple[torch.Tensor, torch.Tensor] | None,
-        timer: dict[str, float],
-    ) -> tuple[np.ndarray, list[int], list[SanityReport]]:
-        """Rounds of DDIM + sanity checks until the plan is fulfilled."""
-        todo = plan(cfg)
-        grid = self.draw_frames(frames, condition.tempo)
-        audio, context = self.condition_tensors(condition, grid)
-        motions: list[np.ndarray] = []
-        seeds: list[int] = []
-        reports: list[SanityReport] = []
-        while len(seeds) < todo.budget:
-            n = min(todo.round_size, todo.budget - len(seeds))
-            round_seeds = [cfg.seed + len(seeds) + k for k in range(n)]
-            tick = time.perf_counter()
-            batch = self.draw_round(audio, context, condition, frames, round_seeds, cfg, inpaint)
-            timer["diffusion"] += time.perf_counter() - tick
-            tick = time.perf_counter()
-            reports += self.checker.check_batch(batch, self.fps, condition.tempo)
-            timer["validation"] += time.perf_counter() - tick
-            motions.append(batch)
-            seeds += round_seeds
-            passing = sum(r.passed for r in reports)
-            if todo.min_passing is not None and passing >= todo.min_passing:
-                break
-        return np.concatenate(motions), seeds, reports
-
-    def draw_round(
-        self,
-        audio: torch.Tensor | None,
-        context: torch.Tensor | None,
-        condition: AudioCondition,
-        frames: int,
-        seeds: list[int],
-        cfg: SamplingConfig,
-        inpaint: tuple[torch.Tensor, torch.Tensor] | None = None,
-    ) -> np.ndarray:
-        """One round of candidates for ``seeds``: physical ``(n, frames, 25)``, drawn on the
-        draw grid (``audio``/``context`` from :meth:`condition_tensors` at that grid) and
-        resampled to ``frames``, then projected onto the contract again at the output rate."""
-        grid = self.draw_frames(frames, condition.tempo)
-        batch = self.draw(audio, context, seeds, grid, cfg, inpaint, condition.tempo, frames)
-        if grid != frames:
-            batch = np.stack([resample_motion_frames(m, frames) for m in batch])
-            if cfg.project_x0:  # the resampling spline is near the contract, not on it
-                batch = self.projection.time_major(batch, self.fps, condition.tempo)
-        return batch
 
     def condition_tensors(
         self, condition: AudioCondition, frames: int
@@ -304,7 +249,7 @@ class SpeculativeSampler:
         seeds: list[int],
         frames: int,
         cfg: SamplingConfig,
-        inpaint: tuple[torch.Tensor, torch.Tensor] | None = None,
+        inpaint: Inpaint | None = None,
         tempo: float | None = None,
         span_frames: int | None = None,
     ) -> np.ndarray:
@@ -342,28 +287,6 @@ class SpeculativeSampler:
 
     # ---------------------------------------------------------------- selection
 
-    def _assess(
-        self,
-        motions: np.ndarray,
-        seeds: list[int],
-        reports: list[SanityReport],
-        condition: AudioCondition,
-        timer: dict[str, float],
-    ) -> list[Candidate]:
-        """Score the passing candidates and measure BAS for all (validation time)."""
-        tick = time.perf_counter()
-        passing = [i for i, r in enumerate(reports) if r.passed]
-        scores: dict[int, MusicalityScore] = {}
-        if passing:
-            batch = self.scorer.score_batch(motions[passing], self.fps, condition)
-            scores = dict(zip(passing, batch, strict=True))
-        bas = beat_alignment_batch(motions, self.fps, condition, self.bas_sigma)
-        timer["validation"] += time.perf_counter() - tick
-        return [
-            Candidate(i, seeds[i], motions[i], reports[i], scores.get(i), bas[i])
-            for i in range(len(seeds))
-        ]
-
     def _metrics(
         self,
         candidates: list[Candidate],
@@ -387,14 +310,6 @@ class SpeculativeSampler:
             mean_score=float(np.mean(scores)) if scores else 0.0,
             refined_fraction=1.0 if refined else 0.0,
         )
-
-
-def resample_motion_frames(motion: np.ndarray, frames: int) -> np.ndarray:
-    """``(G, 25)`` motion spanning a phrase -> ``(frames, 25)`` over the same span, with the
-    data layer's semantics-preserving interpolation (phase unwrapped, quaternions unit)."""
-    grid = motion.shape[0]
-    times = np.arange(frames) * (grid / frames)  # in grid frames, i.e. seconds at fps 1
-    return resample_motion(motion, 1.0, times)
 
 
 def _device(module: torch.nn.Module) -> torch.device:

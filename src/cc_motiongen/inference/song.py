@@ -33,7 +33,7 @@ from __future__ import annotations
 
 import time
 from dataclasses import dataclass, replace
-from typing import Any
+from typing import Any, Literal
 
 import numpy as np
 import torch
@@ -43,14 +43,11 @@ from cc_motiongen.data.condition import song_condition
 from cc_motiongen.data.features import PhraseSpan, SongAnalysis
 from cc_motiongen.data.floor_frame import frame_at, from_floor, to_floor
 from cc_motiongen.data.history import PhraseHistory, bar_phase, build_history, phrase_summary
-from cc_motiongen.inference.refine import RefinementOutcome, refine_candidate
+from cc_motiongen.inference.draw import phrase_sampling
+from cc_motiongen.inference.inpaint import seam_inpaint
 from cc_motiongen.inference.sampler import MIN_FRAMES, SpeculativeSampler
-from cc_motiongen.inference.song_batch import (
-    draw_two_pass,
-    phrase_sampling,
-    seam_inpaint,
-    song_schedule,
-)
+from cc_motiongen.inference.select import RefinementOutcome
+from cc_motiongen.inference.song_batch import draw_two_pass
 from cc_motiongen.model.conditioning import ContextInputs
 from cc_motiongen.model.denoiser import ContextDenoiser
 from cc_motiongen.results import (
@@ -60,9 +57,9 @@ from cc_motiongen.results import (
     Verdict,
 )
 from cc_motiongen.types import AudioCondition, Candidate
-from cc_motiongen.validation.beats import beat_alignment_batch
 
 Span = tuple[float, float, str]  # start (s), end (s), kind
+Schedule = Literal["two_pass", "in_order"]
 
 
 @dataclass(frozen=True)
@@ -100,6 +97,11 @@ def song_spans(analysis: SongAnalysis, fps: float) -> list[Span]:
     return merge_short(list(analysis.phrases), (MIN_FRAMES + 1) / fps) or [
         (0.0, analysis.duration, "phrase")
     ]
+
+
+def song_schedule(sampler: SpeculativeSampler, sampling: SamplingConfig) -> Schedule:
+    """The schedule that runs: ``sampling.song_schedule``, in order for a context model."""
+    return "in_order" if isinstance(sampler.denoiser, ContextDenoiser) else sampling.song_schedule
 
 
 def generate_song(
@@ -271,27 +273,13 @@ def _stitched(
     condition: AudioCondition,
     sampling: SamplingConfig,
 ) -> tuple[Candidate, RefinementOutcome | None]:
-    """The stitched song checked and scored as one candidate; refined when it fails (and
-    refinement is on), the refinement kept only if the song then passes."""
-    fps = sampler.fps
-    report = sampler.checker.check_batch(motion[None], fps, condition.tempo)[0]
-    score = sampler.scorer.score_batch(motion[None], fps, condition)[0] if report.passed else None
-    song = Candidate(0, sampling.seed, motion, report, score)
-    outcome = None
-    if not report.passed and sampler.refine.enabled:
-        outcome = refine_candidate(
-            song,
-            sampler.refiner,
-            sampler.checker,
-            sampler.scorer,
-            condition,
-            fps,
-            sampler.refine.score_margin,
-            scale=sampler.normalizer.motion_std,
-        )
-        song = outcome.candidate
-    bas = beat_alignment_batch(song.motion[None], fps, condition, sampler.bas_sigma)[0]
-    return replace(song, beat_alignment=bas), outcome
+    """The stitched song assessed as one candidate; refined when it fails (and refinement is
+    on), the refinement kept only if the song then passes."""
+    song = sampler.assessor.candidates(motion[None], [sampling.seed], condition)[0]
+    if song.sanity.passed or not sampler.refine.enabled:
+        return song, None
+    outcome = sampler.assessor.refine(song, condition)
+    return outcome.candidate, outcome
 
 
 def song_metrics(

@@ -1,4 +1,5 @@
-"""Proximal refinement: projections, repairs, and the keep-or-discard rule."""
+"""The proximal refiner: projections and repairs, each refinement assessed as the sampler's
+assessor assesses it (inference/select.py)."""
 
 from __future__ import annotations
 
@@ -14,12 +15,8 @@ import torch
 from inference_fixtures import FPS, SANITY, TEMPO, condition, good_motion
 
 from cc_motiongen.config import RefineConfig, SanityConfig, load_settings
-from cc_motiongen.inference.refine import (
-    ProximalRefiner,
-    decide,
-    max_change,
-    refine_candidate,
-)
+from cc_motiongen.inference.proximal import ProximalRefiner
+from cc_motiongen.inference.select import Assessor, RefinementOutcome, max_change
 from cc_motiongen.model.contract import CoherentProjection, channel_scale, derivative_operator
 from cc_motiongen.types import Candidate, MotionDim, time_derivative
 from cc_motiongen.validation.beats import beat_alignment
@@ -37,6 +34,20 @@ def _parts(refine: RefineConfig | None = None):
         SanityChecker(SANITY),
         MusicalityScorer(SETTINGS.musicality),
     )
+
+
+def refined(
+    candidate: Candidate,
+    parts: tuple[ProximalRefiner, SanityChecker, MusicalityScorer],
+    margin: float,
+    scale: np.ndarray | None = None,
+) -> RefinementOutcome:
+    """One refinement of ``candidate``, re-assessed and kept or not (score margin ``margin``)."""
+    refiner, checker, scorer = parts
+    config = RefineConfig(score_margin=margin)
+    assessor = Assessor(checker, scorer, refiner, fps=FPS, config=config, bas_sigma=0.1,
+                        scale=scale)  # fmt: skip
+    return assessor.refine(candidate, condition())
 
 
 def _candidate(motion: np.ndarray, checker: SanityChecker, scorer: MusicalityScorer) -> Candidate:
@@ -85,13 +96,14 @@ def test_velocity_incoherent_candidate_is_repaired_within_the_stated_distance() 
     """Stated distance: in the refinement's metric (channels over their std) the repaired motion
     is no farther from the sample than the ground truth is (both are coherent; refinement finds
     the nearest), and the channels it does not repair move by less than 1e-3."""
-    refiner, checker, scorer = _parts()
+    parts = _parts()
+    _, checker, scorer = parts
     good = good_motion()
     bad = good.copy()
     bad[:, MotionDim.VELOCITY] *= 1.5  # stated velocity no longer the derivative of position
     candidate = _candidate(bad, checker, scorer)
     assert "velocity_coherence" in candidate.sanity.failed
-    outcome = refine_candidate(candidate, refiner, checker, scorer, condition(), FPS, 0.02)
+    outcome = refined(candidate, parts, 0.02)
     record = outcome.record
     assert record.accepted, record.reason
     assert outcome.candidate.sanity.passed and record.passed_after and not record.passed_before
@@ -128,14 +140,15 @@ def test_coherent_projection_is_the_nearest_coherent_motion() -> None:
 
 
 def test_jerky_candidate_is_smoothed_below_the_jerk_threshold() -> None:
-    refiner, checker, scorer = _parts(RefineConfig(steps=50))
+    parts = _parts(RefineConfig(steps=50))
+    _, checker, scorer = parts
     jerky = good_motion().astype(np.float64)
     jerky[:, MotionDim.POSITION] += np.random.default_rng(2).normal(0, 0.02, (len(jerky), 3))
     jerky[:, MotionDim.VELOCITY] = time_derivative(jerky[:, MotionDim.POSITION], FPS)
     jerky[:, MotionDim.ACCELERATION] = time_derivative(jerky[:, MotionDim.VELOCITY], FPS)
     candidate = _candidate(jerky.astype(np.float32), checker, scorer)
     assert {"jerk_max", "jerk_percentile"} <= set(candidate.sanity.failed)
-    outcome = refine_candidate(candidate, refiner, checker, scorer, condition(), FPS, 1.0)
+    outcome = refined(candidate, parts, 1.0)
     assert outcome.record.passed_after, outcome.candidate.sanity.summary()
     assert outcome.record.max_change["position"] < 0.1  # the noise is 0.02; the path stays put
 
@@ -145,7 +158,7 @@ import json, sys
 import numpy as np
 from inference_fixtures import FPS, SANITY, TEMPO, good_motion
 from cc_motiongen.config import RefineConfig
-from cc_motiongen.inference.refine import ProximalRefiner
+from cc_motiongen.inference.proximal import ProximalRefiner
 from cc_motiongen.types import MotionDim, time_derivative
 
 jerky = good_motion().astype(np.float64)
@@ -174,13 +187,14 @@ def test_the_gradient_stage_removes_jerk_without_importing_torch_dynamo() -> Non
 def test_jumpy_orientation_with_smooth_position_is_repaired() -> None:
     """What a better-trained model leaves: a path smooth enough for the jerk bound but
     orientation noise beyond the rotation-step bound; smoothing is sized for both."""
-    refiner, checker, scorer = _parts(RefineConfig(steps=50))
+    parts = _parts(RefineConfig(steps=50))
+    _, checker, scorer = parts
     jumpy = good_motion().astype(np.float64)
     quat = jumpy[:, MotionDim.QUATERNION] + np.random.default_rng(3).normal(0, 0.25, (120, 4))
     jumpy[:, MotionDim.QUATERNION] = quat / np.linalg.norm(quat, axis=1, keepdims=True)
     candidate = _candidate(jumpy.astype(np.float32), checker, scorer)
     assert set(candidate.sanity.failed) == {"quaternion_continuity"}, candidate.sanity.failed
-    outcome = refine_candidate(candidate, refiner, checker, scorer, condition(), FPS, 1.0)
+    outcome = refined(candidate, parts, 1.0)
     assert outcome.record.passed_after, outcome.candidate.sanity.summary()
 
 
@@ -192,48 +206,6 @@ def test_backward_phase_is_made_monotone() -> None:
     refined = refiner.refine(motion, FPS)
     assert checker.check_batch(refined[None], FPS, TEMPO)[0].passed
     assert max_change(motion, refined)["phase"] <= 0.2 + 1e-6
-
-
-def _energy_in_velocity_only() -> np.ndarray:
-    """Passes every check, but its energy match lives in a stated velocity that is 8% off
-    the derivative of a constant-speed circle: refinement would flatten the speed."""
-    motion = good_motion().astype(np.float64)
-    t = np.arange(len(motion)) / FPS
-    angle = 2 * np.pi * 0.25 * t
-    motion[:, MotionDim.POSITION] = np.stack([np.cos(angle), 0 * t, np.sin(angle)], 1)
-    swell = 1 + 0.2 * (0.6 + 0.4 * np.sin(2 * np.pi * 0.2 * t) - 0.6)
-    motion[:, MotionDim.VELOCITY] = (
-        time_derivative(motion[:, MotionDim.POSITION], FPS) * swell[:, None]
-    )
-    motion[:, MotionDim.ACCELERATION] = time_derivative(motion[:, MotionDim.VELOCITY], FPS)
-    return motion.astype(np.float32)
-
-
-def test_refinement_that_costs_more_than_the_margin_is_discarded() -> None:
-    refiner, checker, scorer = _parts()
-    motion = _energy_in_velocity_only()
-    candidate = _candidate(motion, checker, scorer)
-    assert candidate.sanity.passed and candidate.score is not None
-    # A metric in which velocity and acceleration vary far more than position (as in data with
-    # fast small motions): the nearest coherent motion keeps the circle and flattens the speed.
-    scale = channel_scale(motion, None)
-    scale[MotionDim.VELOCITY] *= 1e3
-    scale[MotionDim.ACCELERATION] *= 1e3
-    margin = 0.02
-    outcome = refine_candidate(
-        candidate, refiner, checker, scorer, condition(), FPS, margin, scale=scale
-    )
-    assert outcome.record.passed_after  # refinement alone would be plausible ...
-    assert outcome.record.score_after < outcome.record.score_before - margin  # ... less musical
-    assert not outcome.record.accepted and "margin" in outcome.record.reason
-    assert outcome.candidate is candidate  # kept unrefined, bit for bit
-
-
-def test_decide_rules() -> None:
-    assert decide(True, 0.5, False, None, 1.0) == (False, "refined motion fails the sanity checks")
-    assert decide(False, None, True, 0.1, 0.0)[0]
-    assert decide(True, 0.5, True, 0.49, 0.02)[0]
-    assert not decide(True, 0.5, True, 0.47, 0.02)[0]
 
 
 def test_refine_rejects_bad_shapes_and_leaves_input_untouched() -> None:

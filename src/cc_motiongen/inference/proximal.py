@@ -1,4 +1,4 @@
-"""Proximal refinement of a selected candidate (docs/inference.md).
+"""The proximal refiner: a motion moved onto the sanity checks' bounds (docs/inference.md).
 
 A few quasi-Newton gradient iterations (L-BFGS, ``refine_steps`` at most) on a torch copy of the
 motion ``x`` (``(F, 25)``, physical units), followed by a projection, minimise the constraint
@@ -19,15 +19,12 @@ iterations ``x`` is projected again, its derivatives following the moved positio
 The violations (quaternion norm, sign and step; velocity and acceleration coherence; backward
 phase; jerk above half the checker's percentile threshold) are zero at a projected point except
 jerk and rotation steps, which the gradient reduces. The phase rate against the tempo is not
-refined. The refined motion is re-checked and re-scored and kept only if it passes and its
-musicality does not fall by more than ``refine_score_margin`` (:func:`refine_candidate`).
+refined. Whether the refined motion is kept is the assessor's decision (``inference/select.py``: it
+is re-checked and re-scored and kept only if it passes and its musicality does not fall by more
+than ``refine.score_margin``).
 """
 
 from __future__ import annotations
-
-import time
-from dataclasses import dataclass
-from typing import Protocol
 
 import numpy as np
 import scipy.optimize
@@ -44,15 +41,7 @@ from cc_motiongen.model.contract import (
     phase_steps,
     unit_quaternions,
 )
-from cc_motiongen.results import RefinementRecord
-from cc_motiongen.types import (
-    AudioCondition,
-    Candidate,
-    MotionDim,
-    MusicalityScore,
-    SanityReport,
-    time_derivative,
-)
+from cc_motiongen.types import MotionDim, time_derivative
 
 JERK_TARGET = 0.5  # aim the jerk hinge at this fraction of the sanity percentile threshold
 ANGLE_TARGET = 0.5  # aim the rotation-step hinge at this fraction of the sanity maximum
@@ -60,18 +49,6 @@ GRADIENT_TERMS = ("jerk", "quat_step")  # the violations projection cannot remov
 LBFGS_HISTORY = 20
 LBFGS_TOLERANCE = 1e-9
 LBFGS_EVALUATIONS = 2  # objective evaluations per iteration at most (line search included)
-
-
-class _Checker(Protocol):
-    def check_batch(
-        self, motion: np.ndarray, fps: float, tempo: float | None = None
-    ) -> list[SanityReport]: ...
-
-
-class _Scorer(Protocol):
-    def score_batch(
-        self, motion: np.ndarray, fps: float, condition: AudioCondition
-    ) -> list[MusicalityScore]: ...
 
 
 def _jerk(position: torch.Tensor, fps: float) -> torch.Tensor:
@@ -224,81 +201,3 @@ class ProximalRefiner:
         with torch.no_grad():
             x = torch.as_tensor(np.asarray(motion, dtype=np.float64))
             return {k: float(v) for k, v in self.violations(x, fps).items()}
-
-
-@dataclass(frozen=True)
-class RefinementOutcome:
-    """The candidate refinement returns (the refined one if kept, else the original), the
-    record of what it did, and how long it took."""
-
-    candidate: Candidate
-    record: RefinementRecord
-    time_s: float = 0.0
-
-
-def max_change(before: np.ndarray, after: np.ndarray) -> dict[str, float]:
-    """Largest absolute change of each MotionDim group between two ``(F, 25)`` motions."""
-    diff = np.abs(np.asarray(after, np.float64) - np.asarray(before, np.float64))
-    return {name: float(diff[:, sl].max()) for name, sl in MotionDim.GROUPS.items()}
-
-
-def decide(
-    passed_before: bool,
-    score_before: float | None,
-    passed_after: bool,
-    score_after: float | None,
-    margin: float,
-) -> tuple[bool, str]:
-    """Keep the refinement only if it passes and its score falls by at most ``margin``."""
-    if not passed_after:
-        return False, "refined motion fails the sanity checks"
-    if not passed_before or score_before is None:
-        return True, "refinement turned a failing candidate into a passing one"
-    drop = score_before - (score_after or 0.0)
-    if drop > margin:
-        return False, f"refinement lowers the score by {drop:.4g} > margin {margin:.4g}"
-    return True, f"refined motion passes; score change {-drop:+.4g} (margin {margin:.4g})"
-
-
-def refine_candidate(
-    candidate: Candidate,
-    refiner: ProximalRefiner,
-    checker: _Checker,
-    scorer: _Scorer,
-    condition: AudioCondition,
-    fps: float,
-    margin: float,
-    scale: np.ndarray | None = None,
-) -> RefinementOutcome:
-    """Refine ``candidate``, re-check and re-score it, keep it only if :func:`decide` agrees.
-
-    ``scale`` ``(25,)``: the metric of the refinement (see :meth:`ProximalRefiner.refine`)."""
-    start = time.perf_counter()
-    refined = refiner.refine(candidate.motion, fps, scale, condition.tempo)
-    report = checker.check_batch(refined[None], fps, condition.tempo)[0]
-    score = scorer.score_batch(refined[None], fps, condition)[0] if report.passed else None
-    before = candidate.score.total if candidate.score is not None else None
-    after = score.total if score is not None else None
-    accepted, reason = decide(candidate.sanity.passed, before, report.passed, after, margin)
-    chosen = candidate
-    if accepted:
-        chosen = Candidate(
-            index=candidate.index,
-            seed=candidate.seed,
-            motion=refined,
-            sanity=report,
-            score=score,
-            beat_alignment=candidate.beat_alignment,
-        )
-    record = RefinementRecord(
-        accepted=accepted,
-        reason=reason,
-        passed_before=candidate.sanity.passed,
-        passed_after=report.passed,
-        score_before=before,
-        score_after=after,
-        max_change=max_change(candidate.motion, refined),
-        violations_before=refiner.violation_values(candidate.motion, fps),
-        violations_after=refiner.violation_values(refined, fps),
-    )
-    return RefinementOutcome(chosen, record, time.perf_counter() - start)
