@@ -180,23 +180,39 @@ def generate_command(
     --bvh / --mp4 also write the dance, decoded once for them and the report's player."""
     from cc_motiongen.inference.generation import edit_request, generate_to_folder, summary_lines
 
-    options: dict[str, Any] = dict(model=model, store_all=all_candidates, refine=refine,
-                                   num_candidates=candidates, steps=steps, guidance_scale=guidance,
-                                   eta=eta, seed=seed, min_passing=min_passing,
-                                   max_candidates=max_candidates)  # fmt: skip
+    options: dict[str, Any] = dict(
+        model=model,
+        store_all=all_candidates,
+        refine=refine,
+        num_candidates=candidates,
+        steps=steps,
+        guidance_scale=guidance,
+        eta=eta,
+        seed=seed,
+        min_passing=min_passing,
+        max_candidates=max_candidates,
+    )
     if audio_dir is not None:  # a catalogue of songs: inference/catalogue.py
         if (bvh, mp4) != (None, None):
-            raise ConfigError("--bvh and --mp4 name one song's files: not with --audio-dir",
-                              key="--bvh/--mp4")  # fmt: skip
-        raise typer.Exit(_catalogue(audio_dir, out, settings_for(config), (features, audio, edit),
-                                    options))  # fmt: skip
+            raise ConfigError(
+                "--bvh and --mp4 name one song's files: not with --audio-dir", key="--bvh/--mp4"
+            )
+        raise typer.Exit(
+            _catalogue(audio_dir, out, settings_for(config), (features, audio, edit), options)
+        )
     request = edit_request(edit, start, end, keep_channels, path)
     bvh_path = dance_path(out, bvh, DEFAULT_BVH, "--bvh")
     mp4_path = dance_path(out, mp4, DEFAULT_MP4, "--mp4")
     result = generate_to_folder(
-        out, settings_for(config), features=features, audio=audio, edit=request, bvh=bvh_path,
-        mp4=mp4_path, **options,
-    )  # fmt: skip
+        out,
+        settings_for(config),
+        features=features,
+        audio=audio,
+        edit=request,
+        bvh=bvh_path,
+        mp4=mp4_path,
+        **options,
+    )
     verdict, *lines = summary_lines(result, out, bvh=bvh_path, mp4=mp4_path)
     passed = result.metrics.selected_passed
     typer.echo(verdict if passed else f"warning: {verdict}", err=not passed)

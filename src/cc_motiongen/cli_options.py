@@ -203,8 +203,12 @@ ExportOnlyOption = Annotated[
 def check_tracks(tracks: int, audio: str | None) -> None:
     """``synth-data --tracks 0`` writes real-music tracks only: without ``--audio``, nothing."""
     if tracks == 0 and audio is None:
-        raise ConfigError("--tracks 0 writes nothing without --audio", key="--tracks",
-                          expected=">= 1, or 0 with --audio MUSIC", found=tracks)  # fmt: skip
+        raise ConfigError(
+            "--tracks 0 writes nothing without --audio",
+            key="--tracks",
+            expected=">= 1, or 0 with --audio MUSIC",
+            found=tracks,
+        )
 
 
 DurationOption = Annotated[

@@ -199,8 +199,12 @@ def measured_choice(
         path.parent.mkdir(parents=True, exist_ok=True)
         write_atomic(path, (json.dumps(doc, indent=2, sort_keys=True) + "\n").encode("utf-8"))
     except OSError as exc:
-        log.warning("the precision probe cache %s cannot be written (%s); measured again "
-                    "by the next process", path, exc)  # fmt: skip
+        log.warning(
+            "the precision probe cache %s cannot be written (%s); measured again "
+            "by the next process",
+            path,
+            exc,
+        )
     return record
 
 

@@ -53,12 +53,19 @@ def parse_json(data: bytes, file: str | Path, error: type[CCMGError] = CCMGError
     try:
         doc = json.loads(data.decode("utf-8"), parse_constant=_refuse_constant)
     except (UnicodeDecodeError, ValueError) as exc:
-        raise error(f"not a strict JSON file ({exc}); it may have been replaced or corrupted",
-                    file=file, expected="strict JSON (no NaN or Infinity)",
-                    found=type(exc).__name__) from exc  # fmt: skip
+        raise error(
+            f"not a strict JSON file ({exc}); it may have been replaced or corrupted",
+            file=file,
+            expected="strict JSON (no NaN or Infinity)",
+            found=type(exc).__name__,
+        ) from exc
     if not isinstance(doc, dict):
-        raise error("JSON file must hold an object", file=file, expected="a JSON object",
-                    found=type(doc).__name__)  # fmt: skip
+        raise error(
+            "JSON file must hold an object",
+            file=file,
+            expected="a JSON object",
+            found=type(doc).__name__,
+        )
     return doc
 
 
@@ -77,8 +84,13 @@ def parse_manifest(
     required files and every file name. ``path`` only names the manifest in errors."""
     doc = parse_json(data, path, error)
     if doc.get("schema_version") != SCHEMA_VERSION:
-        raise error("unsupported folder schema", file=path, key="schema_version",
-                    expected=SCHEMA_VERSION, found=doc.get("schema_version"))  # fmt: skip
+        raise error(
+            "unsupported folder schema",
+            file=path,
+            key="schema_version",
+            expected=SCHEMA_VERSION,
+            found=doc.get("schema_version"),
+        )
     if doc.get("kind") not in required:
         raise error(
             "wrong folder kind", file=path, expected=" or ".join(required), found=doc.get("kind")
@@ -97,16 +109,23 @@ def read_manifest(folder: Path, required: Required, error: type[CCMGError]) -> d
     """Parse and check a folder's manifest: schema, kind, file names and sizes (not hashes)."""
     path = folder / MANIFEST_NAME
     if not path.is_file():
-        raise error(f"folder has no {MANIFEST_NAME} (incomplete write?)", file=folder,
-                    expected=f"a folder whose {MANIFEST_NAME} lists its files")  # fmt: skip
+        raise error(
+            f"folder has no {MANIFEST_NAME} (incomplete write?)",
+            file=folder,
+            expected=f"a folder whose {MANIFEST_NAME} lists its files",
+        )
     doc = parse_manifest(path.read_bytes(), path, required, error)
     for name, info in doc["files"].items():
         target = folder / name
         if target.is_symlink() or not target.is_file():
             raise error("file listed in the manifest is missing", file=target)
         if target.stat().st_size != info.get("bytes"):
-            raise error("file size differs from the manifest", file=target,
-                        expected=info.get("bytes"), found=target.stat().st_size)  # fmt: skip
+            raise error(
+                "file size differs from the manifest",
+                file=target,
+                expected=info.get("bytes"),
+                found=target.stat().st_size,
+            )
     return doc
 
 

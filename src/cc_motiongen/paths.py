@@ -30,9 +30,13 @@ def _check_writable(folder: Path, path: Path, key: str) -> None:
         with tempfile.TemporaryFile(dir=folder):
             pass
     except OSError as exc:
-        raise ConfigError("the output cannot be written there", file=path, key=key,
-                          expected=f"a writable folder {folder}",
-                          found=exc.strerror or type(exc).__name__) from exc  # fmt: skip
+        raise ConfigError(
+            "the output cannot be written there",
+            file=path,
+            key=key,
+            expected=f"a writable folder {folder}",
+            found=exc.strerror or type(exc).__name__,
+        ) from exc
 
 
 def check_output_folder(path: str | Path, key: str = "--out") -> Path:
@@ -42,9 +46,13 @@ def check_output_folder(path: str | Path, key: str = "--out") -> Path:
     existing = _nearest_existing(path)
     if not existing.is_dir():
         where = "is a file" if existing == path else f"lies under the file {existing}"
-        raise ConfigError(f"the output folder {where}", file=path, key=key,
-                          expected="a folder (or a path to create one)",
-                          found=f"a file: {existing}")  # fmt: skip
+        raise ConfigError(
+            f"the output folder {where}",
+            file=path,
+            key=key,
+            expected="a folder (or a path to create one)",
+            found=f"a file: {existing}",
+        )
     _check_writable(existing, path, key)
     return path
 
@@ -60,13 +68,23 @@ def check_output_file(path: str | Path, key: str) -> Path:
     """``path`` as a file to write: its folder exists and is writable, and it is not a folder."""
     path = Path(path)
     if path.is_dir():
-        raise ConfigError("the output file is a folder", file=path, key=key,
-                          expected="a file path", found="a directory")  # fmt: skip
+        raise ConfigError(
+            "the output file is a folder",
+            file=path,
+            key=key,
+            expected="a file path",
+            found="a directory",
+        )
     parent = path.parent
     if not parent.is_dir():
         found = "a file" if parent.exists() else "no such folder"
-        raise ConfigError("the output file's folder does not exist", file=path, key=key,
-                          expected=f"an existing folder {parent}", found=found)  # fmt: skip
+        raise ConfigError(
+            "the output file's folder does not exist",
+            file=path,
+            key=key,
+            expected=f"an existing folder {parent}",
+            found=found,
+        )
     _check_writable(parent, path, key)
     return path
 
@@ -80,6 +98,7 @@ def check_input_file(
     if path.is_file():
         return path
     if path.is_dir():
-        raise error(f"the {what} is a folder, not a file", file=path, expected=expected,
-                    found="a directory")  # fmt: skip
+        raise error(
+            f"the {what} is a folder, not a file", file=path, expected=expected, found="a directory"
+        )
     raise error(f"{what} not found", file=path, expected=expected, found="no such file")

@@ -22,15 +22,22 @@ def _option(param: typer.CallbackParam) -> str:
 def finite(ctx: typer.Context, param: typer.CallbackParam, value: float | None) -> float | None:
     """A float option's value; NaN and infinities are refused."""
     if value is not None and not math.isfinite(value):
-        raise ConfigError("the option must be a finite number", key=_option(param),
-                          expected="a finite number", found=value)  # fmt: skip
+        raise ConfigError(
+            "the option must be a finite number",
+            key=_option(param),
+            expected="a finite number",
+            found=value,
+        )
     return value
 
 
 def frame_rate(ctx: typer.Context, param: typer.CallbackParam, value: float | None) -> float | None:
     """An ``--fps`` option's value: a finite rate in ``MIN_FPS..MAX_FPS``."""
     if value is not None and not (math.isfinite(value) and MIN_FPS <= value <= MAX_FPS):
-        raise ConfigError("the frame rate is out of range", key=_option(param),
-                          expected=f"{MIN_FPS:g} <= fps <= {MAX_FPS:g} frames per second",
-                          found=value)  # fmt: skip
+        raise ConfigError(
+            "the frame rate is out of range",
+            key=_option(param),
+            expected=f"{MIN_FPS:g} <= fps <= {MAX_FPS:g} frames per second",
+            found=value,
+        )
     return value

@@ -30,9 +30,14 @@ from cc_motiongen.manifest import (
 )
 
 __all__ = [
-    "MANIFEST_NAME", "RETIRED_PREFIX", "SCHEMA_VERSION", "STAGING_PREFIX", "file_entry",
-    "json_bytes", "staging_folder",
-]  # fmt: skip
+    "MANIFEST_NAME",
+    "RETIRED_PREFIX",
+    "SCHEMA_VERSION",
+    "STAGING_PREFIX",
+    "file_entry",
+    "json_bytes",
+    "staging_folder",
+]
 KIND_CHECKPOINT = "checkpoint"
 KIND_MODEL = "model"
 CHECKPOINT_FILES = (

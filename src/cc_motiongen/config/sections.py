@@ -320,14 +320,17 @@ class SamplingConfig(Section):
     eta: float = Field(0.0, ge=0, le=1)
     seed: int = 0
     max_batch: int = Field(16, gt=0)
-    precision: Precision = Field("float32", description="autocast of the denoiser; "
-                                 "auto: fastest native (docs/model.md)")  # fmt: skip
+    precision: Precision = Field(
+        "float32", description="autocast of the denoiser; auto: fastest native (docs/model.md)"
+    )
     return_all: bool = False
     min_passing: int | None = Field(None, gt=0)
     max_candidates: int | None = Field(None, gt=0)
     overlap_frames: int = Field(8, ge=0, description="frames carried across phrase seams")
-    song_schedule: Literal["in_order", "two_pass"] = Field("in_order", description="a song's "
-        "phrases in order, or even then odd in batches (docs/inference.md)")  # fmt: skip
+    song_schedule: Literal["in_order", "two_pass"] = Field(
+        "in_order",
+        description="a song's phrases in order, or even then odd in batches (docs/inference.md)",
+    )
     project_x0: bool = Field(
         True,
         description="project every x0 estimate onto the latent contract (model/contract.py); "

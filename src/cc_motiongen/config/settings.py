@@ -140,8 +140,9 @@ class Settings(BaseSettings):
             for old, new, values, key in moved_keys_in(data):
                 raise moved_key_error(old, new, values[key])
             for old, why, values, key in moved_keys_in(data, REMOVED_KEYS):
-                raise ConfigError(f"{old} was removed: {why}", key=old,
-                                  found=f"{old}: {values[key]!r}")  # fmt: skip
+                raise ConfigError(
+                    f"{old} was removed: {why}", key=old, found=f"{old}: {values[key]!r}"
+                )
         return data
 
     @model_validator(mode="after")
@@ -228,8 +229,12 @@ def _explain(exc: ValidationError, source: str) -> ConfigError:
             lines.append(f"{key or 'settings'}: {err['msg']} (got {err.get('input')!r})")
     first = exc.errors()[0]
     expected = "a known key" if first["type"] == "extra_forbidden" else first["msg"]
-    return ConfigError(f"invalid configuration from {source}: " + "; ".join(lines), key=first_key,
-                       expected=expected, found=repr(first.get("input")))  # fmt: skip
+    return ConfigError(
+        f"invalid configuration from {source}: " + "; ".join(lines),
+        key=first_key,
+        expected=expected,
+        found=repr(first.get("input")),
+    )
 
 
 def _check_env_typos() -> None:

@@ -330,16 +330,21 @@ def check_take(take: BvhTake, fps: float) -> BvhTake:
     with joints below its root. Errors name the file."""
     frames = int(np.floor((take.frames.shape[0] - 1) * take.frame_time * fps + 1e-9)) + 1
     if frames < MIN_PHRASE_FRAMES:
-        raise DataError("the take is too short to encode", file=take.source,
-                        expected=f">= {MIN_PHRASE_FRAMES} frames at {fps:g} fps",
-                        found=f"{take.frames.shape[0]} frames in the file, {frames} at "
-                        f"{fps:g} fps")  # fmt: skip
+        raise DataError(
+            "the take is too short to encode",
+            file=take.source,
+            expected=f">= {MIN_PHRASE_FRAMES} frames at {fps:g} fps",
+            found=f"{take.frames.shape[0]} frames in the file, {frames} at {fps:g} fps",
+        )
     if not lower_joints(take).any():
         names = ", ".join(j.name for j in take.joints[:6])
-        raise DataError("the skeleton has no joints below its root (legs and feet), which "
-                        "the stability channel stands on", file=take.source,
-                        expected="a full-body skeleton (e.g. the CMU hierarchy)",
-                        found=f"{len(take.joints)} joints: {names}")  # fmt: skip
+        raise DataError(
+            "the skeleton has no joints below its root (legs and feet), which "
+            "the stability channel stands on",
+            file=take.source,
+            expected="a full-body skeleton (e.g. the CMU hierarchy)",
+            found=f"{len(take.joints)} joints: {names}",
+        )
     return take
 
 

@@ -107,8 +107,11 @@ def shard_of(songs: Sequence[str], rank: int, world_size: int) -> list[int]:
 
 def check_catalogue_options(features: object, audio: object, edit: object) -> None:
     """``--audio-dir`` replaces ``--audio`` / ``--features`` and has no ``--edit``."""
-    given = [name for name, v in (("--features", features), ("--audio", audio),
-                                  ("--edit", edit)) if v is not None]  # fmt: skip
+    given = [
+        name
+        for name, v in (("--features", features), ("--audio", audio), ("--edit", edit))
+        if v is not None
+    ]
     if given:
         raise ConfigError(
             "--audio-dir generates a folder of songs; it cannot be combined with "
@@ -147,8 +150,10 @@ def run_catalogue(
             outcomes.append(outcome)
             took = time.perf_counter() - started
             tail = f": {outcome.message}" if outcome.status == "failed" else ""
-            echo(f"[rank {shard.rank}/{shard.world_size}] song {n}/{len(mine)} "
-                 f"{outcome.song}: {outcome.status} ({took:.1f} s){tail}")  # fmt: skip
+            echo(
+                f"[rank {shard.rank}/{shard.world_size}] song {n}/{len(mine)} "
+                f"{outcome.song}: {outcome.status} ({took:.1f} s){tail}"
+            )
     return merge_summary(destination, shard, outcomes)
 
 
@@ -206,8 +211,9 @@ def _merged(destination: Destination, parts: list[str]) -> dict[str, list[dict[s
     for part in parts:
         data = destination.read(part)
         if data is None:
-            raise CCMGError("a rank's summary is missing after the barrier",
-                            file=destination.url(part))  # fmt: skip
+            raise CCMGError(
+                "a rank's summary is missing after the barrier", file=destination.url(part)
+            )
         songs += json.loads(data.decode("utf-8"))["songs"]
     return {"songs": songs}
 

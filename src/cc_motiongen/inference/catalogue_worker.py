@@ -81,8 +81,15 @@ def serve(conn: Connection, setup: ChildSetup) -> None:
         try:
             if loaded is None:
                 loaded = load_generation_model(setup.model, setup.device)
-            verdict = setup.work(job.song, job.stem, Destination(job.out), setup.settings,
-                                 model=setup.model, loaded=loaded, **setup.options)  # fmt: skip
+            verdict = setup.work(
+                job.song,
+                job.stem,
+                Destination(job.out),
+                setup.settings,
+                model=setup.model,
+                loaded=loaded,
+                **setup.options,
+            )
             answer = Answer("ok", verdict)
         except CCMGError as exc:  # a bad file: its error says what is wrong with it
             answer = Answer("failed", str(exc))
@@ -99,8 +106,10 @@ def death_message(exitcode: int | None) -> str:
             name = signal.Signals(-exitcode).name
         except ValueError:
             name = f"signal {-exitcode}"
-        return (f"the song's worker process was killed by {name} (exit {exitcode}) while "
-                "generating it; its stack, if any, is in the log above")  # fmt: skip
+        return (
+            f"the song's worker process was killed by {name} (exit {exitcode}) while "
+            "generating it; its stack, if any, is in the log above"
+        )
     return f"the song's worker process exited with status {exitcode} before finishing it"
 
 
@@ -127,11 +136,13 @@ class SongWorker:
     def _start(self) -> tuple[BaseProcess, Connection]:
         context = multiprocessing.get_context("spawn")
         self._scratch = Path(tempfile.mkdtemp(prefix="ccmg-song-worker-"))
-        setup = ChildSetup(self.settings, self.device, self.model, self.options, self.work,
-                           str(self._scratch))  # fmt: skip
+        setup = ChildSetup(
+            self.settings, self.device, self.model, self.options, self.work, str(self._scratch)
+        )
         parent, child = context.Pipe()
-        process = context.Process(target=serve, args=(child, setup), daemon=True,
-                                  name="ccmg-song-worker")  # fmt: skip
+        process = context.Process(
+            target=serve, args=(child, setup), daemon=True, name="ccmg-song-worker"
+        )
         process.start()
         child.close()
         self._process, self._conn = process, parent

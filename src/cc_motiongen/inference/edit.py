@@ -72,18 +72,29 @@ def check_previous_song(previous: ReportData, source: Path, song: dict[str, Any]
     given = previous.result.get("input") or {}
     where = source / "result.json"
     if given.get("audio_sha256") is not None and given["audio_sha256"] != song["audio_sha256"]:
-        raise DataError("the earlier result is of another song (its content differs)", file=where,
-                        key="input.audio_sha256", expected=song["audio_sha256"],
-                        found=given["audio_sha256"])  # fmt: skip
+        raise DataError(
+            "the earlier result is of another song (its content differs)",
+            file=where,
+            key="input.audio_sha256",
+            expected=song["audio_sha256"],
+            found=given["audio_sha256"],
+        )
     if given.get("audio_sha256") is None and not _same_path(given.get("audio"), song["audio"]):
-        raise DataError("the earlier result is of another song (or records none)", file=where,
-                        key="input.audio", expected=song["audio"],
-                        found=given.get("audio"))  # fmt: skip
+        raise DataError(
+            "the earlier result is of another song (or records none)",
+            file=where,
+            key="input.audio",
+            expected=song["audio"],
+            found=given.get("audio"),
+        )
     bad = np.flatnonzero(~np.isfinite(previous.best).all(axis=1))
     if bad.size:
-        raise DataError("the earlier result has non-finite frames", file=source / "best.npy",
-                        expected="finite values",
-                        found=f"{bad.size} frames, first {int(bad[0])}")  # fmt: skip
+        raise DataError(
+            "the earlier result has non-finite frames",
+            file=source / "best.npy",
+            expected="finite values",
+            found=f"{bad.size} frames, first {int(bad[0])}",
+        )
 
 
 def check_previous_grid(
@@ -92,14 +103,22 @@ def check_previous_grid(
     """Refuse an earlier result at another frame rate than the model's, or of another length
     than this song's at that rate."""
     if previous.result["fps"] != fps:
-        raise DataError("the earlier result is at another frame rate than this model's",
-                        file=source / "result.json", key="fps", expected=fps,
-                        found=previous.result["fps"])  # fmt: skip
+        raise DataError(
+            "the earlier result is at another frame rate than this model's",
+            file=source / "result.json",
+            key="fps",
+            expected=fps,
+            found=previous.result["fps"],
+        )
     total = song_frames(analysis, fps)
     if previous.best.shape[0] != total:
-        raise DataError("the earlier result is not a generation of this song's length",
-                        file=source / "best.npy", key="frames", expected=total,
-                        found=previous.best.shape[0])  # fmt: skip
+        raise DataError(
+            "the earlier result is not a generation of this song's length",
+            file=source / "best.npy",
+            key="frames",
+            expected=total,
+            found=previous.best.shape[0],
+        )
 
 
 def _same_path(a: object, b: object) -> bool:
@@ -125,8 +144,12 @@ def held_channels(names: tuple[str, ...], path: bool) -> list[int]:
     held: set[int] = set()
     for name in (*names, *(("position", "velocity", "acceleration") if path else ())):
         if name not in MotionDim.GROUPS:
-            raise ConfigError("unknown channel group", key="--keep-channels",
-                              expected=sorted(MotionDim.GROUPS), found=name)  # fmt: skip
+            raise ConfigError(
+                "unknown channel group",
+                key="--keep-channels",
+                expected=sorted(MotionDim.GROUPS),
+                found=name,
+            )
         held.update(range(MotionDim.CHANNELS)[MotionDim.GROUPS[name]])
     return sorted(held)
 
@@ -141,8 +164,12 @@ def with_path(previous: np.ndarray, path_file: Path, f0: int, f1: int, fps: floa
     if path.ndim == 2 and path.shape == (previous.shape[0], 3):
         path = path[f0:f1]
     if path.shape != (f1 - f0, 3) or not np.isfinite(path).all():
-        raise DataError("the path must be finite (F, 3): the stretch's or the song's frames",
-                        file=path_file, expected=(f1 - f0, 3), found=path.shape)  # fmt: skip
+        raise DataError(
+            "the path must be finite (F, 3): the stretch's or the song's frames",
+            file=path_file,
+            expected=(f1 - f0, 3),
+            found=path.shape,
+        )
     target = previous.copy()
     target[f0:f1, MotionDim.POSITION] = path
     velocity = time_derivative(target[:, MotionDim.POSITION].astype(np.float64), fps)
@@ -172,16 +199,20 @@ def edit_song(
     fps = sampler.fps
     total = song_frames(analysis, fps)
     if previous.shape != (total, MotionDim.CHANNELS):
-        raise DataError("the earlier result is not a generation of this song at this model's fps",
-                        file=request.source, expected=(total, MotionDim.CHANNELS),
-                        found=previous.shape)  # fmt: skip
+        raise DataError(
+            "the earlier result is not a generation of this song at this model's fps",
+            file=request.source,
+            expected=(total, MotionDim.CHANNELS),
+            found=previous.shape,
+        )
     f0, f1 = stretch_frames(request, fps, total)
     held = held_channels(request.keep_channels, request.path is not None)
     target = previous if request.path is None else with_path(previous, request.path, f0, f1, fps)
     w0, w1 = edit_window(f0, f1, total, max(sampling.overlap_frames, 1))
     condition = song_condition(analysis, (w0 / fps, w1 / fps))
-    context = song_context(sampler, _before(analysis, target, f0, fps), _index(analysis, f0, fps),
-                           f0 / fps, analysis)  # fmt: skip
+    context = song_context(
+        sampler, _before(analysis, target, f0, fps), _index(analysis, f0, fps), f0 / fps, analysis
+    )
     if context is not None:
         condition = replace(condition, context=context[1])
     # a floor-frame model draws in the window's floor frame; a world model where it is
@@ -192,11 +223,17 @@ def edit_song(
     drawn = sampler.generate(condition, w1 - w0, sampling, inpaint)
     song, chosen = _splice_best(sampler, drawn, target, (f0, f1, w0), held, analysis, frame)
     record = {
-        "source": str(request.source), "from_s": request.start_s, "to_s": request.end_s,
-        "frames": [f0, f1], "window": [w0, w1], "keep_channels": list(request.keep_channels),
-        "held_channels": held, "path": None if request.path is None else str(request.path),
-        "selected_candidate": chosen.index, "seams": seam_jumps(song.motion, [f0, f1]),
-    }  # fmt: skip
+        "source": str(request.source),
+        "from_s": request.start_s,
+        "to_s": request.end_s,
+        "frames": [f0, f1],
+        "window": [w0, w1],
+        "keep_channels": list(request.keep_channels),
+        "held_channels": held,
+        "path": None if request.path is None else str(request.path),
+        "selected_candidate": chosen.index,
+        "seams": seam_jumps(song.motion, [f0, f1]),
+    }
     result = GenerationResult(
         best=song,
         candidates=(song,),

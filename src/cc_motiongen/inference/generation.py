@@ -317,8 +317,11 @@ def _check_edit(edit: EditRequest, out: str | Path, audio: str | Path | None) ->
     if audio is None:
         raise ConfigError("--edit regenerates a stretch of a song: give its --audio", key="--edit")
     if Path(out).resolve() == edit.source.resolve():
-        raise ConfigError("--out must differ from --edit (the earlier result is never changed)",
-                          key="--out", found=str(out))  # fmt: skip
+        raise ConfigError(
+            "--out must differ from --edit (the earlier result is never changed)",
+            key="--out",
+            found=str(out),
+        )
     from cc_motiongen.inference.edit import check_previous_song
 
     song = input_record(None, check_input_file(Path(audio), "audio file"))

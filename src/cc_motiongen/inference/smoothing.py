@@ -4,7 +4,7 @@ rotation-step bounds.
 An under-trained denoiser leaves high-frequency residue in its samples: harmless to the eye at
 the scale of the motion, fatal to a third derivative (jerk grows with the cube of frequency).
 Gradient steps against a jerk hinge remove it slowly; a low-pass filter removes it at once. So
-before the L-BFGS stage of :mod:`cc_motiongen.inference.refine`, the sample is projected onto
+before the L-BFGS stage of :mod:`cc_motiongen.inference.proximal`, the sample is projected onto
 the set of trajectories whose jerk and largest frame-to-frame rotation are within the checker's
 bounds by the *weakest* Gaussian filter that gets there (a model trained longer, or with the
 structure-aware losses, has a smooth path but can still turn its orientation in jumps, which
@@ -19,7 +19,7 @@ Phase is projected onto the tempo: with a known tempo, ``phase(t) = offset + t *
 (mod 1) with the offset that best fits the sample's own phase (circular mean), which is
 monotone and runs at the tempo's rate by construction. Without a tempo it is left to the
 refiner's monotone projection. Nothing here loosens a check: the result is re-checked by the
-same sanity checker, and kept only if it passes (``refine_candidate``).
+same sanity checker, and kept only if it passes (``Assessor.refine``, inference/select.py).
 """
 
 from __future__ import annotations

@@ -227,9 +227,15 @@ class ContextTransformer(nn.Module):
             self._tag(self._label(self.section, inputs.section_ids), "section"),
         ]
         valid = torch.arange(slots, device=h.device)[None] < count.clamp(min=1)[:, None]
-        present = torch.stack([torch.ones_like(inputs.has_bars), inputs.has_bars,
-                               _known(self.style, inputs.style_ids),
-                               _known(self.section, inputs.section_ids)], dim=1)  # fmt: skip
+        present = torch.stack(
+            [
+                torch.ones_like(inputs.has_bars),
+                inputs.has_bars,
+                _known(self.style, inputs.style_ids),
+                _known(self.section, inputs.section_ids),
+            ],
+            dim=1,
+        )
         query = self.query.expand(batch, -1, -1) + self.kind.weight[0]
         seq = torch.cat([query, *tokens], dim=1)  # (B, 1 + H + 4, E)
         keep = torch.cat([torch.ones_like(count, dtype=torch.bool)[:, None], valid, present], 1)

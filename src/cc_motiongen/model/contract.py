@@ -272,8 +272,10 @@ class ContractProjection:
         frames = x.shape[2]
         if frames > DENSE_MAX_FRAMES:
             solve = CoherentProjection(frames, fps, self.scale)
-            solved = [solve(*(x[b, g].T.double().cpu().numpy() for g in _TRIPLE))[0].T
-                      for b in range(x.shape[0])]  # fmt: skip
+            solved = [
+                solve(*(x[b, g].T.double().cpu().numpy() for g in _TRIPLE))[0].T
+                for b in range(x.shape[0])
+            ]
             return torch.as_tensor(np.stack(solved)).to(x.device, x.dtype)
         stated = torch.cat([x[:, g] for g in _TRIPLE], dim=-1)  # (B, 3, 3F)
         maps = self.position_map(frames, fps, x)  # (3, 3F, F)

@@ -364,7 +364,9 @@ class GaussianDiffusion(nn.Module):
             x = update(x0_model, x, self._alphas_cumprod64, pairs, hooks)
         return x.clone()  # outside inference mode: usable in autograd later (refinement)
 
-    def _impose(self, x: Tensor, known: tuple[Tensor, Tensor], t: int, noise: CandidateNoise):
+    def _impose(
+        self, x: Tensor, known: tuple[Tensor, Tensor], t: int, noise: CandidateNoise
+    ) -> Tensor:
         """Replace the masked part of ``x`` by the known values noised to step ``t``."""
         values, mask = known
         if t >= 0:

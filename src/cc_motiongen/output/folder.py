@@ -280,18 +280,22 @@ def check_generation_target(out: str | Path, key: str = "--out") -> Path:
     current folder, which has a parent to stage beside)."""
     out = Path(os.path.abspath(check_output_folder(out, key)))
     if not out.name or (out.exists() and Path.cwd().resolve().is_relative_to(out.resolve())):
-        raise ConfigError("a generation folder is replaced whole: not the root, nor the "
-                          "folder a command runs in", file=out, key=key,
-                          expected="a named folder outside the current one",
-                          found=f"the current folder is {Path.cwd()}")  # fmt: skip
+        raise ConfigError(
+            "a generation folder is replaced whole: not the root, nor the folder a command runs in",
+            file=out,
+            key=key,
+            expected="a named folder outside the current one",
+            found=f"the current folder is {Path.cwd()}",
+        )
     if out.is_dir() and any(out.iterdir()) and not _is_generation(out):
         raise ConfigError(
             "the output folder holds other files; a generation replaces its folder as a whole",
-            file=out, key=key,
+            file=out,
+            key=key,
             expected=f"an absent or empty folder, or an earlier generation folder "
             f"({manifest.MANIFEST_NAME} or {RESULT_NAME})",
             found=", ".join(sorted(p.name for p in out.iterdir())[:5]),
-        )  # fmt: skip
+        )
     return out
 
 
@@ -344,9 +348,12 @@ def load_generation(out: str | Path) -> ReportData:
         found = (
             "a file" if out.is_file() else "a folder without them" if out.exists() else "nothing"
         )
-        raise DataError("not a generation folder (run `cc-motiongen generate` first)", file=out,
-                        expected=f"a folder with {MANIFEST_NAME} and {', '.join(DATA_NAMES)}",
-                        found=found)  # fmt: skip
+        raise DataError(
+            "not a generation folder (run `cc-motiongen generate` first)",
+            file=out,
+            expected=f"a folder with {MANIFEST_NAME} and {', '.join(DATA_NAMES)}",
+            found=found,
+        )
     manifest.verify_folder(out, REQUIRED, DataError)
     result = _result_doc(out / RESULT_NAME)
     best = _motion(_npy(out / BEST_NAME), out / BEST_NAME, result.get("frames"))
@@ -354,8 +361,11 @@ def load_generation(out: str | Path) -> ReportData:
     return ReportData(result=result, best=best, arrays=arrays)
 
 
-RESULT_KEYS: dict[str, type | tuple[type, ...]] = {"fps": (int, float), "input": dict,
-                                                   "candidates": list}  # fmt: skip
+RESULT_KEYS: dict[str, type | tuple[type, ...]] = {
+    "fps": (int, float),
+    "input": dict,
+    "candidates": list,
+}
 
 
 def _result_doc(path: Path) -> dict[str, Any]:
@@ -366,12 +376,22 @@ def _result_doc(path: Path) -> dict[str, Any]:
         value = doc.get(key)
         if not isinstance(value, kind) or isinstance(value, bool):
             name = "absent" if key not in doc else f"{type(value).__name__} {value!r}"[:60]
-            raise DataError("result.json lacks a key readers need", file=path, key=key,
-                            expected=_kind_name(kind), found=name)  # fmt: skip
+            raise DataError(
+                "result.json lacks a key readers need",
+                file=path,
+                key=key,
+                expected=_kind_name(kind),
+                found=name,
+            )
     fps = doc["fps"]
     if not math.isfinite(fps) or fps <= 0:
-        raise DataError("result.json's frame rate must be a positive finite number",
-                        file=path, key="fps", expected="> 0", found=fps)  # fmt: skip
+        raise DataError(
+            "result.json's frame rate must be a positive finite number",
+            file=path,
+            key="fps",
+            expected="> 0",
+            found=fps,
+        )
     return doc
 
 
@@ -384,18 +404,28 @@ def _npy(path: Path) -> np.ndarray:
     try:
         return np.load(path, allow_pickle=False)
     except (OSError, ValueError, EOFError) as exc:
-        raise DataError(f"cannot read the array: {exc}", file=path,
-                        expected="a .npy file (never pickled)") from exc  # fmt: skip
+        raise DataError(
+            f"cannot read the array: {exc}", file=path, expected="a .npy file (never pickled)"
+        ) from exc
 
 
 def _motion(best: np.ndarray, path: Path, frames: object) -> np.ndarray:
     """best.npy as a float ``(F, 25)`` array of the frames result.json states."""
     if best.ndim != 2 or best.shape[1] != 25 or not np.issubdtype(best.dtype, np.floating):
-        raise DataError("best.npy must be a float array (F, 25)", file=path,
-                        expected="(F, 25) float", found=f"{best.shape} {best.dtype}")  # fmt: skip
+        raise DataError(
+            "best.npy must be a float array (F, 25)",
+            file=path,
+            expected="(F, 25) float",
+            found=f"{best.shape} {best.dtype}",
+        )
     if isinstance(frames, int) and frames != best.shape[0]:
-        raise DataError("best.npy's frames differ from result.json's", file=path,
-                        key="frames", expected=frames, found=best.shape[0])  # fmt: skip
+        raise DataError(
+            "best.npy's frames differ from result.json's",
+            file=path,
+            key="frames",
+            expected=frames,
+            found=best.shape[0],
+        )
     return best
 
 
@@ -407,5 +437,6 @@ def _npz(path: Path) -> dict[str, np.ndarray]:
         with loaded as npz:
             return {key: npz[key] for key in npz.files}
     except (OSError, ValueError, EOFError, zipfile.BadZipFile) as exc:
-        raise DataError(f"cannot read the archive: {exc}", file=path,
-                        expected="an .npz archive (never pickled)") from exc  # fmt: skip
+        raise DataError(
+            f"cannot read the archive: {exc}", file=path, expected="an .npz archive (never pickled)"
+        ) from exc

@@ -41,18 +41,35 @@ import numpy as np
 from cc_motiongen.errors import DataError
 from cc_motiongen.render.skeleton import Skeleton
 
-SMPL24_NAMES = (
-    "pelvis", "left_hip", "right_hip", "spine1", "left_knee", "right_knee", "spine2",
-    "left_ankle", "right_ankle", "spine3", "left_foot", "right_foot", "neck", "left_collar",
-    "right_collar", "head", "left_shoulder", "right_shoulder", "left_elbow", "right_elbow",
-    "left_wrist", "right_wrist", "left_hand", "right_hand",
-)  # fmt: skip
-CMU_FOR_SMPL24 = (
-    "Hips", "LeftHip", "RightHip", "Chest", "LeftKnee", "RightKnee", "Chest2",
-    "LeftAnkle", "RightAnkle", "lowerneck", "LeftToe", "RightToe", "Neck", "LeftCollar",
-    "RightCollar", "Head", "LeftShoulder", "RightShoulder", "LeftElbow", "RightElbow",
-    "LeftWrist", "RightWrist", "LFingers", "RFingers",
-)  # fmt: skip
+# SMPL-24 joint i and the CMU joint it is read from, in SMPL order
+SMPL24_FROM_CMU = (
+    ("pelvis", "Hips"),
+    ("left_hip", "LeftHip"),
+    ("right_hip", "RightHip"),
+    ("spine1", "Chest"),
+    ("left_knee", "LeftKnee"),
+    ("right_knee", "RightKnee"),
+    ("spine2", "Chest2"),
+    ("left_ankle", "LeftAnkle"),
+    ("right_ankle", "RightAnkle"),
+    ("spine3", "lowerneck"),
+    ("left_foot", "LeftToe"),
+    ("right_foot", "RightToe"),
+    ("neck", "Neck"),
+    ("left_collar", "LeftCollar"),
+    ("right_collar", "RightCollar"),
+    ("head", "Head"),
+    ("left_shoulder", "LeftShoulder"),
+    ("right_shoulder", "RightShoulder"),
+    ("left_elbow", "LeftElbow"),
+    ("right_elbow", "RightElbow"),
+    ("left_wrist", "LeftWrist"),
+    ("right_wrist", "RightWrist"),
+    ("left_hand", "LFingers"),
+    ("right_hand", "RFingers"),
+)
+SMPL24_NAMES = tuple(smpl for smpl, _ in SMPL24_FROM_CMU)
+CMU_FOR_SMPL24 = tuple(cmu for _, cmu in SMPL24_FROM_CMU)
 ROOT = 0
 ANKLES = (7, 8)  # (left, right) in SMPL order
 TOES = (10, 11)

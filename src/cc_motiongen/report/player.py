@@ -164,8 +164,9 @@ def vorbis_bytes(mono: np.ndarray) -> bytes:
 
     block = AUDIO_BLOCK_SECONDS * AUDIO_RATE
     buffer = io.BytesIO()
-    with sf.SoundFile(buffer, "w", AUDIO_RATE, 1, format="OGG", subtype="VORBIS",
-                      compression_level=VORBIS_LEVEL) as sink:  # fmt: skip
+    with sf.SoundFile(
+        buffer, "w", AUDIO_RATE, 1, format="OGG", subtype="VORBIS", compression_level=VORBIS_LEVEL
+    ) as sink:
         for start in range(0, mono.size, block):
             sink.write(mono[start : start + block])
     return buffer.getvalue()

@@ -110,8 +110,9 @@ class SeededDiffusionSamples(Dataset):
 def context_draws(item: dict[str, Any], rng: np.random.Generator, cfg: TrainingConfig) -> None:
     """In place: context dropout, jittered history summaries, style and section dropout (a fixed
     number of draws whatever the item holds)."""
-    history = PhraseHistory(item["history"].numpy(), int(item["history_count"]),
-                            item["position"].numpy(), 0.0, False)  # fmt: skip
+    history = PhraseHistory(
+        item["history"].numpy(), int(item["history_count"]), item["position"].numpy(), 0.0, False
+    )
     rows = jitter_summaries(history, rng, cfg.context_corrupt, cfg.context_corrupt_std)
     item["history"] = torch.from_numpy(rows)
     labels = rng.random(2) < cfg.context_label_dropout

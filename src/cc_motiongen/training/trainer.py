@@ -336,8 +336,15 @@ class Trainer:
 
     def _loader(self, dataset: Dataset, order: Iterable[SampleKey], batch: int) -> DataLoader:
         workers, pin = self.settings.run.num_workers, self.device.type == "cuda"
-        return batch_loader(dataset, order, batch, seed=self.cfg.seed, workers=workers, pin=pin,
-                            prefetch=self.settings.data.prefetch)  # fmt: skip
+        return batch_loader(
+            dataset,
+            order,
+            batch,
+            seed=self.cfg.seed,
+            workers=workers,
+            pin=pin,
+            prefetch=self.settings.data.prefetch,
+        )
 
     def _validation_loader(self) -> DataLoader:
         assert self.data.val is not None

@@ -328,8 +328,14 @@ class MusicalityScorer:
         comps = np.where(finite[:, None] & np.isfinite(comps), np.clip(comps, 0.0, 1.0), 0.0)
         conf = np.where(finite, music.confidence, 0.0)
         total = conf * (comps * self.weights).sum(axis=1)  # no matmul: same sums for any N
-        rows = zip(total.tolist(), conf.tolist(), comps.tolist(), energy_lag.tolist(),
-                   tension_lag.tolist(), strict=True)  # fmt: skip
+        rows = zip(
+            total.tolist(),
+            conf.tolist(),
+            comps.tolist(),
+            energy_lag.tolist(),
+            tension_lag.tolist(),
+            strict=True,
+        )
         return [  # building records only, from plain Python numbers
             Score(t, c, dict(zip(COMPONENTS, parts, strict=True)), e, g)
             for t, c, parts, e, g in rows
