@@ -6,16 +6,20 @@ fake packages built in ``tmp_path``. Every import counts: at module level, insid
 under ``if TYPE_CHECKING:`` (a cycle dodged with a typing-only import is still a cycle).
 
 Files are cut by concept, not by a line count: there is no length limit. What is enforced instead
-is the layering docs/architecture.md states, package by package (``LAYERS``).
+is the layering docs/architecture.md states, package by package (``LAYERS``, which must be the
+document's table row for row), and that the document names every module in its package's
+paragraph.
 """
 
 from __future__ import annotations
 
 import ast
+import re
 from pathlib import Path
 from textwrap import dedent
 
 PACKAGE = Path(__file__).resolve().parents[1] / "src" / "cc_motiongen"
+DOCUMENT = Path(__file__).resolve().parents[1] / "docs" / "architecture.md"
 
 # What each top-level package or module of cc_motiongen may import (besides itself), as
 # docs/architecture.md states it, from the bottom up (None: the top, which may import anything).
@@ -190,6 +194,42 @@ def layer_violations(graph: Graph, layers: dict[str, set[str] | None]) -> list[s
     return found
 
 
+def document_layers(text: str, floor: set[str]) -> dict[str, set[str] | None]:
+    """The table of the document's last section: ``| `unit` | may import |`` rows, where a cell
+    names units in backticks, "the floor" (``floor``), "nothing" or "anything" (None)."""
+    layers: dict[str, set[str] | None] = {}
+    for row in re.findall(r"^\| `([\w.]+)` \| (.+) \|$", text, flags=re.MULTILINE):
+        unit, cell = row
+        names = set(re.findall(r"`([\w.]+)`", cell)) | (floor if "the floor" in cell else set())
+        layers[unit] = None if cell.strip() == "anything" else names
+    return layers
+
+
+def unnamed_modules(text: str, root: Path) -> list[str]:
+    """Modules of the package ``root`` the document does not name: a module of a subpackage in
+    backticks (``name`` or ``name.py``) in the paragraph that opens with ``**`package/`**``, a
+    top-level module as ``name.py`` in backticks anywhere."""
+    paragraphs = {
+        match.group(1): paragraph
+        for paragraph in text.split("\n\n")
+        if (match := re.match(r"\*\*`(\w+)/`\*\*", paragraph))
+    }
+    named = set(re.findall(r"`([\w.]+)`", text))
+    missing = []
+    for name, path in sorted(module_names(root).items()):
+        parts = name.split(".")[1:]
+        if not parts or (path.name == "__init__.py" and len(parts) == 1):
+            continue  # the root package; a subpackage is its paragraph
+        if len(parts) == 1:
+            if f"{parts[0]}.py" not in named:
+                missing.append(name)
+            continue
+        tokens = set(re.findall(r"`([\w.]+)`", paragraphs.get(parts[0], "")))
+        if parts[-1] not in tokens and f"{parts[-1]}.py" not in tokens:
+            missing.append(name)
+    return missing
+
+
 def write_package(root: Path, files: dict[str, str]) -> Path:
     """A fake package under ``root``: relative file name -> source; returns the package folder."""
     for name, source in files.items():
@@ -290,3 +330,47 @@ def test_the_package_follows_the_layers_of_docs_architecture() -> None:
     assert not violations, "imports against the layers of docs/architecture.md:\n" + "\n".join(
         violations
     )
+
+
+def test_the_layers_are_the_table_of_docs_architecture() -> None:
+    stated = document_layers(DOCUMENT.read_text(), _FLOOR)
+    assert stated == LAYERS, {
+        unit: (stated.get(unit), LAYERS.get(unit))
+        for unit in sorted(set(stated) | set(LAYERS))
+        if stated.get(unit) != LAYERS.get(unit)
+    }
+
+
+def test_docs_architecture_names_every_module_in_its_package() -> None:
+    missing = unnamed_modules(DOCUMENT.read_text(), PACKAGE)
+    assert not missing, "modules docs/architecture.md does not name:\n" + "\n".join(missing)
+
+
+def test_the_document_readers_on_a_small_document(tmp_path) -> None:
+    pkg = write_package(
+        tmp_path,
+        {
+            "pkg/__init__.py": "",
+            "pkg/low.py": "",
+            "pkg/high/__init__.py": "",
+            "pkg/high/a.py": "",
+            "pkg/high/b.py": "",
+        },
+    )
+    text = dedent(
+        """\
+        **`high/`** owns `a`.
+
+        Elsewhere `b` and `low.py`.
+
+        | `low` | nothing |
+        | `high` | the floor, `low` |
+        | `top` | anything |
+        """
+    )
+    assert document_layers(text, {"errors"}) == {
+        "low": set(),
+        "high": {"errors", "low"},
+        "top": None,
+    }
+    assert unnamed_modules(text, pkg) == ["pkg.high.b"]  # named, but not in its paragraph

@@ -176,7 +176,8 @@ print(json.dumps({"before": refiner.violation_values(jerky, FPS)["jerk"],
 def test_the_gradient_stage_removes_jerk_without_importing_torch_dynamo() -> None:
     """L-BFGS alone (no smoothing stage) takes the jerk hinge down, in a fresh process that
     never imports ``torch._dynamo`` (constructing a torch optimizer would: ~1.4 s per run)."""
-    env = {**os.environ, "PYTHONPATH": str(Path(__file__).parent)}
+    paths = [str(Path(__file__).parent), os.environ.get("PYTHONPATH", "")]
+    env = {**os.environ, "PYTHONPATH": os.pathsep.join(p for p in paths if p)}
     done = subprocess.run([sys.executable, "-c", GRADIENT_STAGE], env=env, capture_output=True,
                           text=True, timeout=300, check=True)  # fmt: skip
     found = json.loads(done.stdout.strip().splitlines()[-1])
