@@ -212,7 +212,7 @@ def run_evaluation(opts: EvaluateOptions, settings: Settings) -> dict[str, Any]:
         },
         "ablations": list(opts.ablations),
         "seeds": list(opts.seeds),
-        "bas": {"sigma_s": sampler.bas_sigma, "fps": sampler.fps},
+        "bas": {"sigma_s": sampler.assessor.bas_sigma, "fps": sampler.fps},
         "reference": {"description": ref.description, "n_phrases": len(ref.motions)},
         "body_reference": None if body is None else body.reference.description,
         "sets": records,

@@ -36,6 +36,7 @@ import torch
 from cc_motiongen.config import SamplingConfig
 from cc_motiongen.data.augment import resample_motion
 from cc_motiongen.inference.plan import Plan
+from cc_motiongen.inference.select import Assessor
 from cc_motiongen.model.contract import ContractProjection
 from cc_motiongen.types import AudioCondition, SanityReport
 
@@ -43,16 +44,12 @@ Inpaint = tuple[torch.Tensor, torch.Tensor]  # known (1, 25, G) normalised, mask
 PHRASE_SEED_STRIDE = 1000  # phrase i of a song draws seeds seed + 1000 i + k
 
 
-class Checks(Protocol):
-    def check(self, motions: np.ndarray, condition: AudioCondition) -> list[SanityReport]: ...
-
-
 class Source(Protocol):
     """What the round loop draws with (a ``SpeculativeSampler``)."""
 
     fps: float
     projection: ContractProjection
-    assessor: Checks
+    assessor: Assessor
 
     def draw_frames(self, frames: int, tempo: float | None = None) -> int: ...
 
