@@ -45,7 +45,8 @@ PHRASE_SEED_STRIDE = 1000  # phrase i of a song draws seeds seed + 1000 i + k
 
 
 class Source(Protocol):
-    """What the round loop draws with (a ``SpeculativeSampler``)."""
+    """What the round loop draws with: a ``SpeculativeSampler`` (named by what it offers, as
+    the sampler itself draws through this module)."""
 
     fps: float
     projection: ContractProjection
