@@ -10,7 +10,8 @@ of jobs round by round:
    of one width). A group is drawn in calls of at most ``max_rows`` rows (one job at least),
    each row with its job's audio, context and inpainting and its own generator;
 2. each call draws by DDIM on the draw grid, resamples to the output frames and projects onto
-   the latent contract again at the output rate (:func:`draw_round`);
+   the latent contract again at the output rate, each row's phase on its job's beats where
+   ``sampling.beat_phase`` asks for it (:func:`draw_round`);
 3. each job's candidates are cut back to its own frames and sanity-checked; a call's time is
    shared by its jobs in proportion to their rows, and each job's checks are timed as its own;
 4. the rounds end at the counts of :class:`Rounds` (:func:`round_ends`): a job leaves the batch
@@ -37,7 +38,7 @@ from cc_motiongen.config import SamplingConfig
 from cc_motiongen.data.augment import resample_motion
 from cc_motiongen.inference.plan import Plan
 from cc_motiongen.inference.select import Assessor
-from cc_motiongen.model.contract import ContractProjection
+from cc_motiongen.model.contract import Beats, ContractProjection
 from cc_motiongen.types import AudioCondition, SanityReport
 
 Inpaint = tuple[torch.Tensor, torch.Tensor]  # known (1, 25, G) normalised, mask (1, 1 or 25, G)
@@ -68,7 +69,10 @@ class Source(Protocol):
         inpaint: Inpaint | None = None,
         tempo: float | None = None,
         span_frames: int | None = None,
+        beats: Beats | None = None,
     ) -> np.ndarray: ...
+
+    def music_beats(self, cfg: SamplingConfig, *conditions: AudioCondition) -> Beats | None: ...
 
 
 def phrase_seed(seed: int, index: int) -> int:
@@ -252,7 +256,10 @@ def _call(
         assert values is not None and mask is not None
         inpaint = (values, mask)
     seeds = [s for a in jobs for s in round_seeds(a.job.seed, start, end)]
-    batch = draw_round(sampler, audio, context, span, tempo, seeds, cfg, inpaint)
+    beats = sampler.music_beats(cfg, *(a.job.drawn or a.job.condition for a in jobs))
+    if beats is not None and len(jobs) > 1:  # one array per row
+        beats = tuple(b for b in beats for _ in range(n))
+    batch = draw_round(sampler, audio, context, span, tempo, seeds, cfg, inpaint, beats)
     share = (time.perf_counter() - tick) / len(jobs)
     for k, active in enumerate(jobs):
         tick = time.perf_counter()
@@ -285,16 +292,18 @@ def draw_round(
     seeds: list[int],
     cfg: SamplingConfig,
     inpaint: Inpaint | None = None,
+    beats: Beats | None = None,
 ) -> np.ndarray:
     """Candidates for ``seeds``, physical ``(n, frames, 25)``: drawn on the draw grid
     (``audio``/``context`` from ``condition_tensors`` at that grid), resampled to ``frames``,
-    then projected onto the contract again at the output rate."""
+    then projected onto the contract again at the output rate; ``beats``: the rows' beat
+    times for the phase channel (``SpeculativeSampler.music_beats``; None: the model's)."""
     grid = sampler.draw_frames(frames, tempo)
-    batch = sampler.draw(audio, context, seeds, grid, cfg, inpaint, tempo, frames)
+    batch = sampler.draw(audio, context, seeds, grid, cfg, inpaint, tempo, frames, beats)
     if grid != frames:
         batch = np.stack([resample_motion_frames(m, frames) for m in batch])
         if cfg.project_x0:  # the resampling spline is near the contract, not on it
-            batch = sampler.projection.time_major(batch, sampler.fps, tempo)
+            batch = sampler.projection.time_major(batch, sampler.fps, tempo, beats)
     return batch
 
 

@@ -44,7 +44,7 @@ from cc_motiongen.inference.plan import plan
 from cc_motiongen.inference.proximal import ProximalRefiner
 from cc_motiongen.inference.select import Assessor, RefinementOutcome, rank_candidates, verdict
 from cc_motiongen.model.clamp import Clip, x0_clamp
-from cc_motiongen.model.contract import ContractProjection, chain
+from cc_motiongen.model.contract import Beats, ContractProjection, chain
 from cc_motiongen.model.diffusion import GaussianDiffusion
 from cc_motiongen.results import GenerationMetrics, GenerationResult
 from cc_motiongen.types import AudioCondition, Candidate, MotionDim, SanityReport, resample_time
@@ -217,6 +217,14 @@ class SpeculativeSampler:
             refinement=None if outcome is None else outcome.record,
         )
 
+    @staticmethod
+    def music_beats(cfg: SamplingConfig, *conditions: AudioCondition) -> Beats | None:
+        """The beat times the in-loop projection gives the phase channel (one per condition,
+        seconds from its first frame), or None where ``sampling.beat_phase`` is off."""
+        if not (cfg.project_x0 and cfg.beat_phase):
+            return None
+        return tuple(np.asarray(c.beat_times, np.float64) for c in conditions)
+
     def condition_tensors(
         self, condition: AudioCondition, frames: int
     ) -> tuple[torch.Tensor | None, torch.Tensor | None]:
@@ -252,11 +260,13 @@ class SpeculativeSampler:
         inpaint: Inpaint | None = None,
         tempo: float | None = None,
         span_frames: int | None = None,
+        beats: Beats | None = None,
     ) -> np.ndarray:
         """Candidates for ``seeds`` by ``sampling.solver``, one generator each: physical
         ``(n, frames, 25)``.
 
-        ``audio (1, D, F)``, ``context (1, E)``, ``inpaint`` are shared (tempo: :meth:`x0_hook`).
+        ``audio (1, D, F)``, ``context (1, E)``, ``inpaint`` are shared (tempo, beats:
+        :meth:`x0_hook`).
         """
         generators = [torch.Generator().manual_seed(seed) for seed in seeds]
         x0 = self.diffusion.sample(
@@ -267,7 +277,7 @@ class SpeculativeSampler:
             steps=cfg.steps,
             eta=cfg.eta,
             guidance_scale=cfg.guidance_scale,
-            clip=self.x0_hook(cfg, frames, span_frames or frames, tempo),
+            clip=self.x0_hook(cfg, frames, span_frames or frames, tempo, beats),
             context=context,
             inpaint=inpaint,
             precision=self.precision,
@@ -277,13 +287,20 @@ class SpeculativeSampler:
         return np.ascontiguousarray(physical.numpy().transpose(0, 2, 1), dtype=np.float32)
 
     def x0_hook(
-        self, cfg: SamplingConfig, grid: int, frames: int, tempo: float | None
+        self,
+        cfg: SamplingConfig,
+        grid: int,
+        frames: int,
+        tempo: float | None,
+        beats: Beats | None = None,
     ) -> Clip | None:
         """The x0 clamp, then (``sampling.project_x0``) the contract projection at the draw
-        grid's frame rate: ``grid`` frames spanning ``frames`` output frames at ``self.fps``."""
+        grid's frame rate: ``grid`` frames spanning ``frames`` output frames at ``self.fps``,
+        the phase channel on ``beats``' phase where given."""
         if not cfg.project_x0:
             return self.clip
-        return chain(self.clip, self.projection.normalised(grid, self.fps * grid / frames, tempo))
+        fps = self.fps * grid / frames
+        return chain(self.clip, self.projection.normalised(grid, fps, tempo, beats))
 
     # ---------------------------------------------------------------- selection
 
