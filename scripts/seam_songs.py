@@ -13,7 +13,9 @@ whose phrases all passed raw and were stitched without refinement.
 from __future__ import annotations
 
 import argparse
+from collections.abc import Callable
 
+import numpy as np
 import torch
 
 from cc_motiongen.checkpoint.exported import load_model
@@ -23,6 +25,42 @@ from cc_motiongen.data.synthetic import synth_music
 from cc_motiongen.inference.generation import resolve_model
 from cc_motiongen.inference.sampler import SpeculativeSampler
 from cc_motiongen.inference.song import generate_song
+from cc_motiongen.types import MotionDim
+from cc_motiongen.validation.sanity import SanityChecker, jerk_magnitude
+
+FRAME_OF: dict[str, Callable[[np.ndarray, float], np.ndarray]] = {
+    # per-frame value of a check (its worst frame is where it fails); the others are global
+    "jerk_max": lambda m, fps: jerk_magnitude(m[None], fps)[0],
+    "max_abs": lambda m, fps: np.abs(m).max(axis=1),
+    "quaternion_continuity": lambda m, fps: rotation_steps(m),
+}
+
+
+def rotation_steps(motion: np.ndarray) -> np.ndarray:
+    """``(F - 1,)`` frame-to-frame rotation angle (degrees), as the checker measures it."""
+    q = motion[:, MotionDim.QUATERNION]
+    q = q / np.linalg.norm(q, axis=1, keepdims=True)
+    return np.degrees(2.0 * np.arccos(np.clip(np.abs(np.sum(q[1:] * q[:-1], axis=1)), 0, 1)))
+
+
+def failing_checks(
+    checker: SanityChecker, motion: np.ndarray, fps: float, seams: list[int], tempo: float | None
+) -> list[str]:
+    """The checks ``motion (F, 25)`` fails: value against threshold, and for a check measured
+    per frame its worst frame and how far that lies from the nearest seam."""
+    out = []
+    for check in checker.check_batch(motion[None], fps, tempo)[0].checks:
+        if check.passed is not False:
+            continue
+        text = f"{check.name} {check.value:.3g} > {check.threshold:.3g}"
+        if check.name in FRAME_OF:
+            frame = int(np.argmax(FRAME_OF[check.name](motion, fps)))
+            near = min(seams, key=lambda s: abs(s - frame)) if seams else None
+            text += f" at frame {frame}" + ("" if near is None else f" (seam {near})")
+        else:
+            text += " (whole song)"
+        out.append(text)
+    return out
 
 
 def main() -> None:
@@ -41,16 +79,19 @@ def main() -> None:
         tempo = 90.0 + 60.0 * k / max(args.songs - 1, 1)
         audio, _ = synth_music(args.seed + k, tempo, args.seconds, settings.audio.sample_rate)
         analysis = analyze_signal(audio, settings.audio, source=f"synth-{args.seed + k}")
-        song = generate_song(sampler, analysis, settings.sampling).result
+        drawn = generate_song(sampler, analysis, settings.sampling)
+        song = drawn.result
         raw = [p.result.metrics.raw_passed > 0 for p in song.phrases]
         stitched = song.refinement is None
         failed = [c.name for c in song.best.sanity.checks if c.passed is False]
         seam = ""
         if not stitched:
-            before = song.refinement.violations_before
             kept = "kept" if song.refinement.accepted else "not kept"
-            bad = sorted(k for k, v in before.items() if v > 0)
-            seam = f"refined at its seams ({kept}; failing before: {', '.join(bad)})"
+            seams = [p.start_frame for p in song.phrases[1:]]
+            where = failing_checks(
+                sampler.checker, drawn.stitched, sampler.fps, seams, tempo=drawn.condition.tempo
+            )
+            seam = f"refined at its seams ({kept}; the stitched song failed {'; '.join(where)})"
         all_raw = all(raw)
         eligible += all_raw
         clean += all_raw and stitched

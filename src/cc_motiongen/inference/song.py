@@ -52,6 +52,7 @@ from cc_motiongen.inference.song_batch import (
     song_schedule,
 )
 from cc_motiongen.model.conditioning import ContextInputs
+from cc_motiongen.model.contract import ContractProjection
 from cc_motiongen.model.denoiser import ContextDenoiser
 from cc_motiongen.results import (
     GenerationMetrics,
@@ -72,6 +73,7 @@ class SongResult:
     result: GenerationResult
     condition: AudioCondition
     history: tuple[np.ndarray, ...] = ()  # per phrase: the (count, 2C) summaries it was given
+    stitched: np.ndarray | None = None  # (F, 25): the song as stitched, before seam refinement
 
 
 def merge_short(spans: list[PhraseSpan], min_s: float) -> list[Span]:
@@ -126,10 +128,9 @@ def generate_song(
         SongPhrase(i, span[2], *frames, span[0], span[1], result, result.refined)
         for i, (span, frames, (result, _)) in enumerate(zip(spans, ranges, drawn, strict=True))
     ]
-    motion = np.concatenate([piece for _, piece in drawn])[:total].astype(np.float32)
-    if sampling.project_x0:  # seams: derivatives made coherent with the stitched position
-        motion = sampler.projection.time_major(motion[None], fps, None)[0]
     condition = song_condition(analysis, (0.0, analysis.duration))
+    projection = sampler.projection if sampling.project_x0 else None
+    motion = stitch([piece for _, piece in drawn], total, projection, fps, condition.tempo)
     best, outcome = _stitched(sampler, motion, condition, sampling)
     if outcome is not None and outcome.record.accepted:  # the whole song moved: every phrase
         phrases = [replace(p, refined=True) for p in phrases]
@@ -143,7 +144,31 @@ def generate_song(
         phrases=tuple(phrases),
         schedule=schedule,
     )
-    return SongResult(song, condition, tuple(given))
+    return SongResult(song, condition, tuple(given), motion)
+
+
+def stitch(
+    pieces: list[np.ndarray],
+    total: int,
+    projection: ContractProjection | None,
+    fps: float,
+    tempo: float | None,
+) -> np.ndarray:
+    """The song's ``(total, 25)`` float32 motion: the phrases' ``(F_i, 25)`` pieces end to end,
+    projected onto the latent contract at the song's ``tempo`` as each phrase was at its own
+    (``projection`` None: ``sampling.project_x0`` off, the pieces as they are).
+
+    The projection makes the derivatives coherent with the stitched position and orientation
+    and pulls the song's phase rate to the tempo. The rate is a least-squares slope, and each
+    phrase's is pulled to the tempo over its own frames, whose ends it hardly weighs; a phrase's
+    phase stalls at its ends (its last output frames lie past the draw grid's last frame and
+    hold its value; the next phrase's first free frames step back to its own phase and are held
+    monotone), and the song's slope, which weighs those ends like any other frames, fell short
+    of the tempo by more than the checker's tolerance although every phrase passed."""
+    motion = np.concatenate(pieces)[:total].astype(np.float32)
+    if projection is None:
+        return motion
+    return projection.time_major(motion[None], fps, tempo)[0]
 
 
 def phrase_ranges(spans: list[Span], total: int, fps: float) -> list[tuple[int, int]]:
