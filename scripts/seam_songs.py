@@ -6,8 +6,10 @@ Synthesises ``--songs`` pieces of the built-in music (``data.synthetic.synth_mus
 ``--seed``, tempi spread over 90-150 bpm), generates each as a song with the model and the
 default sampling settings (``inference.song.generate_song``), and prints per song: phrases, how
 many had a candidate passing raw, whether the stitched song passed as stitched or needed the
-song-level refinement at its seams, and which checks failed there; then the count of songs
-whose phrases all passed raw and were stitched without refinement.
+song-level refinement at its seams, and which checks the stitched song failed (value,
+threshold, and for a check measured per frame its worst frame and the nearest seam); then the
+count of songs whose phrases all passed raw and were stitched without refinement. Settings
+come from the environment as everywhere (``CCMG_SAMPLING__SEAM_BLEND_FRAMES=8``).
 """
 
 from __future__ import annotations

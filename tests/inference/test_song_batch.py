@@ -193,8 +193,9 @@ def in_order_reference(
         result = sampler.generate(cond, frames, seed, inpaint)
         pieces.append(result.best.motion[overlap : overlap + last - first])
     stitched = np.concatenate(pieces)[:total]
-    if sampling.project_x0:  # the stitched song is projected onto the contract (its seams)
-        stitched = sampler.projection.time_major(stitched[None], FPS, None)[0]
+    if sampling.project_x0:  # the stitched song is projected onto the contract at its tempo
+        tempo = song_condition(song, (0.0, song.duration)).tempo
+        stitched = sampler.projection.time_major(stitched[None], FPS, tempo)[0]
     return stitched
 
 
