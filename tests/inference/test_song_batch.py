@@ -194,8 +194,9 @@ def in_order_reference(
         pieces.append(result.best.motion[overlap : overlap + last - first])
     stitched = np.concatenate(pieces)[:total]
     if sampling.project_x0:  # the stitched song is projected onto the contract at its tempo
-        tempo = song_condition(song, (0.0, song.duration)).tempo
-        stitched = sampler.projection.time_major(stitched[None], FPS, tempo)[0]
+        whole = song_condition(song, (0.0, song.duration))
+        beats = sampler.music_beats(sampling, whole)
+        stitched = sampler.projection.time_major(stitched[None], FPS, whole.tempo, beats)[0]
     return stitched
 
 

@@ -52,7 +52,7 @@ from cc_motiongen.inference.song_batch import (
     song_schedule,
 )
 from cc_motiongen.model.conditioning import ContextInputs
-from cc_motiongen.model.contract import ContractProjection
+from cc_motiongen.model.contract import Beats, ContractProjection
 from cc_motiongen.model.denoiser import ContextDenoiser
 from cc_motiongen.results import (
     GenerationMetrics,
@@ -130,7 +130,9 @@ def generate_song(
     ]
     condition = song_condition(analysis, (0.0, analysis.duration))
     projection = sampler.projection if sampling.project_x0 else None
-    motion = stitch([piece for _, piece in drawn], total, projection, fps, condition.tempo)
+    beats = sampler.music_beats(sampling, condition)
+    pieces = [piece for _, piece in drawn]
+    motion = stitch(pieces, total, projection, fps, condition.tempo, beats)
     best, outcome = _stitched(sampler, motion, condition, sampling)
     if outcome is not None and outcome.record.accepted:  # the whole song moved: every phrase
         phrases = [replace(p, refined=True) for p in phrases]
@@ -153,9 +155,11 @@ def stitch(
     projection: ContractProjection | None,
     fps: float,
     tempo: float | None,
+    beats: Beats | None = None,
 ) -> np.ndarray:
     """The song's ``(total, 25)`` float32 motion: the phrases' ``(F_i, 25)`` pieces end to end,
-    projected onto the latent contract at the song's ``tempo`` as each phrase was at its own
+    projected onto the latent contract at the song's ``tempo`` (and its ``beats``, whose phase
+    the phase channel takes: ``SpeculativeSampler.music_beats``) as each phrase was at its own
     (``projection`` None: ``sampling.project_x0`` off, the pieces as they are).
 
     The projection makes the derivatives coherent with the stitched position and orientation
@@ -168,7 +172,7 @@ def stitch(
     motion = np.concatenate(pieces)[:total].astype(np.float32)
     if projection is None:
         return motion
-    return projection.time_major(motion[None], fps, tempo)[0]
+    return projection.time_major(motion[None], fps, tempo, beats)[0]
 
 
 def phrase_ranges(spans: list[Span], total: int, fps: float) -> list[tuple[int, int]]:
