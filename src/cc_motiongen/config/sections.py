@@ -326,8 +326,6 @@ class SamplingConfig(Section):
     min_passing: int | None = Field(None, gt=0)
     max_candidates: int | None = Field(None, gt=0)
     overlap_frames: int = Field(8, ge=0, description="frames carried across phrase seams")
-    seam_blend_frames: int = Field(0, ge=0, description="in order: frames after a seam "
-        "faded in from the previous phrase, drawn that far on (docs/inference.md)")  # fmt: skip
     song_schedule: Literal["in_order", "two_pass"] = Field("in_order", description="a song's "
         "phrases in order, or even then odd in batches (docs/inference.md)")  # fmt: skip
     project_x0: bool = Field(

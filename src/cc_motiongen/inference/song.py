@@ -60,7 +60,7 @@ from cc_motiongen.results import (
     SongPhrase,
     Verdict,
 )
-from cc_motiongen.types import AudioCondition, Candidate, MotionDim
+from cc_motiongen.types import AudioCondition, Candidate
 from cc_motiongen.validation.beats import beat_alignment_batch
 
 Span = tuple[float, float, str]  # start (s), end (s), kind
@@ -166,8 +166,8 @@ def stitch(
     and pulls the song's phase rate to the tempo. The rate is a least-squares slope, and each
     phrase's is pulled to the tempo over its own frames, whose ends it hardly weighs; a phrase's
     phase stalls at its ends (its last output frames lie past the draw grid's last frame and
-    hold its value; the next phrase's first free frames step back to its own phase and are held
-    monotone), and the song's slope, which weighs those ends like any other frames, fell short
+    hold its value; the next phrase's first free frames may stall, held monotone, before its
+    phase runs on: docs/inference.md), and the song's slope, which weighs those ends like any other frames, fell short
     of the tempo by more than the checker's tolerance although every phrase passed."""
     motion = np.concatenate(pieces)[:total].astype(np.float32)
     if projection is None:
@@ -195,22 +195,12 @@ def _in_order(
     phrase histories are appended to ``given``."""
     pieces: list[np.ndarray] = []
     drawn: list[tuple[GenerationResult, np.ndarray]] = []
-    blend = sampling.seam_blend_frames
-    lead = None  # the previous phrase's own continuation over this phrase's first frames
-    total = ranges[-1][1]
     for i, ((start, _, _), (first, last)) in enumerate(
         _progress(list(zip(spans, ranges, strict=True)), progress)
     ):
         context = song_context(sampler, pieces, i, start, analysis)
         embedding = None if context is None else context[1]
-        ahead = min(2 * blend, total - last)
-        result, motion = _phrase(
-            sampler, analysis, sampling, pieces, i, first, last, embedding, ahead
-        )
-        piece, tail = motion[: last - first], motion[last - first :]
-        if lead is not None and len(lead):
-            piece = crossfade(lead[:blend], piece)
-        lead = tail
+        result, piece = _phrase(sampler, analysis, sampling, pieces, i, first, last, embedding)
         pieces.append(piece)
         drawn.append((result, piece))
         if context is not None:
@@ -271,14 +261,12 @@ def _phrase(
     first: int,
     last: int,
     context: np.ndarray | None = None,
-    ahead: int = 0,
 ) -> tuple[GenerationResult, np.ndarray]:
     """Phrase ``i`` (song frames ``first:last``) drawn after ``pieces`` (with the context
-    embedding ``(E,)`` of a context model) and ``ahead`` frames on; its result and its frames
-    from ``first`` on (the frames it adds to the song, then the ``ahead`` ones)."""
+    embedding ``(E,)`` of a context model); its result and the frames it adds to the song."""
     fps = sampler.fps
     overlap = min(sampling.overlap_frames, first) if pieces else 0
-    frames = max(last - first + overlap + ahead, MIN_FRAMES)
+    frames = max(last - first + overlap, MIN_FRAMES)
     seg_start = (first - overlap) / fps
     condition = song_condition(analysis, (seg_start, seg_start + frames / fps))
     if context is not None:
@@ -295,33 +283,7 @@ def _phrase(
     inpaint = seam_inpaint(sampler, frames, left, tempo=condition.tempo)
     result = sampler.generate(condition, frames, phrase_sampling(sampling, i), inpaint)
     motion = result.best.motion if frame is None else from_floor(result.best.motion, frame)
-    return result, motion[overlap : overlap + last - first + ahead]
-
-
-def smoothstep(x: np.ndarray) -> np.ndarray:
-    """``3x^2 - 2x^3``: 0 to 1 with zero slope at both ends."""
-    return x * x * (3.0 - 2.0 * x)
-
-
-def crossfade(lead: np.ndarray, piece: np.ndarray) -> np.ndarray:
-    """``piece (F, 25)`` with its first ``n = len(lead)`` frames faded in from ``lead (n, 25)``
-    (the previous phrase's own continuation over them) by a smoothstep: every channel linearly,
-    the root orientation by normalised linear interpolation on the shorter arc, the phase the
-    shorter way round the cycle. Derivative channels are blended like the rest; the song's
-    projection re-derives them from the blended position and orientation."""
-    n = min(len(lead), len(piece))
-    w = smoothstep(np.arange(1, n + 1) / (n + 1))[:, None]
-    a, b = lead[:n].astype(np.float64), piece[:n].astype(np.float64)
-    mixed = (1.0 - w) * a + w * b
-    qa, qb = a[:, MotionDim.QUATERNION], b[:, MotionDim.QUATERNION]
-    qb = qb * np.where(np.sum(qa * qb, axis=1, keepdims=True) < 0, -1.0, 1.0)
-    q = (1.0 - w) * qa + w * qb
-    mixed[:, MotionDim.QUATERNION] = q / np.linalg.norm(q, axis=1, keepdims=True)
-    pa, pb = a[:, MotionDim.PHASE], b[:, MotionDim.PHASE]
-    mixed[:, MotionDim.PHASE] = np.mod(pa + w[:, 0] * (np.mod(pb - pa + 0.5, 1.0) - 0.5), 1.0)
-    out = piece.copy()
-    out[:n] = mixed.astype(piece.dtype)
-    return out
+    return result, motion[overlap : overlap + last - first]
 
 
 def _progress(items: list[Any], on: bool) -> Any:
