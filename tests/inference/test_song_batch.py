@@ -168,9 +168,10 @@ def in_order_reference(
         result = sampler.generate(cond, frames, seed, inpaint)
         pieces.append(result.best.motion[overlap : overlap + last - first])
     stitched = np.concatenate(pieces)[:total]
-    if sampling.project_x0:  # the stitched song is projected onto the contract (its seams)
-        beats = sampler.music_beats(sampling, song_condition(song))
-        stitched = sampler.projection.time_major(stitched[None], FPS, None, beats)[0]
+    if sampling.project_x0:  # the stitched song is projected onto the contract at its tempo
+        whole = song_condition(song, (0.0, song.duration))
+        beats = sampler.music_beats(sampling, whole)
+        stitched = sampler.projection.time_major(stitched[None], FPS, whole.tempo, beats)[0]
     return stitched
 
 
