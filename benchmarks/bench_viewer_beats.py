@@ -22,6 +22,9 @@ exported BVH is scored by a measurement that shares no code with the project's b
 - mismatched: the same dance against each other song's music beats (mean over those songs),
   over the overlapping duration.
 
+Beside it, generate's own figure for the same dance (result.json's ``body_beat``: its beat
+tracker, its joints) as ``reported_bas`` / ``reported_chance``.
+
 Rows are JSON: one per song and setting, then one summary per setting (mean BAS minus chance,
 how many songs score above their mismatched control), side by side, with the machine and its
 load. Generation is slow on a loaded machine: expect minutes per song.
@@ -152,6 +155,7 @@ class Dance:
     duration: float  # s, of the dance and the song both cover
     kinematic: np.ndarray  # kinematic beats of the dance, s
     generate_s: float | None  # None: resumed from --work
+    reported: dict[str, float]  # generate's own body_beat record (result.json), for comparison
 
 
 def synth_songs(folder: Path, count: int, duration: float) -> list[Song]:
@@ -201,7 +205,15 @@ def measure(song: Song, bvh: Path, generate_s: float | None) -> Dance:
         duration,
         within(kinematic_beats(at60), duration),
         generate_s,
+        reported_body_beat(bvh.parent / "result.json"),
     )
+
+
+def reported_body_beat(result: Path) -> dict[str, float]:
+    """The project's own figure for the same dance: result.json's ``body_beat`` (its beat
+    tracker, its decoder's joints); shown beside the independent one, never used by it."""
+    record = json.loads(result.read_text()).get("body_beat") or {}
+    return {k: round(float(record[k]), 3) for k in ("music_to_motion", "chance") if k in record}
 
 
 def rows(dances: list[Dance], setting: str) -> list[dict[str, object]]:
@@ -224,6 +236,8 @@ def rows(dances: list[Dance], setting: str) -> list[dict[str, object]]:
                 "kinematic_beats_per_s": round(d.kinematic.size / d.duration, 2),
                 "music_beats": int(d.beats.size),
                 "duration_s": round(d.duration, 2),
+                "reported_bas": d.reported.get("music_to_motion"),
+                "reported_chance": d.reported.get("chance"),
                 "generate_s": None if d.generate_s is None else round(d.generate_s, 1),
             }
         )
@@ -247,6 +261,9 @@ def summary(song_rows: list[dict[str, object]], setting: str) -> dict[str, objec
         "target_chance_margin_0.05": margin >= 0.05,
         "target_mismatched_all_but_one": above >= len(song_rows) - 1,
         "kinematic_beats_per_s": round(float(np.mean(values("kinematic_beats_per_s"))), 2),
+        "reported_bas_minus_chance": round(
+            float(np.mean(values("reported_bas") - values("reported_chance"))), 3
+        ),
     }
 
 
