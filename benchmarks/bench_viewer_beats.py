@@ -248,7 +248,8 @@ def summary(song_rows: list[dict[str, object]], setting: str) -> dict[str, objec
     def values(key: str) -> np.ndarray:
         return np.array([float(str(r[key])) for r in song_rows if r[key] is not None])
 
-    above = sum(1 for r in song_rows if r["mismatched"] is not None and r["bas"] > r["mismatched"])
+    scored = [r for r in song_rows if r["mismatched"] is not None]
+    above = sum(float(str(r["bas"])) > float(str(r["mismatched"])) for r in scored)
     margin = float(np.mean(values("bas") - values("chance")))
     return {
         "beat_phase": setting,
