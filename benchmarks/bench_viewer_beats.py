@@ -22,7 +22,9 @@ exported BVH is scored by a measurement that shares no code with the project's b
 - mismatched: the same dance against each other song's music beats (mean over those songs),
   over the overlapping duration.
 
-Beside it, generate's own figure for the same dance (result.json's ``body_beat``: its beat
+``dip_lag_s`` is the median signed distance from the body's speed dips to the nearest music
+beat (negative: early); ``bas_true_beats`` the same BAS against the synthesiser's own beat
+times. Beside it, generate's own figure for the same dance (result.json's ``body_beat``: its beat
 tracker, its joints) as ``reported_bas`` / ``reported_chance``.
 
 Rows are JSON: one per song and setting, then one summary per setting (mean BAS minus chance,
@@ -107,6 +109,15 @@ def kinematic_beats(positions: np.ndarray, fps: float = FPS) -> np.ndarray:
     return (minima + 0.5) / fps
 
 
+def dip_lag(kinematic_beats: np.ndarray, music_beats: np.ndarray) -> float:
+    """Median over the kinematic beats of the signed distance (s) to the nearest music beat:
+    negative where the body's speed dips come before the beats."""
+    if kinematic_beats.size == 0 or music_beats.size == 0:
+        return float("nan")
+    d = kinematic_beats[:, None] - music_beats[None, :]
+    return float(np.median(d[np.arange(d.shape[0]), np.argmin(np.abs(d), axis=1)]))
+
+
 def within(beats: np.ndarray, duration: float) -> np.ndarray:
     return beats[(beats >= 0.0) & (beats <= duration)]
 
@@ -145,6 +156,7 @@ class Song:
     name: str
     path: Path
     source: str  # "synth_music(seed, tempo)" or the recording's description
+    true_beats: np.ndarray | None  # the synthesiser's own beat times, s; None for a recording
 
 
 @dataclass(frozen=True)
@@ -166,10 +178,10 @@ def synth_songs(folder: Path, count: int, duration: float) -> list[Song]:
     songs = []
     for k, tempo in enumerate(np.linspace(*TEMPO_RANGE, count)):
         seed = FIRST_SEED + k
-        audio, _ = synth_music(seed, float(tempo), duration, SR)
+        audio, true_beats = synth_music(seed, float(tempo), duration, SR)
         path = folder / f"synth-{seed}-{tempo:.0f}bpm.wav"
         sf.write(str(path), audio, SR)
-        songs.append(Song(path.stem, path, f"synth_music({seed}, {tempo:.1f} bpm)"))
+        songs.append(Song(path.stem, path, f"synth_music({seed}, {tempo:.1f} bpm)", true_beats))
     return songs
 
 
@@ -216,6 +228,13 @@ def reported_body_beat(result: Path) -> dict[str, float]:
     return {k: round(float(record[k]), 3) for k in ("music_to_motion", "chance") if k in record}
 
 
+def true_bas(d: Dance) -> float | None:
+    """BAS against the synthesiser's own beats (librosa's are about 30 ms late on them)."""
+    if d.song.true_beats is None:
+        return None
+    return round(bas(within(d.song.true_beats, d.duration), d.kinematic), 3)
+
+
 def rows(dances: list[Dance], setting: str) -> list[dict[str, object]]:
     out = []
     for i, d in enumerate(dances):
@@ -233,6 +252,8 @@ def rows(dances: list[Dance], setting: str) -> list[dict[str, object]]:
                 "bas": round(bas(d.beats, d.kinematic), 3),
                 "chance": round(chance_bas(d.beats, d.kinematic, d.duration), 3),
                 "mismatched": round(float(np.mean(mismatched)), 3) if others else None,
+                "dip_lag_s": round(dip_lag(d.kinematic, d.beats), 3),
+                "bas_true_beats": true_bas(d),
                 "kinematic_beats_per_s": round(d.kinematic.size / d.duration, 2),
                 "music_beats": int(d.beats.size),
                 "duration_s": round(d.duration, 2),
@@ -262,6 +283,8 @@ def summary(song_rows: list[dict[str, object]], setting: str) -> dict[str, objec
         "target_chance_margin_0.05": margin >= 0.05,
         "target_mismatched_all_but_one": above >= len(song_rows) - 1,
         "kinematic_beats_per_s": round(float(np.mean(values("kinematic_beats_per_s"))), 2),
+        "dip_lag_s": round(float(np.median(values("dip_lag_s"))), 3),
+        "bas_true_beats": round(float(np.mean(values("bas_true_beats"))), 3),
         "reported_bas_minus_chance": round(
             float(np.mean(values("reported_bas") - values("reported_chance"))), 3
         ),
@@ -297,7 +320,7 @@ def main() -> None:
         work = args.work or Path(tmp)
         work.mkdir(parents=True, exist_ok=True)
         songs = synth_songs(work, args.songs, args.duration)
-        songs += [Song(p.stem, p, f"recording {p}") for p in args.extra_audio]
+        songs += [Song(p.stem, p, f"recording {p}", None) for p in args.extra_audio]
         dances: dict[str, list[Dance]] = {setting: [] for setting in args.settings}
         for song in songs:  # both settings of a song back to back: a cut-short run pairs
             for setting in args.settings:

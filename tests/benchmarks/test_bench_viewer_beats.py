@@ -15,6 +15,7 @@ from bench_viewer_beats import (
     BAS_SIGMA_S,
     bas,
     chance_bas,
+    dip_lag,
     kinematic_beats,
     read_bvh,
     resample,
@@ -34,6 +35,12 @@ def test_half_a_beat_late_scores_the_gaussian_at_half_a_period() -> None:
     expected = np.exp(-((period / 2) ** 2) / (2 * BAS_SIGMA_S**2))  # exp(-2)
     assert score == pytest.approx(expected, rel=1e-6)
     assert bas(kinematic + period / 4, kinematic) > score
+
+
+def test_dip_lag_is_signed_early_negative() -> None:
+    beats = np.arange(0.0, 10.0, 0.5)
+    assert dip_lag(beats - 0.1, beats) == pytest.approx(-0.1)
+    assert dip_lag(beats + 0.05, beats) == pytest.approx(0.05)
 
 
 def test_no_kinematic_beats_scores_zero_and_no_music_beats_is_undefined() -> None:
