@@ -18,11 +18,12 @@ from inference_fixtures import FPS, TEMPO, good_motion
 
 import cc_motiongen
 from cc_motiongen.config import SanityConfig
+from cc_motiongen.contract import time_derivative
 from cc_motiongen.data.latents import angular_velocity
 from cc_motiongen.data.normalize import Normalizer
 from cc_motiongen.inference.song import stitch
 from cc_motiongen.model.contract import ContractProjection
-from cc_motiongen.types import MotionDim, time_derivative
+from cc_motiongen.types import MotionDim
 from cc_motiongen.validation.sanity import SanityChecker
 
 PHRASE = 200  # frames of each of the three phrases

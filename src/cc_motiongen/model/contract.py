@@ -4,7 +4,7 @@ The x0 clamp (``clamp.py``) bounds every channel; :class:`ContractProjection` go
 further and moves motion onto the latent contract (its formulas: :mod:`cc_motiongen.contract`),
 batched over candidates, on the motion's device, channel-first ``(B, 25, T)``. The sampler
 applies it to every step's x0 estimate (:meth:`ContractProjection.normalised`) and to the
-drawn motion; refinement (``inference/refine.py``) to its anchor and to its result:
+drawn motion; refinement (``inference/proximal.py``) to its anchor and to its result:
 
 * quaternions: the nearest path coherent with the stated angular velocity (the pair (q, D[q])
   in the same weighted least squares as the position), normalised and sign-continuous
