@@ -27,7 +27,6 @@ passes and its musicality does not fall by more than ``refine.score_margin``).
 from __future__ import annotations
 
 import numpy as np
-import scipy.optimize
 import torch
 
 from cc_motiongen.config import RefineConfig, SanityConfig
@@ -159,6 +158,8 @@ class ProximalRefiner:
         docs/inference.md). Not ``torch.optim.LBFGS``: constructing any torch optimizer imports
         ``torch._dynamo``, ~1.4 s that a song's first refinement paid (SciPy is loaded already).
         """
+        import scipy.optimize  # 0.3 s of imports, paid only by a phrase that is refined
+
         shape = anchor.shape
 
         def objective(flat: np.ndarray) -> tuple[float, np.ndarray]:

@@ -169,8 +169,9 @@ def stitch(
     phrase's is pulled to the tempo over its own frames, whose ends it hardly weighs; a phrase's
     phase stalls at its ends (its last output frames lie past the draw grid's last frame and
     hold its value; the next phrase's first free frames may stall, held monotone, before its
-    phase runs on: docs/inference.md), and the song's slope, which weighs those ends like any other frames, fell short
-    of the tempo by more than the checker's tolerance although every phrase passed."""
+    phase runs on: docs/inference.md), and the song's slope, which weighs those ends like any
+    other frames, fell short of the tempo by more than the checker's tolerance although every
+    phrase passed."""
     motion = np.concatenate(pieces)[:total].astype(np.float32)
     if projection is None:
         return motion
