@@ -88,13 +88,13 @@ def seam_figures(result: GenerationResult) -> dict[str, float]:
 def timed_song(args: argparse.Namespace) -> tuple[dict[str, float], GenerationResult, float]:
     """The generation's steps, each timed: (seconds per step, the song's result, music s)."""
     from cc_motiongen.checkpoint.exported import load_model
+    from cc_motiongen.commands.report import render_report
     from cc_motiongen.data.features import analyze_audio
     from cc_motiongen.device import resolve_device
     from cc_motiongen.inference.generation import resolve_model, sampling_with
     from cc_motiongen.inference.sampler import SpeculativeSampler
     from cc_motiongen.inference.song import generate_song
     from cc_motiongen.output.folder import write_generation
-    from cc_motiongen.report.render import render_report
     from cc_motiongen.results import with_beat_confidence
 
     settings = settings_for(args)

@@ -42,22 +42,31 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
-# (part, module, attribute): the function whose calls make up that part of the wall time
+# (part, module, attribute): the function whose calls make up that part of the wall time. A
+# function is wrapped where the caller looks it up: in this tree the command layer imports it
+# from its own module when it runs; in a tree from before the command layer (``--baseline``)
+# the caller bound it at import (``report.render``, ``inference.generation``). A module or an
+# attribute a tree lacks is skipped, so each call is counted once in either tree.
 PARTS = (
     ("model load", "cc_motiongen.inference.generation", "load_generation_model"),
     ("audio decoding", "cc_motiongen.data.features", "load_audio"),
     ("features", "cc_motiongen.data.features", "compute_features"),
     ("tempo and beats", "cc_motiongen.data.features", "track_beats"),
     ("song loop", "cc_motiongen.inference.song", "generate_song"),
-    ("writing", "cc_motiongen.inference.generation", "write_generation"),
-    ("report png", "cc_motiongen.report.render", "render_png"),
+    ("writing", "cc_motiongen.inference.generation", "write_generation"),  # before
+    ("writing", "cc_motiongen.output.folder", "write_generation"),
+    ("report png", "cc_motiongen.report.render", "render_png"),  # before
+    ("report png", "cc_motiongen.report.figure", "render_png"),
     ("decoding", "cc_motiongen.render.decode", "decode_motion"),  # whoever calls it
     ("player audio", "cc_motiongen.report.player", "ogg_audio"),
-    ("player page", "cc_motiongen.report.render", "player_html"),
-    ("player page", "cc_motiongen.report.render", "render_html"),
+    ("player page", "cc_motiongen.report.render", "player_html"),  # before
+    ("player page", "cc_motiongen.report.render", "render_html"),  # before
+    ("player page", "cc_motiongen.report.player", "player_html"),
+    ("player page", "cc_motiongen.report.page", "render_html"),
     ("bvh", "cc_motiongen.render.bvh_out", "write_bvh"),
     ("mp4", "cc_motiongen.render.video", "write_mp4"),
-    ("(views)", "cc_motiongen.inference.generation", "see_the_dance"),  # holds the six above
+    ("(views)", "cc_motiongen.inference.generation", "see_the_dance"),  # before
+    ("(views)", "cc_motiongen.commands.generation", "see_the_dance"),  # holds the six above
 )
 INSIDE_VIEWS = ("bvh", "mp4", "report png", "player audio", "player page")
 SAMPLER_PARTS = {  # the record's own timers, inside "song loop"
@@ -89,7 +98,10 @@ def child(song: str, out: str, together: bool) -> None:
 
     spent["start-up imports"] = time.perf_counter() - start
     for name, module, attribute in PARTS:  # modules generate imports anyway (torch included)
-        target = importlib.import_module(module)
+        try:
+            target = importlib.import_module(module)
+        except ModuleNotFoundError:  # a module of the other tree
+            continue
         if hasattr(target, attribute):
             setattr(target, attribute, timed(name, getattr(target, attribute), spent))
     spent["later imports"] = time.perf_counter() - start - spent["start-up imports"]
@@ -112,8 +124,9 @@ def run(cmd: list[str], src: str) -> tuple[float, str]:
 
 
 def supports_together(src: str) -> bool:
-    cli = Path(src) / "cc_motiongen" / "cli_options.py"
-    return "--mp4" in cli.read_text(encoding="utf-8")
+    package = Path(src) / "cc_motiongen"
+    options = [package / "commands" / "options.py", package / "cli_options.py"]  # now, before
+    return any(p.is_file() and "--mp4" in p.read_text(encoding="utf-8") for p in options)
 
 
 def profile(song: Path, work: Path, src: str, seconds: float, tree: str) -> dict[str, Any]:

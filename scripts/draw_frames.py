@@ -32,7 +32,7 @@ def joints_of(spec: str) -> tuple[np.ndarray, float]:
         tf = take_frames(Path(spec[4:]).stem, take, scale)
         pos, _ = fk_matrices(cmu(), tf.root, quat.to_matrix(tf.root_q), quat.to_matrix(tf.local))
         return pos, 30.0
-    from cc_motiongen.render.commands import decode_generation
+    from cc_motiongen.render.decode import decode_generation
 
     motion, _ = decode_generation(spec)
     return motion.joints, motion.fps

@@ -21,7 +21,7 @@ PACKAGE = Path(__file__).resolve().parents[1] / "src" / "cc_motiongen"
 # docs/architecture.md states it, from the bottom up (None: the top, which may import anything).
 # A unit missing here is an error: a new package takes its place in the layers, here and in the
 # document, when it is made.
-_FLOOR = {"errors", "types", "results", "atomic", "manifest", "paths", "values"}
+_FLOOR = {"errors", "types", "results", "atomic", "manifest", "paths"}
 LAYERS: dict[str, set[str] | None] = {
     "errors": set(),
     "types": {"errors"},
@@ -29,25 +29,25 @@ LAYERS: dict[str, set[str] | None] = {
     "atomic": {"errors", "types"},
     "manifest": {"errors", "atomic"},
     "paths": {"errors"},
-    "values": {"errors"},
-    "config": {"errors", "types", "values", "paths"},
+    "config": {"errors", "types", "paths"},
     "device_probe": {"atomic", "errors"},
     "device": {"config", "errors", "types", "device_probe"},
+    "distributed": {"config", "errors"},
     "data": _FLOOR | {"config"},
     "model": _FLOOR | {"config", "device", "data"},
     "validation": _FLOOR | {"config", "data"},
     "checkpoint": _FLOOR | {"config", "data", "model"},
-    "training": _FLOOR | {"config", "device", "data", "model", "validation", "checkpoint"},
+    "training": _FLOOR
+    | {"config", "device", "distributed", "data", "model", "validation", "checkpoint"},
     "output": _FLOOR,
     "render": _FLOOR | {"data", "output"},
     "report": _FLOOR | {"config", "validation", "render", "output"},
     "inference": _FLOOR
-    | {"config", "device", "data", "model", "validation", "checkpoint", "output"}
-    | {"render", "report"},
+    | {"config", "device", "data", "model", "validation", "checkpoint", "output", "render"},
     "evaluation": _FLOOR
-    | {"config", "device", "data", "model", "validation", "checkpoint", "output"}
-    | {"render", "report", "inference", "training", "cli_options"},
-    "cli_options": _FLOOR | {"config", "data"},
+    | {"config", "device", "distributed", "data", "model", "validation", "checkpoint"}
+    | {"output", "render", "report", "inference", "training"},
+    "commands": None,  # the command layer: above every package but cli
     "cli": None,  # the top: it may import anything
     "__main__": {"cli"},
     "cc_motiongen": set(),  # the package's __init__ imports nothing of it

@@ -13,6 +13,7 @@ import pytest
 from typer.testing import CliRunner
 
 from cc_motiongen.cli import app
+from cc_motiongen.commands.generation import generate_to_folder
 from cc_motiongen.errors import ConfigError
 from cc_motiongen.inference.edit import (
     EditRequest,
@@ -21,7 +22,7 @@ from cc_motiongen.inference.edit import (
     seam_jumps,
     stretch_frames,
 )
-from cc_motiongen.inference.generation import edit_request, generate_to_folder
+from cc_motiongen.inference.generation import GenerateOptions, edit_request
 from cc_motiongen.types import MotionDim, time_derivative
 from context_fixtures import write_song
 
@@ -115,10 +116,11 @@ def test_edit_options_are_checked(earlier, tmp_path) -> None:
     with pytest.raises(ConfigError, match="unknown channel group"):
         held_channels(("wings",), False)
     with pytest.raises(ConfigError, match="must differ"):
-        generate_to_folder(source, _settings(), model=None, audio=song,
+        generate_to_folder(source, _settings(), GenerateOptions(), audio=song,
                            edit=EditRequest(source, 1.0, 2.0))  # fmt: skip
     with pytest.raises(ConfigError, match="give its --audio"):
-        generate_to_folder(tmp_path / "x", _settings(), model=None, features=source / "x.npz",
+        generate_to_folder(tmp_path / "x", _settings(), GenerateOptions(),
+                           features=source / "x.npz",
                            edit=EditRequest(source, 1.0, 2.0))  # fmt: skip
     assert edit_window(0, 4, 300, 8) == (0, 16) and edit_window(100, 140, 300, 8) == (92, 148)
 

@@ -11,11 +11,12 @@ from __future__ import annotations
 import os
 import signal
 from pathlib import Path
-from typing import Any
 
+from cc_motiongen.checkpoint.exported import LoadedModel
+from cc_motiongen.commands import catalogue
+from cc_motiongen.commands.catalogue_store import Destination
 from cc_motiongen.config import Settings
-from cc_motiongen.inference import catalogue
-from cc_motiongen.inference.catalogue_store import Destination
+from cc_motiongen.inference.generation import GenerateOptions
 
 RECORD_ENV = "SONG_WORK_RECORD"  # file: one line "pid model-id device stem" per song
 SEGFAULT_ENV = "SONG_WORK_SEGFAULT"  # stems whose child dies of SIGSEGV once staged
@@ -27,12 +28,16 @@ def _stems(name: str) -> set[str]:
 
 
 def recorded_work(
-    song: str, stem: str, destination: Destination, settings: Settings, **options: Any
+    song: str,
+    stem: str,
+    destination: Destination,
+    settings: Settings,
+    options: GenerateOptions,
+    loaded: LoadedModel,
 ) -> str:
     """The catalogue's own work (``generate_song_folder``), recorded and maybe killed."""
     record = os.environ.get(RECORD_ENV)
     if record:
-        loaded = options["loaded"]
         device = next(loaded.denoiser.parameters()).device
         with Path(record).open("a") as f:
             f.write(f"{os.getpid()} {id(loaded)} {device} {stem}\n")
@@ -44,4 +49,4 @@ def recorded_work(
             os.kill(os.getpid(), signal.SIGSEGV)
 
         catalogue.seal = fault  # type: ignore[assignment]  # this child only
-    return catalogue.generate_song_folder(song, stem, destination, settings, **options)
+    return catalogue.generate_song_folder(song, stem, destination, settings, options, loaded)

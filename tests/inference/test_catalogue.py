@@ -23,24 +23,31 @@ from song_work import EXIT_ENV, RECORD_ENV, SEGFAULT_ENV, recorded_work
 from tiny_model import TinyRun, shared_data
 
 from cc_motiongen.checkpoint.folder import file_entry
-from cc_motiongen.config import load_settings
-from cc_motiongen.errors import ConfigError
-from cc_motiongen.inference.catalogue import (
+from cc_motiongen.commands.catalogue import (
     SUMMARY_NAME,
     check_catalogue_options,
     rank_device,
     run_catalogue,
     shard_of,
 )
-from cc_motiongen.inference.catalogue_store import RECORD_KEY, Destination, record_matches
+from cc_motiongen.commands.catalogue_store import RECORD_KEY, Destination, record_matches
+from cc_motiongen.config import load_settings
+from cc_motiongen.distributed import DistContext
+from cc_motiongen.errors import ConfigError
+from cc_motiongen.inference.generation import GenerateOptions
 from cc_motiongen.output.folder import RESULT_NAME
-from cc_motiongen.training.distributed import DistContext
 from gcs_emulator import create_bucket, gcs_emulator, storage_client, upload_folder
 
 SONGS = ("loop_garzul.flac", "loop_mika.flac")
 BAD = "broken.wav"
 FAST = ("--candidates", "2", "--steps", "3", "--no-refine")
-OPTIONS = {"num_candidates": 2, "steps": 3, "refine": False}
+
+
+def options(model: Path) -> GenerateOptions:
+    """Every song's options in these tests: a small draw, no refinement."""
+    return GenerateOptions(model=model, num_candidates=2, steps=3, refine=False)
+
+
 DATA_FILES = ("best.npy", "candidates.npz", "report.png", "report.html")
 RUN_TIMEOUT_S = 600
 
@@ -193,8 +200,8 @@ def test_a_catalogue_in_a_bucket_reads_and_writes_gs(
         upload_folder(host, music, "songs", "in")
         out = "gs://songs/out/run1"
         lines: list[str] = []
-        outcomes = run_catalogue("gs://songs/in", out, settings, single, model=tiny_run.model,
-                                 echo=lines.append, **OPTIONS)  # fmt: skip
+        outcomes = run_catalogue("gs://songs/in", out, settings, single, options(tiny_run.model),
+                                 echo=lines.append)  # fmt: skip
         assert {o.song: o.status for o in outcomes} == {BAD: "failed", SONGS[0]: "ok",
                                                         SONGS[1]: "ok"}  # fmt: skip
         assert outcomes[1].out == f"{out}/loop_garzul" and len(lines) == 3
@@ -207,16 +214,16 @@ def test_a_catalogue_in_a_bucket_reads_and_writes_gs(
         assert result["input"]["audio"] == "gs://songs/in/loop_mika.flac"
         # an upload cut short (result.json gone) is not done; the other song is skipped
         bucket.blob("out/run1/loop_garzul/result.json").delete()
-        outcomes = run_catalogue("gs://songs/in", out, settings, single, model=tiny_run.model,
-                                 echo=lines.append, **OPTIONS)  # fmt: skip
+        outcomes = run_catalogue("gs://songs/in", out, settings, single, options(tiny_run.model),
+                                 echo=lines.append)  # fmt: skip
         assert {o.song: o.status for o in outcomes} == {BAD: "failed", SONGS[0]: "ok",
                                                         SONGS[1]: "skipped-done"}  # fmt: skip
         garzul = bucket.blob("out/run1/loop_garzul/best.npy").download_as_bytes()
     local = tmp_path / "local"
     record = tmp_path / "loads.txt"
     monkeypatch.setenv(RECORD_ENV, str(record))
-    run_catalogue(str(music), str(local), settings, single, model=tiny_run.model,
-                  echo=lines.append, work=recorded_work, **OPTIONS)  # fmt: skip
+    run_catalogue(str(music), str(local), settings, single, options(tiny_run.model),
+                  echo=lines.append, work=recorded_work)  # fmt: skip
     assert (local / "loop_garzul" / "best.npy").read_bytes() == garzul
     # one child for the three songs: the model loaded once there, on the rank's device, reused
     loads = [line.split() for line in record.read_text().splitlines()]
@@ -238,8 +245,8 @@ def test_a_song_whose_process_dies_is_failed_and_the_catalogue_goes_on(
     monkeypatch.setenv(SEGFAULT_ENV, "loop_garzul")
     monkeypatch.setenv(EXIT_ENV, "broken")
     lines: list[str] = []
-    outcomes = run_catalogue(str(music), str(out), settings, DistContext(), model=tiny_run.model,
-                             echo=lines.append, work=recorded_work, **OPTIONS)  # fmt: skip
+    outcomes = run_catalogue(str(music), str(out), settings, DistContext(), options(tiny_run.model),
+                             echo=lines.append, work=recorded_work)  # fmt: skip
     by_song = {o.song: o for o in outcomes}
     assert {o.song: o.status for o in outcomes} == {BAD: "failed", SONGS[0]: "failed",
                                                     SONGS[1]: "ok"}  # fmt: skip
@@ -258,8 +265,8 @@ def test_a_song_whose_process_dies_is_failed_and_the_catalogue_goes_on(
     # a rerun without the faults: the done song skipped, the failed ones generated again
     monkeypatch.delenv(SEGFAULT_ENV)
     monkeypatch.delenv(EXIT_ENV)
-    again = run_catalogue(str(music), str(out), settings, DistContext(), model=tiny_run.model,
-                          echo=lines.append, work=recorded_work, **OPTIONS)  # fmt: skip
+    again = run_catalogue(str(music), str(out), settings, DistContext(), options(tiny_run.model),
+                          echo=lines.append, work=recorded_work)  # fmt: skip
     assert {o.song: o.status for o in again} == {BAD: "failed", SONGS[0]: "ok",
                                                  SONGS[1]: "skipped-done"}  # fmt: skip
     assert "cannot decode audio" in {o.song: o for o in again}[BAD].message  # its own error now

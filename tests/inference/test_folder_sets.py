@@ -16,6 +16,7 @@ import numpy as np
 import pytest
 from stub_model import stub_generation
 
+from cc_motiongen.commands.report import render_report
 from cc_motiongen.errors import DataError
 from cc_motiongen.manifest import MANIFEST_NAME
 from cc_motiongen.output.folder import (
@@ -24,7 +25,6 @@ from cc_motiongen.output.folder import (
     seal_generation,
     staged_generation,
 )
-from cc_motiongen.report.render import render_report
 
 
 def sha256(path: Path) -> str:

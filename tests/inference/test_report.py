@@ -9,8 +9,8 @@ from pathlib import Path
 import pytest
 from stub_model import stub_generation
 
+from cc_motiongen.commands.report import render_report
 from cc_motiongen.output.folder import METRIC_NAMES
-from cc_motiongen.report.render import render_report
 from cc_motiongen.report.summary import headline, refinement_summary
 
 PNG_SIGNATURE = b"\x89PNG\r\n\x1a\n"

@@ -14,10 +14,10 @@ import pytest
 from inference_fixtures import condition
 from stub_model import FRAMES, incoherent_velocity, make_sampler
 
+from cc_motiongen.commands.report import render_report
 from cc_motiongen.data.features import PhraseSpan, SongAnalysis
 from cc_motiongen.inference.song import SongResult, generate_song
 from cc_motiongen.output.folder import write_generation
-from cc_motiongen.report.render import render_report
 from cc_motiongen.types import AudioFeatures
 
 PHRASE_S = 4.0  # FRAMES at 30 fps: each phrase is exactly one bank row long

@@ -31,7 +31,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "report"))
 
 from player_folders import phrase_folder, song_folder
 
-from cc_motiongen.report.render import render_report
+from cc_motiongen.commands.report import render_report
 
 pytestmark = pytest.mark.slow
 aiohttp = pytest.importorskip("aiohttp")

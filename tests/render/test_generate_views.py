@@ -95,7 +95,7 @@ def test_the_mp4_streams_last_as_long_as_the_render_commands(folders) -> None:
 
 def test_the_players_body_is_the_bvhs_decoding(folders) -> None:
     """The page's player embeds the decoding the BVH was written from."""
-    from cc_motiongen.render.commands import decode_generation
+    from cc_motiongen.render.decode import decode_generation
 
     bare = folders["bare"]
     page = (bare / "report.html").read_text()

@@ -22,14 +22,14 @@ from training_corpus import TINY, write_config
 from cc_motiongen.checkpoint.training import load_checkpoint
 from cc_motiongen.config import load_settings
 from cc_motiongen.data.normalize import Normalizer
-from cc_motiongen.errors import ConfigError, DistributedError
-from cc_motiongen.training.data_order import STREAM_TRAIN, sample_seed
-from cc_motiongen.training.distributed import (
+from cc_motiongen.distributed import (
     DistContext,
     pack_files,
     torchrun_world,
     unpack_files,
 )
+from cc_motiongen.errors import ConfigError, DistributedError
+from cc_motiongen.training.data_order import STREAM_TRAIN, sample_seed
 from cc_motiongen.training.train_data import prepare_train_data
 from cc_motiongen.training.trainer import STATE_DUMP_ENV
 from faults import FAULT_ENV, FAULT_RANK_ENV, cli_args

@@ -25,7 +25,7 @@ from pathlib import Path
 
 from tqdm import tqdm
 
-from cc_motiongen.config import AudioConfig, MotionConfig, Settings
+from cc_motiongen.config import AudioConfig, MotionConfig
 from cc_motiongen.data.bvh import BvhTake
 from cc_motiongen.data.features import (
     SongAnalysis,
@@ -37,10 +37,11 @@ from cc_motiongen.data.mocap import encode_bvh, read_take
 from cc_motiongen.data.storage import open_filesystem
 from cc_motiongen.data.synth_motion import ACCENT_STYLES, synth_motion
 from cc_motiongen.data.writer import write_track
-from cc_motiongen.errors import AudioError, ConfigError, DataError
+from cc_motiongen.errors import AudioError, DataError
 
 AUDIO_SUFFIXES = (".wav", ".ogg", ".flac", ".mp3")
 SEED_OFFSET = 7919  # real track k draws its dancer from seed * 100003 + SEED_OFFSET + k
+MOCAP_PREFIX = "mocap-"  # the track id of a capture take re-timed to a song: mocap-<take>-<song>
 
 
 @dataclass(frozen=True)
@@ -154,7 +155,7 @@ def _mocap_tracks(
     the takes parsed so far, filled here)."""
     folders = []
     for take in takes:
-        track_id = f"mocap-{track_id_from_path(take)}-{name}"
+        track_id = f"{MOCAP_PREFIX}{track_id_from_path(take)}-{name}"
         try:
             if take not in read:
                 read[take] = read_take(take, motion.fps)
@@ -173,15 +174,3 @@ def _mocap_tracks(
         except DataError as exc:  # a take longer than a short loop still encodes; shorter not
             skipped.append((f"{take.name} x {name}", str(exc)))
     return folders
-
-
-def synth_real_command(
-    audio: str | None, out: str | Path, settings: Settings, *, seed: int, mocap: Path | None
-) -> str:
-    """The ``synth-data --audio/--mocap`` part of the command; returns what it prints."""
-    if audio is None:
-        raise ConfigError("--mocap re-times the takes to real music: it needs --audio DIR")
-    corpus = synth_real_corpus(audio, out, settings.audio, settings.motion, seed=seed, mocap=mocap)
-    lines = [f"wrote {len(corpus.folders)} tracks on real music to {out}"]
-    lines += [f"skipped {name}: {reason}" for name, reason in corpus.skipped]
-    return "\n".join(lines)

@@ -1,12 +1,12 @@
-"""``cc-motiongen generate``: model and condition in, a generation folder out.
+"""Generating: model and condition in, a generation in memory out.
 
-:func:`generate_to_folder` is thin: it resolves the model (:func:`resolve_model`, the one place
-the bundled model plugs in), builds the sampler, generates one stored phrase
-(``data.condition.stored_phrase``) with :meth:`SpeculativeSampler.generate` or a whole audio
-file phrase by phrase with ``generate_song``, writes the folder (``output.folder``) and renders
-its report (``report.render``). :func:`summary_lines` is what the command prints. With
-``edit`` (``--edit PREVIOUS --from S --to E``) a stretch of an earlier song is regenerated
-(``inference.edit``); result.json records it under ``"edit"``.
+:func:`generate` resolves the model (:func:`resolve_model`, the one place the bundled model
+plugs in), builds the sampler, generates one stored phrase (``data.condition.stored_phrase``)
+with :meth:`SpeculativeSampler.generate` or a whole audio file phrase by phrase with
+``generate_song``, and decodes the returned motion once. With an :class:`EditRequest`
+(``--edit PREVIOUS --from S --to E``) a stretch of an earlier song is regenerated
+(``inference.edit``); the record notes it under ``"edit"``. Writing the folder and its report
+is the command layer's (``commands.generation``).
 """
 
 from __future__ import annotations
@@ -19,14 +19,8 @@ from pydantic import ValidationError
 
 from cc_motiongen.config import SamplingConfig, Settings
 from cc_motiongen.errors import CheckpointError, ConfigError
-from cc_motiongen.output.folder import (
-    check_generation_target,
-    load_generation,
-    staged_generation,
-    write_generation,
-)
+from cc_motiongen.output.folder import load_generation
 from cc_motiongen.paths import check_input_file
-from cc_motiongen.report.render import render_report
 from cc_motiongen.results import GenerationResult
 from cc_motiongen.types import AudioCondition
 
@@ -77,9 +71,23 @@ def frames_for(duration_s: float, fps: float) -> int:
     return max(round(duration_s * fps), MIN_FRAMES)
 
 
-def sampling_with(base: SamplingConfig, **overrides: Any) -> SamplingConfig:
+def sampling_with(
+    base: SamplingConfig,
+    *,
+    num_candidates: int | None = None,
+    steps: int | None = None,
+    guidance_scale: float | None = None,
+    eta: float | None = None,
+    seed: int | None = None,
+    min_passing: int | None = None,
+    max_candidates: int | None = None,
+    return_all: bool | None = None,
+) -> SamplingConfig:
     """``base`` with the given (non-None) fields replaced, validated like the config file."""
-    update = {k: v for k, v in overrides.items() if v is not None}
+    given = dict(num_candidates=num_candidates, steps=steps, guidance_scale=guidance_scale,
+                 eta=eta, seed=seed, min_passing=min_passing, max_candidates=max_candidates,
+                 return_all=return_all)  # fmt: skip
+    update = {k: v for k, v in given.items() if v is not None}
     try:
         return SamplingConfig(**{**base.model_dump(), **update})
     except ValidationError as exc:
@@ -95,69 +103,102 @@ def with_refine(settings: Settings, enabled: bool | None) -> Settings:
     return settings.model_copy(update={"refine": refine})
 
 
-def generate_to_folder(out: str | Path, settings: Settings, **options: Any) -> GenerationResult:
-    """``cc-motiongen generate``: :func:`generate_and_decode` (its options) without the decoded
-    motion it also returns."""
-    return generate_and_decode(out, settings, **options)[0]
+@dataclass(frozen=True)
+class GenerateOptions:
+    """The options of one generation, as ``generate``'s flags give them: the model (None: the
+    bundled one), whether every candidate's motion is kept, ``refine.enabled`` and the sampling
+    fields (None: the settings' value)."""
+
+    model: str | Path | None = None
+    store_all: bool = False
+    refine: bool | None = None
+    num_candidates: int | None = None
+    steps: int | None = None
+    guidance_scale: float | None = None
+    eta: float | None = None
+    seed: int | None = None
+    min_passing: int | None = None
+    max_candidates: int | None = None
+
+    def sampling(self, base: SamplingConfig) -> SamplingConfig:
+        """``base`` with these sampling fields, every candidate returned (the record lists
+        every candidate; ``store_all`` decides which motions are kept)."""
+        return sampling_with(
+            base,
+            num_candidates=self.num_candidates,
+            steps=self.steps,
+            guidance_scale=self.guidance_scale,
+            eta=self.eta,
+            seed=self.seed,
+            min_passing=self.min_passing,
+            max_candidates=self.max_candidates,
+            return_all=True,
+        )
 
 
-def generate_and_decode(
+@dataclass(frozen=True)
+class Generation:
+    """One generation in memory, before it is written: the result, the condition it was drawn
+    for, result.json's caller facts (``info``: input, model, sampling and the recorded
+    sections, an ``edit`` record for an edit) and the returned motion decoded once."""
+
+    result: GenerationResult
+    condition: AudioCondition
+    info: dict[str, Any]
+    decoded: DecodedMotion
+
+
+def check_request(
     out: str | Path,
-    settings: Settings,
     *,
-    model: str | Path | None,
-    features: str | Path | None = None,
-    audio: str | Path | None = None,
-    store_all: bool = False,
-    refine: bool | None = None,
-    report: bool = True,
-    edit: EditRequest | None = None,
-    loaded: LoadedModel | None = None,
-    staged: bool = True,
-    audio_as: str | Path | None = None,
-    bvh: Path | None = None,
-    mp4: Path | None = None,
-    **overrides: Any,
-) -> tuple[GenerationResult, DecodedMotion]:
-    """``cc-motiongen generate``: load the model, generate one stored phrase (``features``) or
-    a whole audio file (``audio``), or a stretch of an earlier song (``edit``), write the
-    generation folder and its report. ``overrides`` are SamplingConfig fields (None = config);
-    ``refine`` overrides ``refine.enabled``. ``loaded``: ``model`` already loaded (by
-    :func:`load_generation_model`; a catalogue's song process loads it once), used as it is.
-    ``staged=False``: ``out`` is the caller's own fresh staging folder (the demo's), written
-    directly; else the folder is staged and swapped in whole. ``audio_as``: the song's path as
-    result.json records it (the demo's music, which moves with its staged folder). The returned
-    motion is decoded once (``render.decode``, as ``export --bvh`` decodes ``best.npy``): the
-    body's Beat Alignment Score in result.json (``inference.on_beat``), the report's player and
-    the demo's BVH and MP4 all use that decoding, which is returned beside the result; so do
-    ``bvh`` and ``mp4`` (``--bvh``/``--mp4``: also write the dance there, :func:`see_the_dance`;
-    a path inside ``out`` is written into the staged folder, so it is swapped in with it)."""
+    features: str | Path | None,
+    audio: str | Path | None,
+    edit: EditRequest | None,
+) -> None:
+    """Exactly one of ``features`` and ``audio``; an edit's song, earlier folder and ``out``
+    checked before any work."""
     if (features is None) == (audio is None):
         raise ConfigError("give exactly one of --features PHRASE.audio.npz or --audio FILE")
     if edit is not None:
         _check_edit(edit, out, audio)
-    if staged:
-        check_generation_target(out)  # before any work: a generation is never lost to its folder
-    sampling = sampling_with(settings.sampling, **overrides, return_all=True)
+
+
+def generate(
+    settings: Settings,
+    options: GenerateOptions,
+    *,
+    features: str | Path | None = None,
+    audio: str | Path | None = None,
+    edit: EditRequest | None = None,
+    loaded: LoadedModel | None = None,
+    audio_as: str | Path | None = None,
+    source: str = "",
+) -> Generation:
+    """Load the model (unless ``loaded``: a catalogue's song process loads it once), generate
+    one stored phrase (``features``), a whole audio file (``audio``) or a stretch of an earlier
+    song (``edit``), and decode the returned motion once (``render.decode``, as ``export
+    --bvh`` decodes ``best.npy``; ``source`` names it in errors): the body's Beat Alignment
+    Score in the result (``inference.on_beat``), and the decoding the report's player and the
+    dance files use. ``audio_as``: the song's path as result.json records it."""
+    sampling = options.sampling(settings.sampling)
     if loaded is None:
-        loaded = load_generation_model(model, settings.device)
+        loaded = load_generation_model(options.model, settings.device)
     from cc_motiongen.inference.sampler import SpeculativeSampler
 
-    settings = with_refine(settings, refine)
-    # return_all: the record lists every candidate; store_all decides which motions are kept
+    settings = with_refine(settings, options.refine)
     sampler = SpeculativeSampler.from_model(loaded, settings)
     extra: dict[str, Any] = {}
     if features is not None:
         result, condition = _generate_phrase(sampler, features, settings, sampling)
     elif edit is not None:
-        assert audio is not None  # checked by _check_edit
+        assert audio is not None  # checked by check_request
         result, condition, extra["edit"] = _generate_edit(sampler, audio, settings, sampling, edit)
     else:
-        assert audio is not None  # exactly one of the two, checked above
+        assert audio is not None  # exactly one of the two, checked by check_request
         result, condition = _generate_song(sampler, audio, settings, sampling)
     info: dict[str, Any] = {
         "input": input_record(features, audio, audio_as),
-        "model": {"path": str(loaded.source or model), "step": loaded.step},
+        "model": {"path": str(loaded.source or options.model), "step": loaded.step},
         # the timesteps: the model's spacing unless the settings set one (from_model)
         "sampling": {
             **sampling.model_dump(),
@@ -170,78 +211,9 @@ def generate_and_decode(
     from cc_motiongen.render.decode import decode_motion
 
     best = result.best.motion.astype("float32")  # as best.npy holds it (export decodes that)
-    decoded = decode_motion(best, sampler.fps, source=str(out))
+    decoded = decode_motion(best, sampler.fps, source=source)
     result = with_body_beats(result, decoded, condition)
-    views = Views(Path(out), bvh, mp4, None if audio is None else Path(audio))
-    if not staged:
-        _write_folder(Path(out), result, condition, store_all, info, report, decoded, views)
-        return result, decoded
-    with staged_generation(out) as staging:  # replaces an earlier folder as a whole
-        _write_folder(staging, result, condition, store_all, info, report, decoded, views)
-    return result, decoded
-
-
-@dataclass(frozen=True)
-class Views:
-    """Where ``--bvh`` / ``--mp4`` write (None: not asked for), the folder they are named
-    against, and the song the MP4 carries."""
-
-    out: Path
-    bvh: Path | None
-    mp4: Path | None
-    music: Path | None
-
-    def into(self, folder: Path, path: Path | None) -> Path | None:
-        """``path``, or its place inside ``folder`` when it lies inside :attr:`out` (staged)."""
-        if path is None or not path.resolve().is_relative_to(self.out.resolve()):
-            return path
-        return folder / path.resolve().relative_to(self.out.resolve())
-
-
-def _write_folder(
-    folder: Path,
-    result: GenerationResult,
-    condition: AudioCondition,
-    store_all: bool,
-    info: dict[str, Any],
-    report: bool,
-    decoded: DecodedMotion,
-    views: Views,
-) -> None:
-    write_generation(folder, result, condition, store_all=store_all, info=info)
-    if views.bvh is not None or views.mp4 is not None:
-        bvh, mp4 = views.into(folder, views.bvh), views.into(folder, views.mp4)
-        see_the_dance(folder, decoded, bvh=bvh, mp4=mp4, report=report, music=views.music)
-    elif report:  # the demo renders it after writing BVH and MP4 from the same decoding
-        render_report(folder, decoded=decoded)
-
-
-def see_the_dance(
-    out: Path,
-    motion: DecodedMotion,
-    *,
-    bvh: Path | None,
-    mp4: Path | None,
-    report: bool = True,
-    music: Path | None = None,
-) -> tuple[Path | None, Path | None]:
-    """From one decoding of the folder's returned motion: the BVH, the MP4 (with ``music``, the
-    song generated from; silent without one, as ``render``) and the report whose player shows
-    it; the same files as ``export OUT --bvh`` and ``render OUT --mp4``. The MP4 is fed to
-    ffmpeg from a thread while the BVH and the report are written, so its encoder works
-    meanwhile (measured: docs/inference.md)."""
-    from concurrent.futures import ThreadPoolExecutor
-
-    from cc_motiongen.render.bvh_out import write_bvh
-    from cc_motiongen.render.video import write_mp4
-
-    with ThreadPoolExecutor(max_workers=1, thread_name_prefix="mp4") as pool:
-        video = None if mp4 is None else pool.submit(write_mp4, mp4, motion, music)
-        wrote_bvh = None if bvh is None else write_bvh(bvh, motion)
-        if report:
-            render_report(out, decoded=motion)
-        wrote_mp4 = None if video is None else video.result()
-    return wrote_bvh, wrote_mp4
+    return Generation(result, condition, info, decoded)
 
 
 def input_record(
@@ -341,36 +313,6 @@ def _generate_edit(
     check_previous_grid(previous, edit.source, sampler.fps, analysis)
     done = edit_song(sampler, analysis, sampling, previous.best, edit)
     return done.result, done.condition, done.record
-
-
-def summary_lines(
-    result: GenerationResult,
-    out: str | Path,
-    *,
-    bvh: Path | None = None,
-    mp4: Path | None = None,
-) -> list[str]:
-    """What ``generate`` prints: the verdict, counts and where the time went, the files."""
-    m = result.metrics
-    refined = ""
-    if result.phrases:
-        refined = f", {sum(p.refined for p in result.phrases)} of {len(result.phrases)} phrases"
-        refined += " refined"
-    beat = result.body_beat
-    on_beat = (
-        []
-        if beat is None
-        else [f"on the beat: {beat.music_to_motion:.2f}, chance {beat.chance:.2f} (decoded body)"]
-    )
-    return [
-        result.verdict.message,
-        *on_beat,
-        f"{m.num_samples} candidates, pass rate {m.sanity_pass_rate:.0%}{refined}, best score "
-        f"{m.best_score:.3f}; time {m.total_time_s:.2f} s (diffusion {m.diffusion_time_s:.2f}, "
-        f"validation {m.validation_time_s:.2f}, refinement {m.refinement_time_s:.2f})",
-        f"wrote {out}/best.npy, candidates.npz, result.json, report.png, report.html",
-        *(f"wrote {path}" for path in (bvh, mp4) if path is not None),
-    ]
 
 
 def _text(path: str | Path | None) -> str | None:

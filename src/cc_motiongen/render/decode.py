@@ -28,6 +28,7 @@ change: the pose is joint rotations on fixed offsets.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from pathlib import Path
 
 import numpy as np
 
@@ -192,3 +193,16 @@ def decode_motion(
         mean_warp=float(schedule.warp.mean()),
     )
     return DecodedMotion(sk, fps, lock.root_position, latent_q, rotvec, joints, stats, lock.locked)
+
+
+def decode_generation(out: str | Path) -> tuple[DecodedMotion, Path | None]:
+    """The decoded ``best.npy`` of a generation folder at its fps, and its music (None when the
+    folder was generated from stored features)."""
+    from cc_motiongen.output.folder import BEST_NAME, RESULT_NAME, load_generation
+
+    out = Path(out)
+    data = load_generation(out)
+    fps = check_fps(data.result.get("fps"), str(out / RESULT_NAME))
+    motion = decode_motion(data.best, fps, source=str(out / BEST_NAME))
+    audio = (data.result.get("input") or {}).get("audio")
+    return motion, Path(audio) if audio else None

@@ -9,7 +9,7 @@ Exact resume holds by construction:
 * :class:`ResumableOrder` is one stream of keys over consecutive epochs (the *global* stream:
   sample ``n`` is position ``n % N`` of epoch ``n // N``); it starts at the number of samples
   already consumed and skips them without loading anything. With ``world_size > 1`` (torchrun,
-  :mod:`cc_motiongen.training.distributed`) rank ``r`` takes the global samples
+  :mod:`cc_motiongen.distributed`) rank ``r`` takes the global samples
   ``r, r + W, r + 2W, ...``: a global batch of ``B`` consecutive samples is split into ``W``
   equal shares of ``B / W``, so ``W`` ranks and one process see the same samples with the same
   draws, and a run may resume on another number of ranks. No sample is repeated to pad shares

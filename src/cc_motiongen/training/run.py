@@ -1,7 +1,6 @@
 """Setting up a training run: resume or fresh start, settings, data widths.
 
-``train_command`` is the ``cc-motiongen train`` command after its parsing (logging, ``--smoke``,
-``--export-only``, torchrun, what to print). ``train`` picks the checkpoint to continue from
+``train`` picks the checkpoint to continue from
 (``--resume`` needs one, ``--resume auto`` takes one when present, a plain start refuses a run
 folder that already has checkpoints), restores the stored settings and normaliser on resume,
 checks the data's widths and runs the :class:`~cc_motiongen.training.trainer.Trainer`, which
@@ -12,13 +11,12 @@ With a bucket (``cloud.gcs_bucket`` or ``--out gs://BUCKET/PREFIX``) the checkpo
 newest valid one of the local run folder and the bucket (:mod:`cc_motiongen.training.cloud`),
 and every folder written is uploaded. Under torchrun rank 0 alone chooses, reads and writes;
 it broadcasts the checkpoint's files and the normaliser, so every rank starts from the same
-state without a shared file system (:mod:`cc_motiongen.training.distributed`).
+state without a shared file system (:mod:`cc_motiongen.distributed`).
 """
 
 from __future__ import annotations
 
 import logging
-from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Literal
 
@@ -35,17 +33,15 @@ from cc_motiongen.checkpoint.training import (
 )
 from cc_motiongen.config import Settings, settings_from_dict, settings_to_dict
 from cc_motiongen.data.normalize import Normalizer
-from cc_motiongen.device import resolve_device
-from cc_motiongen.errors import CheckpointError, ConfigError, DataError
+from cc_motiongen.distributed import DistContext
+from cc_motiongen.errors import CheckpointError, DataError
 from cc_motiongen.training.cloud import BucketMirror, RunLocation, run_location
-from cc_motiongen.training.distributed import DistContext, distributed, quiet_unless_main
 from cc_motiongen.training.train_data import TrainData, prepare_train_data
 from cc_motiongen.training.trainer import Trainer, TrainResult
 
 log = logging.getLogger(__name__)
 
 ResumeMode = Literal["never", "required", "auto"]
-RESUME_FLAGS: dict[str, ResumeMode] = {"latest": "required", "auto": "auto"}  # --resume [auto]
 PREEMPTED_EXIT = 143  # 128 + SIGTERM, as a process killed by it
 # On resume the model, data and optimisation settings come from the checkpoint; these sections
 # (run length and cadences, where and how this invocation runs) come from the new invocation, so
@@ -239,58 +235,3 @@ def export_run(run_dir: str | Path, settings: Settings) -> Path:
     if mirror is not None:
         mirror.newest(latest_checkpoint(location.local))
     return export_latest(location.local, storage=mirror, warn=log.warning)
-
-
-@dataclass(frozen=True)
-class CommandOutcome:
-    """What ``cc-motiongen train`` prints and its exit status."""
-
-    exit_code: int
-    message: str | None = None
-    to_stderr: bool = False
-
-
-def resume_mode(flag: str | None) -> ResumeMode:
-    """``--resume`` (``latest``), ``--resume auto`` or none (``never``)."""
-    if flag is None:
-        return "never"
-    if flag not in RESUME_FLAGS:
-        raise ConfigError("bad --resume value", key="--resume", expected="auto", found=flag)
-    return RESUME_FLAGS[flag]
-
-
-def train_command(
-    out: str,
-    data_root: str | None,
-    settings: Settings,
-    *,
-    smoke: bool = False,
-    resume: str | None = None,
-    export_only: bool = False,
-) -> CommandOutcome:
-    """``cc-motiongen train`` after parsing: export only, or train (under torchrun with DDP).
-
-    Ranks other than 0 log errors only and print nothing; a preempted run exits with 143.
-    """
-    mode = resume_mode(resume)
-    quiet = quiet_unless_main()
-    level = logging.ERROR if quiet else logging.INFO
-    logging.basicConfig(level=level, format="%(levelname)s %(name)s: %(message)s")
-    if export_only:
-        return CommandOutcome(0, f"exported {export_run(out, settings)}")
-    if data_root is None:
-        raise ConfigError("train needs --data DIR|gs://bucket/prefix", key="--data")
-    if smoke:
-        settings = smoke_settings(settings)
-    with distributed(settings.distributed, resolve_device(settings.device)) as dist:
-        result = train(data_root, out, settings, resume=mode, dist=dist)
-    if quiet:
-        return CommandOutcome(PREEMPTED_EXIT if result.preempted else 0)
-    if result.preempted:
-        note = f"preempted: checkpoint {result.checkpoint} at step {result.step}"
-        return CommandOutcome(PREEMPTED_EXIT, note, to_stderr=True)
-    return CommandOutcome(
-        0,
-        f"trained to optimizer step {result.step} (epoch {result.epoch}, loss "
-        f"{result.loss:.4f}); checkpoint {result.checkpoint}; model {result.model_dir}",
-    )

@@ -47,12 +47,12 @@ from cc_motiongen.checkpoint.training import (
 )
 from cc_motiongen.config import Settings, settings_to_dict
 from cc_motiongen.device import autocast, resolve_device
+from cc_motiongen.distributed import DistContext
 from cc_motiongen.errors import CheckpointError, DistributedError, TrainingDivergedError
 from cc_motiongen.model.denoiser import build_denoiser
 from cc_motiongen.model.diffusion import GaussianDiffusion
 from cc_motiongen.training.checks import sample_check, validation_loss
 from cc_motiongen.training.data_order import ResumableOrder, SampleKey, validation_keys
-from cc_motiongen.training.distributed import DistContext
 from cc_motiongen.training.losses import StructureWeights, structure_loss
 from cc_motiongen.training.monitor import Monitor
 from cc_motiongen.training.preemption import StopRequest, sigterm_stops

@@ -14,17 +14,38 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 from pathlib import Path
+from typing import TYPE_CHECKING
 
-import numpy as np
-import soundfile as sf
+from cc_motiongen.commands.options import (
+    DEMO_OUT,
+    ConfigOption,
+    DemoOutOption,
+    ModelOption,
+    echo,
+    settings_for,
+)
 
-from cc_motiongen.config import Settings
+if TYPE_CHECKING:
+    from cc_motiongen.config import Settings
 
 DEMO_SEED = 7
 DEMO_TEMPO = 118.0
 DEMO_SECONDS = 16.0
 DEMO_CANDIDATES = 8
 DEMO_STEPS = 20
+
+
+def demo_command(
+    out: DemoOutOption = DEMO_OUT,
+    model: ModelOption = None,
+    config: ConfigOption = None,
+) -> None:
+    """Make a piece of music, generate motion for it with the bundled model, write the report."""
+    demo = run_demo(out, settings_for(config), model=model)
+    echo(demo.message)
+    echo(f"music:  {demo.music}")
+    echo(f"report: {demo.report_html.resolve()}")
+    echo(f"bvh:    {demo.bvh.resolve()}\nmp4:    {demo.mp4.resolve()}")
 
 
 @dataclass(frozen=True)
@@ -41,6 +62,9 @@ class DemoResult:
 
 def write_demo_music(out: Path, sample_rate: int) -> Path:
     """Synthesise the demo piece into ``out/music.wav`` (drums, bass, chords)."""
+    import numpy as np
+    import soundfile as sf
+
     from cc_motiongen.data.synthetic import synth_music
 
     audio, _ = synth_music(DEMO_SEED, DEMO_TEMPO, DEMO_SECONDS, sample_rate)
@@ -60,19 +84,23 @@ def run_demo(
     """Make the music, generate with the bundled (or given) model, write the report.
     ``candidates`` / ``steps``: None takes the settings' value when they set one, else the
     demo's own (:data:`DEMO_CANDIDATES`, :data:`DEMO_STEPS`)."""
-    from cc_motiongen.inference.generation import generate_and_decode, see_the_dance
+    from cc_motiongen.commands.generation import generate_and_decode, see_the_dance
+    from cc_motiongen.inference.generation import GenerateOptions
     from cc_motiongen.output.folder import staged_generation
 
     out = Path(out)
     with staged_generation(out) as staging:
         music = write_demo_music(staging, settings.audio.sample_rate)
+        options = GenerateOptions(
+            model=model,
+            num_candidates=_demo_value(settings, "num_candidates", candidates, DEMO_CANDIDATES),
+            steps=_demo_value(settings, "steps", steps, DEMO_STEPS),
+        )
         result, decoded = generate_and_decode(
             staging,
             settings,
-            model=model,
+            options,
             audio=music,
-            num_candidates=_demo_value(settings, "num_candidates", candidates, DEMO_CANDIDATES),
-            steps=_demo_value(settings, "steps", steps, DEMO_STEPS),
             report=False,
             staged=False,
             audio_as=out / music.name,

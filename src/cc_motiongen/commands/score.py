@@ -1,6 +1,6 @@
 """``cc-motiongen score``: the sanity checks, musicality and Beat Alignment Score of a motion file.
 
-:func:`score_file` is the command: :func:`read_motion` and :func:`read_condition` read and
+:func:`score_file` is the command's work: :func:`read_motion` and :func:`read_condition` read and
 check the inputs (a float ``(F, 25)`` ``.npy``; a phrase's ``.audio.npz`` in a track folder, or
 a song file featurized on the spot, both through ``data.condition``), :func:`evaluate` gives one
 strict-JSON-safe dict, :func:`format_table` its text form.
@@ -11,24 +11,36 @@ from __future__ import annotations
 import sys
 from dataclasses import asdict
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Annotated, Any
 
-import numpy as np
+import typer
 
-from cc_motiongen.config import Settings
-from cc_motiongen.data.safe_arrays import ArrayLimits, read_npy
+from cc_motiongen.commands.options import (
+    AudioOption,
+    ConfigOption,
+    FeaturesOption,
+    JsonOption,
+    MotionFpsOption,
+    echo,
+    settings_for,
+)
 from cc_motiongen.errors import ConfigError, ShapeError
 from cc_motiongen.paths import check_input_file
-from cc_motiongen.types import AudioCondition, MotionDim
-from cc_motiongen.validation.beats import beat_alignment
-from cc_motiongen.validation.musicality import MusicalityScorer
-from cc_motiongen.validation.sanity import SanityChecker
+from cc_motiongen.types import MotionDim
+
+if TYPE_CHECKING:  # the CLI imports this module: the scorers only when the command runs
+    import numpy as np
+
+    from cc_motiongen.config import Settings
+    from cc_motiongen.types import AudioCondition
 
 MIN_FRAMES = 8
 
 
 def read_motion(path: Path, settings: Settings) -> np.ndarray:
     """A checked float ``(F >= 8, 25)`` array from a ``.npy`` file (never unpickled)."""
+    from cc_motiongen.data.safe_arrays import ArrayLimits, read_npy
+
     check_input_file(path, "motion file", expected="a float .npy of shape (F, 25)")
     limits = ArrayLimits(settings.data.max_array_elements, settings.data.max_npz_bytes)
     data = read_npy(path.read_bytes(), path, limits)
@@ -62,6 +74,24 @@ def read_condition(
     return phrase.to_condition(), phrase.motion_fps
 
 
+def score_command(
+    motion: Annotated[Path, typer.Argument(help="Motion latents, a float .npy of shape (F, 25).")],
+    features: FeaturesOption = None,
+    audio: AudioOption = None,
+    fps: MotionFpsOption = None,
+    as_json: JsonOption = False,
+    config: ConfigOption = None,
+) -> None:
+    """Run the sanity checks and, with music, the musicality scorer on a motion file.
+
+    Exits 0 whether or not the motion passes; only bad input is an error.
+    """
+    import json
+
+    result = score_file(motion, settings_for(config), features=features, audio=audio, fps=fps)
+    echo(json.dumps(result, allow_nan=False) if as_json else format_table(result))
+
+
 def score_file(
     motion: Path,
     settings: Settings,
@@ -83,6 +113,10 @@ def evaluate(
 ) -> dict[str, Any]:
     """``{"sanity", "musicality", "beat_alignment"}``; the last two are None without music or
     when the motion is not finite (the first check)."""
+    from cc_motiongen.validation.beats import beat_alignment
+    from cc_motiongen.validation.musicality import MusicalityScorer
+    from cc_motiongen.validation.sanity import SanityChecker
+
     tempo = None if condition is None else condition.tempo
     report = SanityChecker(settings.sanity).check_batch(motion[None], fps, tempo)[0]
     checks = [

@@ -1,18 +1,40 @@
-"""Typer option declarations of the commands that read music and draw motion (``score``,
-``generate``, ``demo``) and of ``train``: one name, one help text per option, so the commands
-stay short."""
+"""What the commands share: the typer option declarations (one name, one help text per option,
+so the commands stay short), ``--config`` and the settings it resolves, and printing."""
 
 from __future__ import annotations
 
 from pathlib import Path
-from typing import Annotated
+from typing import TYPE_CHECKING, Annotated, NoReturn
 
 import typer
 import typer._click as click  # the click that typer's commands are built on
 
+from cc_motiongen.commands.values import finite, frame_rate
 from cc_motiongen.errors import ConfigError
 from cc_motiongen.paths import check_output_file
-from cc_motiongen.values import finite, frame_rate
+
+if TYPE_CHECKING:
+    from cc_motiongen.config import Settings
+
+echo = typer.echo  # every command prints through typer (stdout, or stderr with err=True)
+
+ConfigOption = Annotated[
+    Path | None,
+    typer.Option("--config", help="YAML or JSON settings file (else CCMG_CONFIG_FILE)."),
+]
+
+
+def settings_for(config: Path | None, **overrides: object) -> Settings:
+    """Resolve settings for a command: file, environment, then explicit overrides."""
+    from cc_motiongen.config import load_settings
+
+    return load_settings(config, **overrides)
+
+
+def exit_with(code: int) -> NoReturn:
+    """End the command with exit status ``code``."""
+    raise typer.Exit(code)
+
 
 FeaturesOption = Annotated[
     Path | None,

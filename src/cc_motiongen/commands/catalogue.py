@@ -3,7 +3,7 @@
 Each song's folder ``OUT/<stem>`` is what ``generate --audio SONG --out OUT/<stem>`` writes
 (:func:`~cc_motiongen.inference.generation.generate_to_folder`, same model, options and seed),
 plus a ``"catalogue"`` record in result.json, written last, that marks it complete
-(``inference.catalogue_store``). Run again, a complete song is ``skipped-done``; a partial one is
+(``commands.catalogue_store``). Run again, a complete song is ``skipped-done``; a partial one is
 generated again. SOURCE and OUT are local folders or ``gs://`` prefixes.
 
 **Ranks.** Under ``torchrun`` every rank takes the songs ``i % world_size == rank`` of the list
@@ -35,13 +35,9 @@ import json
 import time
 from collections.abc import Callable, Sequence
 from dataclasses import asdict, dataclass
-from pathlib import Path
-from typing import Any, Literal, Protocol
+from typing import TYPE_CHECKING, Any, Literal, Protocol
 
-from cc_motiongen.config import DistributedConfig, Settings
-from cc_motiongen.device import resolve_device
-from cc_motiongen.errors import CCMGError, ConfigError
-from cc_motiongen.inference.catalogue_store import (
+from cc_motiongen.commands.catalogue_store import (
     Destination,
     list_songs,
     local_song,
@@ -49,8 +45,14 @@ from cc_motiongen.inference.catalogue_store import (
     song_name,
     song_stem,
 )
-from cc_motiongen.inference.catalogue_worker import SongWork, SongWorker
-from cc_motiongen.inference.generation import generate_to_folder, resolve_model
+from cc_motiongen.commands.catalogue_worker import SongWork, SongWorker
+from cc_motiongen.commands.options import echo as typer_echo
+from cc_motiongen.errors import CCMGError, ConfigError
+
+if TYPE_CHECKING:
+    from cc_motiongen.checkpoint.exported import LoadedModel
+    from cc_motiongen.config import DistributedConfig, Settings
+    from cc_motiongen.inference.generation import GenerateOptions
 
 Status = Literal["ok", "failed", "skipped-done"]
 SUMMARY_NAME = "summary.json"
@@ -59,7 +61,7 @@ BARRIER_TIMEOUT_S = 24 * 3600.0  # a finished rank waits this long for the slowe
 
 
 class Shard(Protocol):
-    """This process's place among the ranks (``training.distributed.DistContext`` is one)."""
+    """This process's place among the ranks (``distributed.DistContext`` is one)."""
 
     @property
     def rank(self) -> int: ...
@@ -94,6 +96,8 @@ def group_config(settings: Settings) -> DistributedConfig:
 def rank_device(device: str, local_rank: int) -> str:
     """Where a rank samples: ``cuda:LOCAL_RANK`` when ``device`` resolves to an unindexed
     ``cuda`` (one GPU per rank, as torchrun lays them out), else ``device`` resolved."""
+    from cc_motiongen.device import resolve_device
+
     resolved = resolve_device(device)
     if resolved == "cuda":
         return f"cuda:{local_rank}"
@@ -117,30 +121,47 @@ def check_catalogue_options(features: object, audio: object, edit: object) -> No
         )
 
 
+def catalogue_command(
+    source: str, out: str, settings: Settings, given: tuple[object, ...], options: GenerateOptions
+) -> int:
+    """``generate --audio-dir``: this rank's songs, the merged summary; the exit status."""
+    from cc_motiongen.distributed import distributed
+    from cc_motiongen.paths import check_output_place
+
+    check_catalogue_options(*given)
+    check_output_place(out)  # before any song
+    with distributed(group_config(settings), "cpu") as shard:  # gloo: barriers only
+        outcomes = run_catalogue(source, out, settings, shard, options, echo=typer_echo)
+    if shard.rank == 0:
+        typer_echo(catalogue_message(outcomes, out))
+    return exit_status(outcomes)
+
+
 def run_catalogue(
     source: str,
     out: str,
     settings: Settings,
     shard: Shard,
+    options: GenerateOptions,
     *,
-    model: str | Path | None,
     echo: Callable[[str], None] = print,
     work: SongWork | None = None,
-    **options: Any,
 ) -> list[SongOutcome]:
     """Generate this rank's share of the songs in ``source`` into ``out``; the merged summary
-    (every rank's songs) is returned on every rank. ``options`` go to ``generate_to_folder``.
-    Each song is generated in a child process (:class:`SongWorker`: the model loaded once per
-    child, on this rank's device, :func:`rank_device`); ``work`` is one song's work in the
-    child (default :func:`generate_song_folder`; a module-level function, as ``spawn`` sends
-    it by name)."""
-    resolve_model(model)  # a usage error answers before any song
+    (every rank's songs) is returned on every rank. ``options`` are every song's (as
+    ``generate_to_folder`` takes them). Each song is generated in a child process
+    (:class:`SongWorker`: the model loaded once per child, on this rank's device,
+    :func:`rank_device`); ``work`` is one song's work in the child (default
+    :func:`generate_song_folder`; a module-level function, as ``spawn`` sends it by name)."""
+    from cc_motiongen.inference.generation import resolve_model
+
+    resolve_model(options.model)  # a usage error answers before any song
     songs = list_songs(source)
     destination = Destination(out)
     mine = shard_of(songs, shard.rank, shard.world_size)
     device = rank_device(settings.device, shard.local_rank)
     outcomes = []
-    with SongWorker(settings, device, model, options, work or generate_song_folder) as worker:
+    with SongWorker(settings, device, options, work or generate_song_folder) as worker:
         for n, i in enumerate(mine, start=1):
             started = time.perf_counter()
             outcome = song_outcome(songs, i, destination, worker)
@@ -170,11 +191,19 @@ def song_outcome(
 
 
 def generate_song_folder(
-    song: str, stem: str, destination: Destination, settings: Settings, **options: Any
+    song: str,
+    stem: str,
+    destination: Destination,
+    settings: Settings,
+    options: GenerateOptions,
+    loaded: LoadedModel,
 ) -> str:
     """One song staged, generated, sealed (result.json last) and committed; its verdict."""
+    from cc_motiongen.commands.generation import generate_to_folder
+
     with local_song(song) as audio, destination.staging(stem) as staging:
-        result = generate_to_folder(staging, settings, audio=audio, staged=False, **options)
+        result = generate_to_folder(staging, settings, options, audio=audio, loaded=loaded,
+                                    staged=False)  # fmt: skip
         seal(staging, song_name(song), song)
         destination.commit(staging, stem)
     return result.verdict.message

@@ -28,17 +28,21 @@ from dataclasses import dataclass, field
 from multiprocessing.connection import Connection, wait
 from multiprocessing.process import BaseProcess
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING
 
-from cc_motiongen.config import Settings
+from cc_motiongen.commands.catalogue_store import Destination
 from cc_motiongen.errors import CCMGError
-from cc_motiongen.inference.catalogue_store import Destination
+
+if TYPE_CHECKING:
+    from cc_motiongen.checkpoint.exported import LoadedModel
+    from cc_motiongen.config import Settings
+    from cc_motiongen.inference.generation import GenerateOptions
 
 log = logging.getLogger(__name__)
 
-# One song's work in the child: (song, stem, destination, settings, options) -> verdict message.
-# ``options`` are generate_to_folder's, with ``loaded`` the child's model.
-SongWork = Callable[..., str]
+# One song's work in the child: (song, stem, destination, settings, the generation's options,
+# the child's loaded model) -> the verdict message.
+SongWork = Callable[[str, str, Destination, "Settings", "GenerateOptions", "LoadedModel"], str]
 
 
 @dataclass(frozen=True)
@@ -64,8 +68,7 @@ class ChildSetup:
 
     settings: Settings
     device: str
-    model: str | Path | None
-    options: dict[str, Any]
+    options: GenerateOptions
     work: SongWork
     scratch: str
 
@@ -80,9 +83,9 @@ def serve(conn: Connection, setup: ChildSetup) -> None:
     while (job := conn.recv()) is not None:
         try:
             if loaded is None:
-                loaded = load_generation_model(setup.model, setup.device)
+                loaded = load_generation_model(setup.options.model, setup.device)
             verdict = setup.work(job.song, job.stem, Destination(job.out), setup.settings,
-                                 model=setup.model, loaded=loaded, **setup.options)  # fmt: skip
+                                 setup.options, loaded)  # fmt: skip
             answer = Answer("ok", verdict)
         except CCMGError as exc:  # a bad file: its error says what is wrong with it
             answer = Answer("failed", str(exc))
@@ -110,8 +113,7 @@ class SongWorker:
 
     settings: Settings
     device: str
-    model: str | Path | None
-    options: dict[str, Any]
+    options: GenerateOptions
     work: SongWork
     starts: int = 0  # children started (the model is loaded once per child)
     _process: BaseProcess | None = field(default=None, repr=False)
@@ -127,8 +129,7 @@ class SongWorker:
     def _start(self) -> tuple[BaseProcess, Connection]:
         context = multiprocessing.get_context("spawn")
         self._scratch = Path(tempfile.mkdtemp(prefix="ccmg-song-worker-"))
-        setup = ChildSetup(self.settings, self.device, self.model, self.options, self.work,
-                           str(self._scratch))  # fmt: skip
+        setup = ChildSetup(self.settings, self.device, self.options, self.work, str(self._scratch))
         parent, child = context.Pipe()
         process = context.Process(target=serve, args=(child, setup), daemon=True,
                                   name="ccmg-song-worker")  # fmt: skip
