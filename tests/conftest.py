@@ -1,4 +1,4 @@
-"""Shared test fixtures: the real data folder and small settings."""
+"""Shared test fixtures: the real data folder, the tiny corpus and the tiny trained model."""
 
 from __future__ import annotations
 
@@ -7,20 +7,16 @@ from pathlib import Path
 
 import pytest
 
-REPO = Path(__file__).resolve().parents[1]
-SHARED_DATA = (REPO / ".." / "shared" / "data").resolve()
+from corpus import write_corpus
+from real_data import SHARED_DATA, shared_data
+from tiny_model import TinyRun, make_tiny_run
+
+__all__ = ["SHARED_DATA", "shared_data"]
+
 
 # Tests never probe cloud metadata servers and keep BLAS to one thread per process.
 os.environ.setdefault("NO_GCE_CHECK", "true")
 os.environ.setdefault("OMP_NUM_THREADS", "1")
-
-
-def shared_data(sub: str) -> Path:
-    """A folder of ../shared/data, or skip (with the reason) when it is absent."""
-    path = SHARED_DATA / sub
-    if not path.is_dir():
-        pytest.skip(f"real data folder {path} is absent")
-    return path
 
 
 @pytest.fixture(autouse=True)
@@ -29,3 +25,15 @@ def _clean_ccmg_env(monkeypatch: pytest.MonkeyPatch) -> None:
     for name in list(os.environ):
         if name.startswith("CCMG_"):
             monkeypatch.delenv(name, raising=False)
+
+
+@pytest.fixture(scope="session")
+def corpus(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """Four tracks of three phrases (1.2 s each) in the on-disk format (``tests/corpus.py``)."""
+    return write_corpus(tmp_path_factory.mktemp("corpus"))
+
+
+@pytest.fixture(scope="session")
+def tiny_run(tmp_path_factory: pytest.TempPathFactory) -> TinyRun:
+    """The tiny model trained on two tracks of the built-in corpus (``tests/tiny_model.py``)."""
+    return make_tiny_run(tmp_path_factory.mktemp("inference"))

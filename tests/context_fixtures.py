@@ -12,6 +12,7 @@ import yaml
 from cc_motiongen.data.synthetic import synth_music
 from cc_motiongen.data.writer import PhraseRecord, write_track
 from cc_motiongen.types import AudioFeatures, MotionDim
+from tiny_model import TINY_UNET
 
 MOTION_FPS = 30.0
 AUDIO_FPS = 22050 / 512
@@ -21,12 +22,7 @@ SECTIONS = ("intro", "verse", "chorus", "verse")
 TINY_CONTEXT = {
     "device": "cpu",
     "unet": {
-        "base_channels": 8,
-        "channel_mults": [1, 2],
-        "attention_levels": [1],
-        "attention_heads": 2,
-        "norm_groups": 4,
-        "time_embed_dim": 16,
+        **TINY_UNET,
         "context_dim": 16,
         "context_heads": 2,
         "context_layers": 1,

@@ -94,7 +94,9 @@ def write_metadata(folder: Path, doc: Any) -> Path:
     return path
 
 
-def write_corpus(root: Path, tracks: int = 4, phrases: int = 3, seconds: float = 2.0) -> Path:
+def write_raw_corpus(root: Path, tracks: int = 4, phrases: int = 3, seconds: float = 2.0) -> Path:
+    """``tracks`` hand-written tracks (random arrays, no writer): what the loader must read.
+    A corpus for training or sampling, keeping the latent contract, is ``tests/corpus.py``'s."""
     for t in range(tracks):
         write_track(root, f"track{t:02d}", phrases, seconds, seed=t)
     return root

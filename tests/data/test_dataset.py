@@ -15,8 +15,8 @@ from phrase_files import (
     audio_arrays,
     phrase_entry,
     save_npz,
-    write_corpus,
     write_metadata,
+    write_raw_corpus,
 )
 
 from cc_motiongen.config import AudioConfig, DataConfig
@@ -46,7 +46,7 @@ def corrupt(root: Path, loader_indices: list[int]) -> list[str]:
 
 
 def test_items_are_channel_first_float32_at_target_frames(tmp_path: Path) -> None:
-    write_corpus(tmp_path, tracks=2, phrases=2)
+    write_raw_corpus(tmp_path, tracks=2, phrases=2)
     item = dataset(tmp_path)[1]
     assert item["motion"].shape == (25, FRAMES) and item["motion"].dtype == torch.float32
     assert item["audio"].shape == (163, FRAMES) and item["audio"].dtype == torch.float32
@@ -75,7 +75,7 @@ def test_audio_and_motion_are_resampled_on_one_clock(tmp_path: Path) -> None:
 
 
 def test_collate_stacks_tensors_and_lists_times(tmp_path: Path) -> None:
-    write_corpus(tmp_path, tracks=2, phrases=2)
+    write_raw_corpus(tmp_path, tracks=2, phrases=2)
     ds = dataset(tmp_path)
     batch = collate_phrases([ds[i] for i in range(3)])
     assert batch["motion"].shape == (3, 25, FRAMES)
@@ -86,7 +86,7 @@ def test_collate_stacks_tensors_and_lists_times(tmp_path: Path) -> None:
 
 
 def test_normalizer_is_applied_per_channel(tmp_path: Path) -> None:
-    write_corpus(tmp_path, tracks=2, phrases=2)
+    write_raw_corpus(tmp_path, tracks=2, phrases=2)
     ds = dataset(tmp_path)
     norm = Normalizer.compute(ds)
     item = ds.with_normalizer(norm)[2]
@@ -106,7 +106,7 @@ def test_normalizer_is_applied_per_channel(tmp_path: Path) -> None:
 
 
 def test_constructor_touches_no_file(tmp_path: Path) -> None:
-    write_corpus(tmp_path / "data", tracks=1, phrases=2)
+    write_raw_corpus(tmp_path / "data", tracks=1, phrases=2)
     before = sorted(p.as_posix() for p in tmp_path.rglob("*"))
     dataset(tmp_path / "data", cache="disk", cache_dir=str(tmp_path / "cache"))
     assert sorted(p.as_posix() for p in tmp_path.rglob("*")) == before
@@ -121,7 +121,7 @@ def delete_archives(root: Path) -> None:
 
 
 def test_memory_cache_serves_the_second_epoch_without_files(tmp_path: Path) -> None:
-    write_corpus(tmp_path, tracks=2, phrases=3)
+    write_raw_corpus(tmp_path, tracks=2, phrases=3)
     ds = dataset(tmp_path, cache="memory")
     first = [ds[i]["audio"] for i in range(len(ds))]
     delete_archives(tmp_path)
@@ -132,7 +132,7 @@ def test_memory_cache_serves_the_second_epoch_without_files(tmp_path: Path) -> N
 
 def test_disk_cache_serves_a_new_process_without_audio_archives(tmp_path: Path) -> None:
     root, cache = tmp_path / "data", tmp_path / "cache"
-    write_corpus(root, tracks=2, phrases=3)
+    write_raw_corpus(root, tracks=2, phrases=3)
     first = dataset(root, cache="disk", cache_dir=str(cache))
     items = [first[i] for i in range(len(first))]
     assert len(list(cache.glob("*.npz"))) == len(first)
@@ -148,7 +148,7 @@ def test_disk_cache_serves_a_new_process_without_audio_archives(tmp_path: Path) 
 
 def test_disk_cache_is_invalidated_when_a_file_changes(tmp_path: Path) -> None:
     root, cache = tmp_path / "data", tmp_path / "cache"
-    write_corpus(root, tracks=1, phrases=1)
+    write_raw_corpus(root, tracks=1, phrases=1)
     before = dataset(root, cache="disk", cache_dir=str(cache))[0]["audio"]
     save_npz(root / "track00" / "p000.audio.npz", audio_arrays(87, np.random.default_rng(9)))
     after = dataset(root, cache="disk", cache_dir=str(cache))[0]["audio"]
@@ -158,7 +158,7 @@ def test_disk_cache_is_invalidated_when_a_file_changes(tmp_path: Path) -> None:
 
 def test_corrupt_disk_cache_entry_is_recomputed(tmp_path: Path) -> None:
     root, cache = tmp_path / "data", tmp_path / "cache"
-    write_corpus(root, tracks=1, phrases=1)
+    write_raw_corpus(root, tracks=1, phrases=1)
     expected = dataset(root, cache="disk", cache_dir=str(cache))[0]["audio"]
     for entry in cache.glob("*.npz"):
         entry.write_bytes(b"junk")
@@ -171,7 +171,7 @@ def test_corrupt_disk_cache_entry_is_recomputed(tmp_path: Path) -> None:
 def test_five_percent_corrupt_phrases_are_tolerated_and_counted(
     tmp_path: Path, caplog: pytest.LogCaptureFixture
 ) -> None:
-    write_corpus(tmp_path, tracks=4, phrases=5)  # 20 phrases
+    write_raw_corpus(tmp_path, tracks=4, phrases=5)  # 20 phrases
     (bad,) = corrupt(tmp_path, [7])
     ds = dataset(tmp_path)
     with caplog.at_level(logging.WARNING, logger="cc_motiongen.data.dataset"):
@@ -183,7 +183,7 @@ def test_five_percent_corrupt_phrases_are_tolerated_and_counted(
 
 
 def test_twenty_percent_corrupt_phrases_stop_with_a_clear_error(tmp_path: Path) -> None:
-    write_corpus(tmp_path, tracks=4, phrases=5)
+    write_raw_corpus(tmp_path, tracks=4, phrases=5)
     corrupt(tmp_path, [1, 6, 11, 16])
     ds = dataset(tmp_path)
     with pytest.raises(DataError, match="max_error_fraction") as info:
@@ -194,7 +194,7 @@ def test_twenty_percent_corrupt_phrases_stop_with_a_clear_error(tmp_path: Path) 
 
 
 def test_zero_error_budget_stops_at_the_first_failure(tmp_path: Path) -> None:
-    write_corpus(tmp_path, tracks=1, phrases=3)
+    write_raw_corpus(tmp_path, tracks=1, phrases=3)
     corrupt(tmp_path, [0])
     with pytest.raises(DataError, match="1 of 3"):
         dataset(tmp_path, max_error_fraction=0.0)[0]
@@ -211,7 +211,7 @@ def augmenting(root: Path, train: bool = True) -> PhraseDataset:
 
 
 def test_augmentation_is_a_pure_function_of_the_sample_seed(tmp_path: Path) -> None:
-    write_corpus(tmp_path, tracks=1, phrases=2)
+    write_raw_corpus(tmp_path, tracks=1, phrases=2)
     ds = augmenting(tmp_path)
     a, b, c = ds[(1, 42)], ds[(1, 42)], ds[(1, 43)]
     assert torch.equal(a["motion"], b["motion"]) and torch.equal(a["audio"], b["audio"])
@@ -320,7 +320,7 @@ def test_energy_columns_follow_the_audio_config() -> None:
 
 def test_dataset_with_json_metadata_and_beat_override(tmp_path: Path) -> None:
     folder = tmp_path / "t1"
-    write_corpus(tmp_path, tracks=1, phrases=1)
+    write_raw_corpus(tmp_path, tracks=1, phrases=1)
     folder = tmp_path / "track00"
     doc = json.loads((folder / "metadata.json").read_text())
     doc["phrases"][0]["beat_times"] = [0.25, 0.75, 1.25, 1.75]

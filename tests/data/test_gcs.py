@@ -8,7 +8,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 import torch
-from phrase_files import write_corpus, write_track
+from phrase_files import write_raw_corpus, write_track
 
 from cc_motiongen.config import DataConfig
 from cc_motiongen.data.dataset import PhraseDataset
@@ -22,7 +22,7 @@ pytestmark = pytest.mark.slow
 
 @pytest.fixture(scope="module")
 def corpus(tmp_path_factory: pytest.TempPathFactory) -> Path:
-    root = write_corpus(tmp_path_factory.mktemp("gcs") / "corpus", tracks=2, phrases=2)
+    root = write_raw_corpus(tmp_path_factory.mktemp("gcs") / "corpus", tracks=2, phrases=2)
     write_track(root, "song", phrases=1, motion=False)
     return root
 

@@ -17,8 +17,8 @@ from phrase_files import (
     motion_array,
     phrase_entry,
     save_npz,
-    write_corpus,
     write_metadata,
+    write_raw_corpus,
     write_track,
 )
 
@@ -69,7 +69,7 @@ def load_error(root: Path, data: DataConfig = DataConfig(), **kwargs: object) ->
 
 
 def test_index_lists_every_phrase_sorted_by_track(tmp_path: Path) -> None:
-    write_corpus(tmp_path, tracks=3, phrases=2)
+    write_raw_corpus(tmp_path, tracks=3, phrases=2)
     (tmp_path / "README.txt").write_text("not a track")
     (tmp_path / "empty").mkdir()
     loader = PhraseLoader(str(tmp_path))

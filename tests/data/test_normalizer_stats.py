@@ -9,7 +9,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 import torch
-from phrase_files import write_corpus
+from phrase_files import write_raw_corpus
 from torch.utils.data import DataLoader
 
 from cc_motiongen.config import DataConfig
@@ -39,7 +39,7 @@ def test_running_moments_equal_numpy_on_uneven_chunks() -> None:
 
 
 def test_compute_over_a_dataset_matches_the_concatenated_arrays(tmp_path: Path) -> None:
-    write_corpus(tmp_path, tracks=3, phrases=2)
+    write_raw_corpus(tmp_path, tracks=3, phrases=2)
     ds = small_dataset(tmp_path)
     norm = Normalizer.compute(ds)
     motion = np.concatenate([ds.prepared(i).motion for i in range(len(ds))]).astype(np.float64)
@@ -51,7 +51,7 @@ def test_compute_over_a_dataset_matches_the_concatenated_arrays(tmp_path: Path) 
 
 
 def test_compute_over_training_indices_only(tmp_path: Path) -> None:
-    write_corpus(tmp_path, tracks=2, phrases=2)
+    write_raw_corpus(tmp_path, tracks=2, phrases=2)
     ds = small_dataset(tmp_path)
     part = Normalizer.compute(ds, indices=[0, 1])
     expected = np.concatenate([ds.prepared(i).motion for i in (0, 1)]).mean(0)
@@ -59,7 +59,7 @@ def test_compute_over_training_indices_only(tmp_path: Path) -> None:
 
 
 def test_compute_over_loader_and_over_batches(tmp_path: Path) -> None:
-    write_corpus(tmp_path, tracks=2, phrases=2)
+    write_raw_corpus(tmp_path, tracks=2, phrases=2)
     ds = small_dataset(tmp_path)
     batches = DataLoader(ds, batch_size=3, collate_fn=collate_phrases)
     from_batches, from_dataset = Normalizer.compute(batches), Normalizer.compute(ds)
@@ -85,7 +85,7 @@ def test_constant_channels_keep_unit_std_and_stay_finite() -> None:
 
 
 def test_streaming_pass_holds_one_phrase_not_the_corpus(tmp_path: Path) -> None:
-    write_corpus(tmp_path, tracks=10, phrases=4)  # 40 phrases
+    write_raw_corpus(tmp_path, tracks=10, phrases=4)  # 40 phrases
     # without a cache: data.cache auto would keep the corpus in memory on purpose (it fits the
     # budget); the statistics pass itself must stream
     data = DataConfig(target_frames=256, cache="none")

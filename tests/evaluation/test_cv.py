@@ -30,20 +30,14 @@ from cc_motiongen.data.synthetic import synth_corpus
 from cc_motiongen.errors import ConfigError
 from cc_motiongen.evaluation.cv import fold_dir, run_cv
 from cc_motiongen.evaluation.folds import Fold, cv_folds
+from tiny_model import TINY_UNET
 
 TRACKS = [f"t{i:02d}" for i in range(7)]
 STYLES = {"t00": "a", "t01": "b", "t02": "a", "t03": "c", "t04": "b", "t05": "d", "t06": "a"}
 MAX_STEPS = 4
 TINY: dict[str, Any] = {
     "device": "cpu",
-    "unet": {
-        "base_channels": 8,
-        "channel_mults": [1, 2],
-        "attention_levels": [1],
-        "attention_heads": 2,
-        "norm_groups": 4,
-        "time_embed_dim": 16,
-    },
+    "unet": TINY_UNET,
     "diffusion": {"timesteps": 50},
     "data": {"target_frames": 16, "val_fraction": 0.0},
     "sampling": {"steps": 2, "num_candidates": 1},

@@ -17,8 +17,10 @@ from cc_motiongen.model.unet import (
     TemporalUNet,
     sinusoidal_embedding,
 )
+from tiny_model import TINY_UNET
 
-TINY = dict(base_channels=16, norm_groups=4, attention_heads=2, time_embed_dim=32)
+# the tiny denoiser's widths; each test picks its own levels
+TINY = {k: v for k, v in TINY_UNET.items() if k not in ("channel_mults", "attention_levels")}
 
 
 def forward(model: torch.nn.Module, frames: int, batch: int = 2, seed: int = 0, **kwargs):

@@ -20,13 +20,13 @@ import pytest
 import soundfile as sf
 from player_folders import phrase_folder, song_folder
 from stub_model import stub_generation
-from tiny_model import shared_data
 
 from cc_motiongen.commands.report import render_report
 from cc_motiongen.output.folder import load_generation, seal_generation
 from cc_motiongen.render.decode import decode_motion
 from cc_motiongen.report.player import AUDIO_RATE, SHOWN_CANDIDATES, shown_motions
 from cc_motiongen.report.summary import PHRASE_HEADER
+from real_data import shared_data
 
 CREDIT = "http://mocap.cs.cmu.edu/"
 

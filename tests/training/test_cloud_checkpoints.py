@@ -18,7 +18,6 @@ from pathlib import Path
 import pytest
 import torch
 from safetensors.torch import load_file
-from training_corpus import write_config
 
 from cc_motiongen.checkpoint.exported import export_model
 from cc_motiongen.checkpoint.folder import MANIFEST_NAME
@@ -35,6 +34,7 @@ from cc_motiongen.training.cloud import BucketMirror, RunLocation, run_location
 from cc_motiongen.training.run import checkpoint_to_resume, export_run
 from faults import FAULT_ENV, FAULT_MARKER_ENV, cli_args
 from gcs_emulator import create_bucket, gcs_emulator, storage_client
+from tiny_model import write_config
 
 BUCKET = "ckpt"
 RUN_TIMEOUT_S = 300

@@ -17,7 +17,6 @@ from pathlib import Path
 import pytest
 import torch
 from safetensors.torch import load_file
-from training_corpus import TINY, write_config
 
 from cc_motiongen.checkpoint.training import load_checkpoint
 from cc_motiongen.config import load_settings
@@ -33,6 +32,7 @@ from cc_motiongen.training.data_order import STREAM_TRAIN, sample_seed
 from cc_motiongen.training.train_data import prepare_train_data
 from cc_motiongen.training.trainer import STATE_DUMP_ENV
 from faults import FAULT_ENV, FAULT_RANK_ENV, cli_args
+from tiny_model import TINY, write_config
 
 RUN_TIMEOUT_S = 300
 KILLED_JOB_BOUND_S = 120  # the job must end this soon after a rank dies (it takes ~10 s)

@@ -23,11 +23,11 @@ from pathlib import Path
 import pytest
 import torch
 from safetensors.torch import save_file
-from training_corpus import write_config
 
 from cc_motiongen.checkpoint.folder import MANIFEST_NAME
 from cc_motiongen.checkpoint.training import TrainingCheckpoint, latest_checkpoint, load_checkpoint
 from faults import FAULT_ENV, FAULT_MARKER_ENV, cli_args
+from tiny_model import write_config
 
 FINAL_STEP = 12
 KILL_TIMEOUT_S = 180.0

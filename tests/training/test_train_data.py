@@ -7,7 +7,6 @@ from pathlib import Path
 import numpy as np
 import pytest
 import torch
-from training_corpus import write_corpus
 
 from cc_motiongen.config import load_settings
 from cc_motiongen.data.loader import PhraseLoader
@@ -18,6 +17,7 @@ from cc_motiongen.training.train_data import (
     batch_loader,
     prepare_train_data,
 )
+from corpus import write_corpus
 
 
 def _without_motion(root: Path, track: str) -> None:
@@ -40,7 +40,7 @@ def test_per_sample_draws_are_identical_for_the_same_key(corpus: Path) -> None:
 
 def test_the_split_is_by_track_and_leaves_out_tracks_without_motion(tmp_path: Path) -> None:
     root = write_corpus(tmp_path, tracks=5, phrases=4)
-    _without_motion(root, "track4")
+    _without_motion(root, "track04")
     settings = load_settings(data={"target_frames": 16, "val_fraction": 0.25})
     data = prepare_train_data(str(root), settings)
     assert data.val is not None
@@ -49,7 +49,7 @@ def test_the_split_is_by_track_and_leaves_out_tracks_without_motion(tmp_path: Pa
         {refs[i].track_id for i in split.base.indices}  # type: ignore[attr-defined]
         for split in (data.train, data.val)
     ]
-    assert tracks[0].isdisjoint(tracks[1]) and "track4" not in tracks[0] | tracks[1]
+    assert tracks[0].isdisjoint(tracks[1]) and "track04" not in tracks[0] | tracks[1]
     assert len(data.train) + len(data.val) == 16
     assert (data.motion_channels, data.audio_channels) == (25, 163)
 
@@ -73,6 +73,6 @@ def test_training_items_are_augmented_and_validation_items_are_not(tmp_path: Pat
 
 def test_a_corpus_without_motion_is_a_data_error(tmp_path: Path) -> None:
     root = write_corpus(tmp_path, tracks=1, phrases=2)
-    _without_motion(root, "track0")
+    _without_motion(root, "track00")
     with pytest.raises(DataError, match="no phrase with motion"):
         prepare_train_data(str(root), load_settings(data={"target_frames": 16}))

@@ -10,7 +10,6 @@ from typing import Any
 import pytest
 import torch
 from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
-from training_corpus import TINY, deep_merge
 
 from cc_motiongen.checkpoint.exported import load_model
 from cc_motiongen.checkpoint.training import Progress, latest_checkpoint, load_checkpoint
@@ -23,6 +22,7 @@ from cc_motiongen.training.run import check_data_widths, resumed_settings, smoke
 from cc_motiongen.training.schedule import amp_dtype, lr_factor
 from cc_motiongen.training.train_data import prepare_train_data
 from cc_motiongen.training.trainer import Trainer
+from tiny_model import TINY, deep_merge
 
 QUIET = {"val_every": 1000, "sample_every": 1000}  # cadences off where a test does not need them
 

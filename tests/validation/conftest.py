@@ -6,10 +6,11 @@ from collections.abc import Callable
 
 import numpy as np
 import pytest
-from selection_latents import SHARED_DATA, Song, build_condition, build_motion
+from selection_latents import Song, build_condition, build_motion
 
 from cc_motiongen.config import load_settings
 from cc_motiongen.types import AudioCondition, PhraseData
+from real_data import SHARED_DATA
 
 
 @pytest.fixture

@@ -7,12 +7,13 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 from hypothesis.extra.numpy import arrays
-from selection_latents import SHARED_DATA, Song
+from selection_latents import Song
 
 from cc_motiongen.config import SanityConfig, load_settings
 from cc_motiongen.errors import DataError, ShapeError
 from cc_motiongen.types import MotionDim, MotionTrajectory, time_derivative
 from cc_motiongen.validation.sanity import CHECK_NAMES, SanityChecker
+from real_data import SHARED_DATA
 
 FPS = 30.0
 TEMPO = 120.0

@@ -9,7 +9,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from inputs_data import read_track, shared_data
+from inputs_data import read_track
 from scipy.spatial.transform import Rotation
 
 from cc_motiongen.config import AudioConfig, DataConfig, MotionConfig
@@ -25,6 +25,7 @@ from cc_motiongen.data.latents import angular_velocity
 from cc_motiongen.data.mocap import encode_bvh, encode_take, kinematic_beats, take_signals
 from cc_motiongen.errors import DataError
 from cc_motiongen.types import MotionDim, time_derivative
+from real_data import shared_data
 
 FPS = 30.0
 MAX_SPEED = 5.0  # m/s: nobody in these takes runs faster

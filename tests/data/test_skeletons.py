@@ -11,7 +11,6 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from inputs_data import shared_data
 from scipy.spatial.transform import Rotation
 
 from cc_motiongen.config import AudioConfig
@@ -27,6 +26,7 @@ from cc_motiongen.data.mocap import encode_take
 from cc_motiongen.data.retarget import mirror_cmu, to_cmu
 from cc_motiongen.data.skeletons import JOINT_MAPS, detect_skeleton, joint_map
 from cc_motiongen.errors import DataError
+from real_data import shared_data
 
 # CMU bones whose child is the source joint's direct child in CC_Base (the directions retargeting
 # must keep exactly)

@@ -22,12 +22,13 @@ from pathlib import Path
 import numpy as np
 import pytest
 import soundfile as sf
-from cli_runner import cli
-from tiny_model import TinyRun, shared_data
 
 from cc_motiongen import cli as entry
 from cc_motiongen.output.folder import load_generation, seal_generation
+from cli_runner import cli
 from context_fixtures import write_song
+from real_data import shared_data
+from tiny_model import TinyRun
 
 pytestmark = pytest.mark.slow
 FAST = ("--candidates", "2", "--steps", "2")

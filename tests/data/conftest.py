@@ -5,9 +5,10 @@ from __future__ import annotations
 from pathlib import Path
 
 import pytest
-from inputs_data import Phrase, read_track, shared_data
+from inputs_data import Phrase, read_track
 
 from cc_motiongen.config import AudioConfig, MotionConfig
+from real_data import shared_data
 
 CORPUS_TRACKS = 8
 CORPUS_SECONDS = 20.0

@@ -9,11 +9,12 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from selection_latents import AUDIO_FPS, SHARED_DATA, Song, build_features, build_motion
 
 from cc_motiongen.data.writer import PhraseRecord, write_track
 from cc_motiongen.types import MotionDim
 from cc_motiongen.validation.sanity import CHECK_NAMES
+from real_data import SHARED_DATA
+from selection_latents import AUDIO_FPS, Song, build_features, build_motion
 
 
 def run_score(*args: str | Path) -> subprocess.CompletedProcess[str]:

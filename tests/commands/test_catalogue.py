@@ -20,7 +20,6 @@ from pathlib import Path
 import pytest
 import torch
 from song_work import EXIT_ENV, RECORD_ENV, SEGFAULT_ENV, recorded_work
-from tiny_model import TinyRun, shared_data
 
 from cc_motiongen.checkpoint.folder import file_entry
 from cc_motiongen.commands.catalogue import (
@@ -37,6 +36,8 @@ from cc_motiongen.errors import ConfigError
 from cc_motiongen.inference.generation import GenerateOptions
 from cc_motiongen.output.folder import RESULT_NAME
 from gcs_emulator import create_bucket, gcs_emulator, storage_client, upload_folder
+from real_data import shared_data
+from tiny_model import TinyRun
 
 SONGS = ("loop_garzul.flac", "loop_mika.flac")
 BAD = "broken.wav"

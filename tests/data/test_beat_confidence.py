@@ -9,11 +9,11 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from inputs_data import shared_data
 
 from cc_motiongen.config import AudioConfig
 from cc_motiongen.data.features import analyze_audio, analyze_signal
 from cc_motiongen.data.tempo import track_beats
+from real_data import shared_data
 
 AUDIO = AudioConfig()
 

@@ -18,12 +18,12 @@ import numpy as np
 import pytest
 import soundfile as sf
 
+from real_data import shared_data
+
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "inference"))
+from cc_motiongen.evaluation.body import BODY_PHRASE_KEYS
 from cli_runner import cli
 
-from cc_motiongen.evaluation.body import BODY_PHRASE_KEYS
-
-LOOPS = Path(__file__).resolve().parents[3] / "shared" / "data" / "loops"
 CONTRACT = (
     "raw_pass_rate",
     "selected_pass_rate",
@@ -52,7 +52,7 @@ def _strict(text: str) -> dict:
 def music(tmp_path: Path) -> Path:
     folder = tmp_path / "music"
     folder.mkdir()
-    shutil.copy(LOOPS / "loop_garzul.flac", folder / "garzul.flac")
+    shutil.copy(shared_data("loops") / "loop_garzul.flac", folder / "garzul.flac")
     (folder / "broken.ogg").write_bytes(b"OggS" + b"\x00" * 200)  # an Ogg header, no stream
     (folder / "notes.txt").write_text("not music")
     noise = np.random.default_rng(0).normal(0.0, 0.1, 22050 * 8).astype(np.float32)

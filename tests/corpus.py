@@ -1,13 +1,14 @@
-"""Helpers of the training tests: a tiny on-disk corpus that keeps the latent contract, and
-tiny settings for fast training."""
+"""The one writer of small corpora for the tests: tracks in the on-disk format (docs/data.md)
+written through data/writer.py, with music features and motion that keeps the latent contract
+exactly (velocity and acceleration are the position's time derivatives, unit quaternions, the
+beat phase at 120 bpm). Loader tests that need files the writer refuses to write (broken ones)
+write them by hand (``data/phrase_files.py``)."""
 
 from __future__ import annotations
 
 from pathlib import Path
-from typing import Any
 
 import numpy as np
-import yaml
 
 from cc_motiongen.data.writer import PhraseRecord, write_track
 from cc_motiongen.types import AudioFeatures, MotionDim, time_derivative
@@ -16,37 +17,6 @@ MOTION_FPS = 30.0
 AUDIO_FPS = 22050 / 512
 TEMPO = 120.0
 PHRASE_S = 1.2
-
-TINY: dict[str, Any] = {
-    "device": "cpu",
-    "unet": {
-        "base_channels": 8,
-        "channel_mults": [1, 2],
-        "attention_levels": [1],
-        "attention_heads": 2,
-        "norm_groups": 4,
-        "time_embed_dim": 16,
-        "dropout": 0.1,  # makes the global torch RNG matter for exact resume
-    },
-    "diffusion": {"timesteps": 50},
-    "data": {"target_frames": 16, "val_fraction": 0.25},
-    "sampling": {"steps": 4, "guidance_scale": 1.5},
-    "training": {
-        "batch_size": 2,
-        "warmup_steps": 3,
-        "lr": 1e-3,
-        "cond_dropout": 0.3,
-        "seed": 11,
-    },
-    "run": {
-        "max_steps": 12,
-        "checkpoint_every": 3,
-        "keep_last": 3,
-        "log_every": 1,
-        "val_every": 4,
-        "sample_every": 6,
-    },
-}
 
 
 def smooth(rng: np.random.Generator, frames: int, channels: int, fps: float) -> np.ndarray:
@@ -80,36 +50,28 @@ def _audio(rng: np.random.Generator, frames: int) -> AudioFeatures:
     return AudioFeatures.from_stacked(stack, AUDIO_FPS)
 
 
-def write_corpus(root: Path, tracks: int = 4, phrases: int = 3, seed: int = 0) -> Path:
+def write_corpus(
+    root: Path, tracks: int = 4, phrases: int = 3, *, seconds: float = PHRASE_S, seed: int = 0
+) -> Path:
+    """``tracks`` tracks ``track00``.. of ``phrases`` phrases ``p000``.. of ``seconds`` each, at
+    120 bpm, with motion that keeps the latent contract; returns ``root``."""
     rng = np.random.default_rng(seed)
-    beats = np.arange(0.0, PHRASE_S, 60.0 / TEMPO)
+    beats = np.arange(0.0, seconds, 60.0 / TEMPO)
     for k in range(tracks):
         records = [
             PhraseRecord(
-                phrase_id=f"p{j}",
-                start_time=j * PHRASE_S,
-                end_time=(j + 1) * PHRASE_S,
+                phrase_id=f"p{j:03d}",
+                start_time=j * seconds,
+                end_time=(j + 1) * seconds,
                 num_bars=1,
-                audio=_audio(rng, round(PHRASE_S * AUDIO_FPS)),
-                motion=contract_motion(rng, round(PHRASE_S * MOTION_FPS)),
+                audio=_audio(rng, round(seconds * AUDIO_FPS)),
+                motion=contract_motion(rng, round(seconds * MOTION_FPS)),
                 beat_times=beats,
                 tempo=TEMPO,
             )
             for j in range(phrases)
         ]
         write_track(
-            root, f"track{k}", records, tempo=TEMPO, audio_fps=AUDIO_FPS, motion_fps=MOTION_FPS
+            root, f"track{k:02d}", records, tempo=TEMPO, audio_fps=AUDIO_FPS, motion_fps=MOTION_FPS
         )
     return root
-
-
-def deep_merge(base: dict[str, Any], extra: dict[str, Any]) -> dict[str, Any]:
-    out = dict(base)
-    for key, value in extra.items():
-        out[key] = deep_merge(out[key], value) if isinstance(value, dict) and key in out else value
-    return out
-
-
-def write_config(path: Path, **sections: Any) -> Path:
-    path.write_text(yaml.safe_dump(deep_merge(TINY, sections)))
-    return path

@@ -12,7 +12,7 @@ import librosa
 import numpy as np
 import pytest
 import soundfile as sf
-from inputs_data import read_track, shared_data, tiled_loop, write_wav
+from inputs_data import read_track, tiled_loop, write_wav
 
 from cc_motiongen.config import AudioConfig
 from cc_motiongen.data.features import (
@@ -28,6 +28,7 @@ from cc_motiongen.data.features import (
 from cc_motiongen.data.synthetic import plan_music, render_music, synth_music
 from cc_motiongen.data.tempo import track_beats
 from cc_motiongen.errors import AudioError
+from real_data import shared_data
 
 SR = 22050
 LOOP_BEATS = {  # beats per loop file (4/4 bars; SOURCE_AND_LICENSE.md of the loops folder)

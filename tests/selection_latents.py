@@ -11,14 +11,12 @@ motion slows over its last beat before ending on a bar line.
 from __future__ import annotations
 
 from dataclasses import dataclass
-from pathlib import Path
 
 import numpy as np
 
 from cc_motiongen.types import AudioCondition, AudioFeatures, MotionDim, time_derivative
 
 AUDIO_FPS = 22050 / 512
-SHARED_DATA = (Path(__file__).resolve().parents[2] / ".." / "shared" / "data").resolve()
 
 
 @dataclass(frozen=True)

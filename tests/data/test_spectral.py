@@ -14,13 +14,13 @@ import librosa
 import numpy as np
 import pytest
 import soundfile as sf
-from inputs_data import shared_data
 
 from cc_motiongen.config import AudioConfig
 from cc_motiongen.data import beat_tracker, spectral
 from cc_motiongen.data.features import compute_features
 from cc_motiongen.data.synthetic import synth_music
 from cc_motiongen.data.tempo import onset_envelopes
+from real_data import shared_data
 
 SR = 22050
 REAL_SONG = "Kevin_MacLeod_-_Vibe_Ace.ogg"

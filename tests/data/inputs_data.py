@@ -7,18 +7,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
-import pytest
 import soundfile as sf
-
-SHARED_DATA = (Path(__file__).resolve().parents[2] / ".." / "shared" / "data").resolve()
-
-
-def shared_data(sub: str) -> Path:
-    """A folder of ../shared/data, or skip (with the reason) when it is absent."""
-    path = SHARED_DATA / sub
-    if not path.is_dir():
-        pytest.skip(f"real data folder {path} is absent")
-    return path
 
 
 @dataclass(frozen=True)

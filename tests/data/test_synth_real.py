@@ -12,7 +12,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from inputs_data import read_track, shared_data, tiled_loop, write_wav
+from inputs_data import read_track, tiled_loop, write_wav
 
 from cc_motiongen.config import AudioConfig, MotionConfig, SanityConfig
 from cc_motiongen.data.features import analyze_audio
@@ -20,6 +20,7 @@ from cc_motiongen.data.synth_real import synth_real_corpus
 from cc_motiongen.errors import DataError
 from cc_motiongen.types import MotionTrajectory
 from cc_motiongen.validation.sanity import SanityChecker
+from real_data import shared_data
 
 AUDIO = AudioConfig()
 CLIP_S = 12.0

@@ -1,29 +1,67 @@
-"""A built-in corpus and a tiny model trained on it, for the end-to-end inference tests.
+"""The one tiny model of the tests: its denoiser (:data:`TINY_UNET`), the tiny settings the
+training tests train it with (:data:`TINY`, written as a config file by :func:`write_config`),
+and a model trained on the built-in corpus for the end-to-end inference and command tests
+(:func:`make_tiny_run`, the session fixture ``tiny_run`` of tests/conftest.py).
 
-The model is trained in the test session, in a few seconds, with the real data layer, denoiser,
-diffusion loss and checkpoint export (no trainer import, so these tests pin inference alone): a
-few AdamW steps on every phrase of two synthetic tracks, exported as ``RUN/model/``.
+The inference model is trained in the test session, in a few seconds, with the real data layer,
+denoiser, diffusion loss and checkpoint export (no trainer import, so these tests pin inference
+alone): a few AdamW steps on every phrase of two synthetic tracks, exported as ``RUN/model/``.
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
-import pytest
 import torch
-
-SHARED_DATA = (Path(__file__).resolve().parents[2] / ".." / "shared" / "data").resolve()
+import yaml
 
 TRAIN_STEPS = 30
-TINY_UNET = {
-    "base_channels": 16,
-    "channel_mults": (1, 2),
-    "attention_levels": (1,),
+TINY_UNET: dict[str, Any] = {
+    "base_channels": 8,
+    "channel_mults": [1, 2],
+    "attention_levels": [1],
     "attention_heads": 2,
     "norm_groups": 4,
-    "time_embed_dim": 32,
+    "time_embed_dim": 16,
 }
+TINY: dict[str, Any] = {
+    "device": "cpu",
+    "unet": {**TINY_UNET, "dropout": 0.1},  # dropout: the global torch RNG matters on resume
+    "diffusion": {"timesteps": 50},
+    "data": {"target_frames": 16, "val_fraction": 0.25},
+    "sampling": {"steps": 4, "guidance_scale": 1.5},
+    "training": {
+        "batch_size": 2,
+        "warmup_steps": 3,
+        "lr": 1e-3,
+        "cond_dropout": 0.3,
+        "seed": 11,
+    },
+    "run": {
+        "max_steps": 12,
+        "checkpoint_every": 3,
+        "keep_last": 3,
+        "log_every": 1,
+        "val_every": 4,
+        "sample_every": 6,
+    },
+}
+
+
+def deep_merge(base: dict[str, Any], extra: dict[str, Any]) -> dict[str, Any]:
+    """``base`` with ``extra``'s keys replaced, section by section."""
+    out = dict(base)
+    for key, value in extra.items():
+        out[key] = deep_merge(out[key], value) if isinstance(value, dict) and key in out else value
+    return out
+
+
+def write_config(path: Path, **sections: Any) -> Path:
+    """The tiny settings with ``sections`` merged in, as a YAML config file."""
+    path.write_text(yaml.safe_dump(deep_merge(TINY, sections)))
+    return path
 
 
 @dataclass(frozen=True)
@@ -73,14 +111,6 @@ def train_tiny_model(corpus: Path, run: Path) -> Path:
         normalizer=normalizer.to_dict(),
         step=TRAIN_STEPS,
     )
-
-
-def shared_data(sub: str) -> Path:
-    """A folder of ../shared/data, or skip (with the reason) when it is absent."""
-    path = SHARED_DATA / sub
-    if not path.is_dir():
-        pytest.skip(f"real data folder {path} is absent")
-    return path
 
 
 def make_tiny_run(root: Path) -> TinyRun:

@@ -8,11 +8,12 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from cli_runner import cli
-from tiny_model import TinyRun, shared_data
 
 from cc_motiongen.inference.generation import BUNDLED_MODEL
 from cc_motiongen.output.folder import METRIC_NAMES
+from cli_runner import cli
+from real_data import shared_data
+from tiny_model import TinyRun
 
 pytestmark = pytest.mark.slow
 OUTPUTS = ("best.npy", "candidates.npz", "result.json", "report.png", "report.html")

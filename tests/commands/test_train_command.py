@@ -12,10 +12,10 @@ from pathlib import Path
 
 import pytest
 from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
-from training_corpus import write_config
 
 from cc_motiongen.checkpoint.training import latest_checkpoint
 from faults import FAULT_ENV, FAULT_MARKER_ENV, cli_args
+from tiny_model import write_config
 
 REPO = Path(__file__).resolve().parents[2]
 TIMEOUT_S = 300

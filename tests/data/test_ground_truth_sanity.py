@@ -10,7 +10,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from inputs_data import read_track, shared_data
+from inputs_data import read_track
 
 from cc_motiongen.config import AudioConfig, MotionConfig, SanityConfig
 from cc_motiongen.data.bvh import parse_bvh
@@ -19,6 +19,7 @@ from cc_motiongen.data.mocap import encode_take
 from cc_motiongen.data.synthetic import synth_corpus
 from cc_motiongen.types import MotionTrajectory
 from cc_motiongen.validation.sanity import SanityChecker
+from real_data import shared_data
 
 DEFAULT_CORPUS_TRACKS = 16  # the first tracks of `cc-motiongen synth-data` (seed 0, 30 s)
 

@@ -12,7 +12,6 @@ from pathlib import Path
 import numpy as np
 import pytest
 import torch
-from inputs_data import shared_data
 
 import cc_motiongen
 from cc_motiongen.config import AudioConfig, SanityConfig
@@ -22,6 +21,7 @@ from cc_motiongen.data.mocap import encode_take
 from cc_motiongen.data.normalize import Normalizer
 from cc_motiongen.model.contract import ContractProjection
 from cc_motiongen.types import MotionDim
+from real_data import shared_data
 
 ROUNDING = 2e-3  # of each channel's std: float32 latents, derivatives amplify their rounding
 
