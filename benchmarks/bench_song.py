@@ -1,6 +1,6 @@
 """A whole song, as ``cc-motiongen generate --audio SONG`` runs it with the defaults.
 
-The steps of ``inference.generation.generate_to_folder`` for an audio file, each timed: load the
+The steps of ``commands.generation.generate_to_folder`` for an audio file, each timed: load the
 bundled model (``load_s``), analyse the song (``featurize_s``), generate it phrase by phrase
 (``generate_song``; its recorded metrics split that into ``sampling_s``, ``validation_s`` and
 ``refinement_s``, the song-level seam check and refinement included), write the folder and render

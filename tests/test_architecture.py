@@ -290,3 +290,16 @@ def test_the_package_follows_the_layers_of_docs_architecture() -> None:
     assert not violations, "imports against the layers of docs/architecture.md:\n" + "\n".join(
         violations
     )
+
+
+def test_docs_architecture_names_every_module() -> None:
+    """Each module of src is named (in backticks) in docs/architecture.md, so the map is whole."""
+    doc = (PACKAGE.parents[1] / "docs" / "architecture.md").read_text(encoding="utf-8")
+    unnamed = []
+    for module, path in sorted(module_names(PACKAGE).items()):
+        name = module.rsplit(".", 1)[-1]
+        if path.name == "__init__.py" or name == "__main__":
+            continue
+        if not any(f"`{form}" in doc for form in (f"{name}`", f"{name}.py`", f"{name}/`")):
+            unnamed.append(str(path.relative_to(PACKAGE.parent)))
+    assert not unnamed, "modules docs/architecture.md does not name: " + ", ".join(unnamed)

@@ -34,7 +34,8 @@ from cc_motiongen.config import load_settings
 from cc_motiongen.distributed import DistContext
 from cc_motiongen.errors import ConfigError
 from cc_motiongen.inference.generation import GenerateOptions
-from cc_motiongen.output.folder import RESULT_NAME
+from cc_motiongen.manifest import MANIFEST_NAME
+from cc_motiongen.output.folder import BEST_NAME, RESULT_NAME, seal_generation
 from gcs_emulator import create_bucket, gcs_emulator, storage_client, upload_folder
 from real_data import shared_data
 from tiny_model import TinyRun
@@ -109,8 +110,9 @@ def test_audio_dir_refuses_a_single_song_option() -> None:
         check_catalogue_options(None, Path("song.ogg"), None)
 
 
-def _folder(root: Path, stem: str, sealed: bool = True) -> Path:
-    """A folder that looks like a song's: four data files and result.json (sealed or not)."""
+def _folder(root: Path, stem: str, sealed: bool = True, manifest: bool = True) -> Path:
+    """A folder that looks like a song's: four data files, result.json (with the catalogue's
+    record or not) and, last, the manifest over the generation's files (or none)."""
     folder = root / stem
     folder.mkdir(parents=True)
     for name in DATA_FILES:
@@ -120,6 +122,8 @@ def _folder(root: Path, stem: str, sealed: bool = True) -> Path:
         files = {n: file_entry((folder / n).read_bytes()) for n in DATA_FILES}
         doc[RECORD_KEY] = {"song": f"{stem}.ogg", "source": "x", "files": files}
     (folder / RESULT_NAME).write_text(json.dumps(doc))
+    if manifest:
+        seal_generation(folder)
     return folder
 
 
@@ -133,9 +137,15 @@ def test_only_a_sealed_folder_whose_files_match_is_complete(tmp_path: Path) -> N
     (missing / "best.npy").unlink()
     broken = _folder(tmp_path, "broken")
     (broken / RESULT_NAME).write_text('{"catalogue": ')  # result.json half written
+    _folder(tmp_path, "unlisted", manifest=False)  # the manifest, written last, never came
+    cut = _folder(tmp_path, "cut")
+    (cut / MANIFEST_NAME).write_bytes((cut / MANIFEST_NAME).read_bytes()[:20])  # half written
+    changed = _folder(tmp_path, "changed")
+    (changed / BEST_NAME).write_bytes(b"other" * 3)  # a size the manifest does not list
     assert out.is_complete("sealed")
-    for stem in ("plain", "truncated", "missing", "broken", "absent"):
+    for stem in ("plain", "truncated", "missing", "broken", "unlisted", "cut", "changed"):
         assert not out.is_complete(stem), stem
+    assert not out.is_complete("absent")
     sizes = {n: 100 for n in DATA_FILES}
     assert not record_matches(b'{"catalogue": {"files": {}}}', sizes, "r")  # lists no file
 

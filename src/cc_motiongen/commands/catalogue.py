@@ -1,7 +1,7 @@
 """``cc-motiongen generate --audio-dir SOURCE --out OUT``: a catalogue of songs.
 
 Each song's folder ``OUT/<stem>`` is what ``generate --audio SONG --out OUT/<stem>`` writes
-(:func:`~cc_motiongen.inference.generation.generate_to_folder`, same model, options and seed),
+(:func:`~cc_motiongen.commands.generation.generate_to_folder`, same model, options and seed),
 plus a ``"catalogue"`` record in result.json, written last, that marks it complete
 (``commands.catalogue_store``). Run again, a complete song is ``skipped-done``; a partial one is
 generated again. SOURCE and OUT are local folders or ``gs://`` prefixes.

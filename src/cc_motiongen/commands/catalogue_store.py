@@ -7,15 +7,18 @@ temporary folder). :class:`Destination` holds ``OUT`` and answers three question
 catalogue: is a song's folder complete (:meth:`Destination.is_complete`), commit a finished
 local staging folder (:meth:`Destination.commit`), and read / write a small file (the summary).
 
-**Complete** means: ``OUT/<stem>/result.json`` parses as strict JSON and its ``"catalogue"``
-record lists every other file of the folder (``best.npy``, ``candidates.npz``, ``report.png``,
-``report.html``) with its size and SHA-256, and each listed file is in the folder with that
-size. result.json is the last file written: locally the whole folder is staged as
-``OUT/.tmp-<stem>`` and renamed into place (``checkpoint.folder.LocalStorage``), so
-``OUT/<stem>`` only ever appears whole; on GCS, where there is no rename, a song's old objects
-are deleted result.json first, the data files are uploaded, and result.json last. A folder
-whose result.json lacks the record (an interrupted upload, a plain ``generate`` folder, a
-crash) is never done: it is generated again and replaced.
+**Complete** means what it means for every folder written as a set (``manifest``, the
+mechanism of checkpoints and generation folders): ``OUT/<stem>/MANIFEST.json``, the last file
+written, parses as a generation folder's manifest and every file it lists (``best.npy``,
+``candidates.npz``, ``result.json``) is in the folder with its size; and beside it, for the
+views the manifest does not cover, result.json's ``"catalogue"`` record lists every other
+file of the folder (``report.png``, ``report.html``) with its size and SHA-256, each in the
+folder with that size. Locally the whole folder is staged as ``OUT/.tmp-<stem>`` and renamed
+into place (``checkpoint.folder.LocalStorage``), so ``OUT/<stem>`` only ever appears whole; on
+GCS, where there is no rename, a song's old objects are deleted manifest first, the files are
+uploaded, result.json next to last and the manifest last. A folder without a manifest that
+matches (an interrupted upload, a crash) or without the record (a plain ``generate`` folder)
+is never done: it is generated again and replaced.
 """
 
 from __future__ import annotations
@@ -41,12 +44,13 @@ from cc_motiongen.checkpoint.folder import (
 from cc_motiongen.data.storage import GCS_PROTOCOLS, is_local, open_filesystem
 from cc_motiongen.data.synth_real import AUDIO_SUFFIXES
 from cc_motiongen.errors import CCMGError, DataError
-from cc_motiongen.manifest import MANIFEST_NAME
+from cc_motiongen.manifest import MANIFEST_NAME, parse_manifest
 from cc_motiongen.output.folder import (
     BEST_NAME,
     CANDIDATES_NAME,
     HTML_NAME,
     PNG_NAME,
+    REQUIRED,
     RESULT_NAME,
     seal_generation,
     write_json,
@@ -147,6 +151,16 @@ def record_matches(result: bytes, sizes: dict[str, int], where: str) -> bool:
     )
 
 
+def manifest_matches(data: bytes, sizes: dict[str, int], where: str) -> bool:
+    """Whether ``data`` (MANIFEST.json's bytes) is a generation folder's manifest whose every
+    file is found with its size (``sizes``)."""
+    try:
+        doc = parse_manifest(data, where, REQUIRED, DataError)
+    except CCMGError:
+        return False
+    return all(sizes.get(name) == entry.get("bytes") for name, entry in doc["files"].items())
+
+
 @dataclass
 class Destination:
     """``OUT``: a local folder or a ``gs://`` prefix (through fsspec)."""
@@ -182,9 +196,15 @@ class Destination:
         return {"refresh": True} if self.remote else {}  # gcsfs caches listings
 
     def is_complete(self, stem: str) -> bool:
-        """Whether ``OUT/<stem>`` is a finished song (see the module docstring)."""
+        """Whether ``OUT/<stem>`` is a finished song (see the module docstring): its manifest
+        and its catalogue record both match the files found."""
         sizes = self.sizes(stem)
-        if RESULT_NAME not in sizes:
+        if MANIFEST_NAME not in sizes or RESULT_NAME not in sizes:
+            return False
+        listed = self.read(f"{stem}/{MANIFEST_NAME}")
+        if listed is None or not manifest_matches(
+            listed, sizes, self.url(f"{stem}/{MANIFEST_NAME}")
+        ):
             return False
         data = self.read(f"{stem}/{RESULT_NAME}")
         return data is not None and record_matches(data, sizes, self.url(f"{stem}/{RESULT_NAME}"))
@@ -238,17 +258,20 @@ class Destination:
                 shutil.rmtree(path, ignore_errors=True)
 
     def commit(self, staging: Path, stem: str) -> None:
-        """Put a sealed staging folder in place as ``OUT/<stem>`` (result.json last on GCS)."""
+        """Put a sealed staging folder in place as ``OUT/<stem>`` (on GCS: the manifest last,
+        result.json just before it)."""
         if not self.remote:
             LocalStorage().commit(staging, Path(self.path) / stem)
             return
         target = self._at(stem)
+        last = (RESULT_NAME, MANIFEST_NAME)
         if self.fs.exists(target):
             old = self.fs.find(target, **self._fresh())
-            old.sort(key=lambda name: not name.endswith(f"/{RESULT_NAME}"))  # result.json first
-            for name in old:
+            old.sort(key=lambda name: (not name.endswith(f"/{MANIFEST_NAME}"),
+                                       not name.endswith(f"/{RESULT_NAME}")))  # fmt: skip
+            for name in old:  # the manifest first: from then on the folder is not done
                 self.fs.rm_file(name)
-        names = sorted(p.name for p in staging.iterdir() if p.name != RESULT_NAME)
-        for name in (*names, RESULT_NAME):  # result.json last: then the folder is done
+        names = sorted(p.name for p in staging.iterdir() if p.name not in last)
+        for name in (*names, *last):  # the manifest last: then the folder is done
             self.fs.put_file(str(staging / name), f"{target}/{name}")
         self.fs.invalidate_cache(target)

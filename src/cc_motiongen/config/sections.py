@@ -308,7 +308,7 @@ class CloudConfig(Section):
 
 
 class DistributedConfig(Section):
-    """torchrun process group (training/distributed.py)."""
+    """torchrun process group (distributed.py)."""
 
     timeout_s: float = Field(300.0, gt=0, description="bound of every collective")
 
