@@ -17,7 +17,6 @@ import pytest
 import torch
 from inference_fixtures import FPS, SANITY, condition
 from stub_model import identity_normalizer, incoherent_velocity, make_sampler, shifted_accents
-from tiny_model import TinyRun
 
 from cc_motiongen.checkpoint.exported import load_model
 from cc_motiongen.config import (
@@ -44,6 +43,7 @@ from cc_motiongen.model.diffusion import GaussianDiffusion
 from cc_motiongen.output.folder import write_generation
 from cc_motiongen.results import GenerationResult
 from cc_motiongen.types import AudioFeatures, MotionDim
+from tiny_model import TinyRun
 
 # Five phrases whose frames differ by rounding (60, 61, 59, 61) and a shorter tail (44).
 EDGES = (0.0, 2.0, 4.03, 6.0, 8.02, 9.5)

@@ -34,7 +34,7 @@ from cc_motiongen.data.floor_frame import FloorFrame, frame_at, from_floor, to_f
 from cc_motiongen.errors import ConfigError, DataError
 from cc_motiongen.inference.sampler import MIN_FRAMES, SpeculativeSampler, resample_motion_frames
 from cc_motiongen.inference.song import song_context, song_spans
-from cc_motiongen.output.folder import ReportData
+from cc_motiongen.output.folder import InputRecord, ReportData
 from cc_motiongen.results import GenerationResult, Verdict
 from cc_motiongen.types import AudioCondition, Candidate, MotionDim, time_derivative
 from cc_motiongen.validation.beats import beat_alignment_batch
@@ -66,20 +66,19 @@ def song_frames(analysis: SongAnalysis, fps: float) -> int:
     return max(round(analysis.duration * fps), MIN_FRAMES)
 
 
-def check_previous_song(previous: ReportData, source: Path, song: dict[str, Any]) -> None:
+def check_previous_song(previous: ReportData, source: Path, song: InputRecord) -> None:
     """Refuse an earlier result that is not of this song (``song``: the new run's ``input``
     record: path and SHA-256; the hash decides, the path when the earlier one has none) or
     that holds non-finite frames. The folder was checked against its manifest when read."""
-    given = previous.result.get("input") or {}
+    given = previous.input
     where = source / "result.json"
-    if given.get("audio_sha256") is not None and given["audio_sha256"] != song["audio_sha256"]:
+    if given.audio_sha256 is not None and given.audio_sha256 != song.audio_sha256:
         raise DataError("the earlier result is of another song (its content differs)", file=where,
-                        key="input.audio_sha256", expected=song["audio_sha256"],
-                        found=given["audio_sha256"])  # fmt: skip
-    if given.get("audio_sha256") is None and not _same_path(given.get("audio"), song["audio"]):
+                        key="input.audio_sha256", expected=song.audio_sha256,
+                        found=given.audio_sha256)  # fmt: skip
+    if given.audio_sha256 is None and not _same_path(given.audio, song.audio):
         raise DataError("the earlier result is of another song (or records none)", file=where,
-                        key="input.audio", expected=song["audio"],
-                        found=given.get("audio"))  # fmt: skip
+                        key="input.audio", expected=song.audio, found=given.audio)  # fmt: skip
     bad = np.flatnonzero(~np.isfinite(previous.best).all(axis=1))
     if bad.size:
         raise DataError("the earlier result has non-finite frames", file=source / "best.npy",
@@ -92,10 +91,10 @@ def check_previous_grid(
 ) -> None:
     """Refuse an earlier result at another frame rate than the model's, or of another length
     than this song's at that rate."""
-    if previous.result["fps"] != fps:
+    if previous.fps != fps:
         raise DataError("the earlier result is at another frame rate than this model's",
                         file=source / "result.json", key="fps", expected=fps,
-                        found=previous.result["fps"])  # fmt: skip
+                        found=previous.fps)  # fmt: skip
     total = song_frames(analysis, fps)
     if previous.best.shape[0] != total:
         raise DataError("the earlier result is not a generation of this song's length",

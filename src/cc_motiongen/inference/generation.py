@@ -19,7 +19,7 @@ from pydantic import ValidationError
 
 from cc_motiongen.config import SamplingConfig, Settings
 from cc_motiongen.errors import CheckpointError, ConfigError
-from cc_motiongen.output.folder import load_generation
+from cc_motiongen.output.folder import InputRecord, load_generation
 from cc_motiongen.paths import check_input_file
 from cc_motiongen.results import GenerationResult
 from cc_motiongen.types import AudioCondition
@@ -197,7 +197,7 @@ def generate(
         assert audio is not None  # exactly one of the two, checked by check_request
         result, condition = _generate_song(sampler, audio, settings, sampling)
     info: dict[str, Any] = {
-        "input": input_record(features, audio, audio_as),
+        "input": input_record(features, audio, audio_as).to_json(),
         "model": {"path": str(loaded.source or options.model), "step": loaded.step},
         # the timesteps: the model's spacing unless the settings set one (from_model)
         "sampling": {
@@ -218,14 +218,14 @@ def generate(
 
 def input_record(
     features: str | Path | None, audio: str | Path | None, audio_as: str | Path | None = None
-) -> dict[str, Any]:
+) -> InputRecord:
     """result.json's ``input``: the file generated from (recorded as ``audio_as`` when given)
     and its SHA-256 (an edit checks that it regenerates the same song)."""
-    return {
-        "features": _text(features),
-        "audio": _text(audio_as or audio),
-        "audio_sha256": None if audio is None else file_sha256(Path(audio)),
-    }
+    return InputRecord(
+        features=_text(features),
+        audio=_text(audio_as or audio),
+        audio_sha256=None if audio is None else file_sha256(Path(audio)),
+    )
 
 
 def file_sha256(path: Path) -> str:

@@ -324,12 +324,41 @@ def staged_generation(out: str | Path, note: Callable[[str], None] = _to_stderr)
 
 
 @dataclass(frozen=True)
+class InputRecord:
+    """result.json's ``input``: the file a generation was drawn from (a stored phrase's
+    ``features`` or a song's ``audio``, as given) and the song's SHA-256 (None without one)."""
+
+    features: str | None = None
+    audio: str | None = None
+    audio_sha256: str | None = None
+
+    def to_json(self) -> dict[str, str | None]:
+        """The record as result.json holds it (this key order)."""
+        return {"features": self.features, "audio": self.audio, "audio_sha256": self.audio_sha256}
+
+    @classmethod
+    def from_json(cls, doc: dict[str, Any], path: Path) -> InputRecord:
+        """The record read back; a value that is neither text nor null is a DataError."""
+        values = {}
+        for name in ("features", "audio", "audio_sha256"):
+            value = doc.get(name)
+            if value is not None and not isinstance(value, str):
+                raise DataError("result.json's input names a file by its path (text)",
+                                file=path, key=f"input.{name}", expected="text or null",
+                                found=type(value).__name__)  # fmt: skip
+            values[name] = value
+        return cls(**values)
+
+
+@dataclass(frozen=True)
 class ReportData:
-    """What the report draws, read back from a generation folder."""
+    """A generation folder read back: result.json (``result``, the whole document the report
+    draws; ``fps`` and ``input`` typed), the returned motion and candidates.npz's arrays."""
 
     result: dict[str, Any]
     best: np.ndarray  # (F, 25)
     arrays: dict[str, np.ndarray]
+    input: InputRecord = InputRecord()
 
     @property
     def fps(self) -> float:
@@ -351,7 +380,8 @@ def load_generation(out: str | Path) -> ReportData:
     result = _result_doc(out / RESULT_NAME)
     best = _motion(_npy(out / BEST_NAME), out / BEST_NAME, result.get("frames"))
     arrays = _npz(out / CANDIDATES_NAME)
-    return ReportData(result=result, best=best, arrays=arrays)
+    stated = InputRecord.from_json(result["input"], out / RESULT_NAME)
+    return ReportData(result=result, best=best, arrays=arrays, input=stated)
 
 
 RESULT_KEYS: dict[str, type | tuple[type, ...]] = {"fps": (int, float), "input": dict,

@@ -202,7 +202,7 @@ def decode_generation(out: str | Path) -> tuple[DecodedMotion, Path | None]:
 
     out = Path(out)
     data = load_generation(out)
-    fps = check_fps(data.result.get("fps"), str(out / RESULT_NAME))
+    fps = check_fps(data.fps, str(out / RESULT_NAME))
     motion = decode_motion(data.best, fps, source=str(out / BEST_NAME))
-    audio = (data.result.get("input") or {}).get("audio")
+    audio = data.input.audio
     return motion, Path(audio) if audio else None
