@@ -78,6 +78,12 @@ def synth_data_command(
     mocap: Annotated[
         Path | None, typer.Option("--mocap", help="With --audio: BVH takes re-timed to it.")
     ] = None,
+    couplings: Annotated[
+        int,
+        typer.Option(
+            "--couplings", min=1, help="With --audio: built-in dancers coupled to each file."
+        ),
+    ] = 1,
     config: ConfigOption = None,
 ) -> None:
     """Write the built-in corpus: synthesised music with motion latents coupled to it."""
@@ -87,7 +93,7 @@ def synth_data_command(
     check_tracks(tracks, audio)
     check_output_folder(out)
     if audio is not None or mocap is not None:
-        echo(synth_real_lines(audio, out, settings, seed=seed, mocap=mocap))
+        echo(synth_real_lines(audio, out, settings, seed=seed, mocap=mocap, couplings=couplings))
     if tracks == 0:  # real music only: nothing synthesised to report
         return
     folders = synth_corpus(
@@ -156,7 +162,13 @@ def encode_bvh_command(
 
 
 def synth_real_lines(
-    audio: str | None, out: str | Path, settings: Settings, *, seed: int, mocap: Path | None
+    audio: str | None,
+    out: str | Path,
+    settings: Settings,
+    *,
+    seed: int,
+    mocap: Path | None,
+    couplings: int = 1,
 ) -> str:
     """The ``synth-data --audio/--mocap`` part of the command; returns what it prints: the
     tracks on real music, the capture takes re-timed to it, and what was skipped."""
@@ -164,7 +176,9 @@ def synth_real_lines(
 
     if audio is None:
         raise ConfigError("--mocap re-times the takes to real music: it needs --audio DIR")
-    corpus = synth_real_corpus(audio, out, settings.audio, settings.motion, seed=seed, mocap=mocap)
+    corpus = synth_real_corpus(
+        audio, out, settings.audio, settings.motion, seed=seed, mocap=mocap, couplings=couplings
+    )
     capture = sum(folder.name.startswith(MOCAP_PREFIX) for folder in corpus.folders)
     music = len(corpus.folders) - capture
     takes = f" and {capture} capture tracks re-timed to it" if mocap is not None else ""
