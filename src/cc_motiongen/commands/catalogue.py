@@ -2,8 +2,8 @@
 
 Each song's folder ``OUT/<stem>`` is what ``generate --audio SONG --out OUT/<stem>`` writes
 (:func:`~cc_motiongen.commands.generation.generate_to_folder`, same model, options and seed),
-plus a ``"catalogue"`` record in result.json, written last, that marks it complete
-(``commands.catalogue_store``). Run again, a complete song is ``skipped-done``; a partial one is
+plus a ``"catalogue"`` record in result.json of the report files; the folder's manifest,
+written last, marks it complete with the record (``commands.catalogue_store``). Run again, a complete song is ``skipped-done``; a partial one is
 generated again. SOURCE and OUT are local folders or ``gs://`` prefixes.
 
 **Ranks.** Under ``torchrun`` every rank takes the songs ``i % world_size == rank`` of the list
