@@ -4,7 +4,8 @@ Each song's folder ``OUT/<stem>`` is what ``generate --audio SONG --out OUT/<ste
 (:func:`~cc_motiongen.commands.generation.generate_to_folder`, same model, options and seed),
 plus a ``"catalogue"`` record in result.json of the report files; the folder's manifest,
 written last, marks it complete with the record (``commands.catalogue_store``). Run again, a
-complete song is ``skipped-done``; a partial one is generated again. SOURCE and OUT are local folders or ``gs://`` prefixes.
+complete song is ``skipped-done``; a partial one is generated again. SOURCE and OUT are local
+folders or ``gs://`` prefixes.
 
 **Ranks.** Under ``torchrun`` every rank takes the songs ``i % world_size == rank`` of the list
 sorted by file name. A song's result depends on the song, the model and the options alone (the
