@@ -1,6 +1,6 @@
 """A whole song, as ``cc-motiongen generate --audio SONG`` runs it with the defaults.
 
-The steps of ``inference.generation.generate_to_folder`` for an audio file, each timed: load the
+The steps of ``commands.generation.generate_to_folder`` for an audio file, each timed: load the
 bundled model (``load_s``), analyse the song (``featurize_s``), generate it phrase by phrase
 (``generate_song``; its recorded metrics split that into ``sampling_s``, ``validation_s`` and
 ``refinement_s``, the song-level seam check and refinement included), write the folder and render
@@ -91,13 +91,13 @@ def seam_figures(result: GenerationResult) -> dict[str, float]:
 def timed_song(args: argparse.Namespace) -> tuple[dict[str, float], GenerationResult, float]:
     """The generation's steps, each timed: (seconds per step, the song's result, music s)."""
     from cc_motiongen.checkpoint.exported import load_model
+    from cc_motiongen.commands.report import render_report
     from cc_motiongen.data.features import analyze_audio
     from cc_motiongen.device import resolve_device
     from cc_motiongen.inference.generation import resolve_model, sampling_with
     from cc_motiongen.inference.sampler import SpeculativeSampler
     from cc_motiongen.inference.song import generate_song
     from cc_motiongen.output.folder import write_generation
-    from cc_motiongen.report.render import render_report
     from cc_motiongen.results import with_beat_confidence
 
     settings = settings_for(args)
