@@ -61,6 +61,7 @@ from cc_motiongen.config import Settings, load_settings, settings_to_dict
 from cc_motiongen.errors import CCMGError, ConfigError
 from cc_motiongen.evaluation.command import evaluate_command
 from cc_motiongen.paths import check_output_folder, check_output_place
+from cc_motiongen.quick_exit import is_the_command, leave
 from cc_motiongen.render.commands import export_command, render_command
 
 app = typer.Typer(
@@ -110,15 +111,23 @@ def config_show(config: ConfigOption = None) -> None:
 
 
 def main() -> None:
-    """Console entry point: run the app, turning package errors into one clear line."""
+    """Console entry point: run the app, turning package errors into one clear line. When this
+    process is the command (``cc-motiongen``, ``python -m cc_motiongen``) it then ends without
+    the interpreter's teardown (:func:`cc_motiongen.quick_exit.leave`); called from another
+    program (a test, a script) it raises ``SystemExit`` as ``sys.exit`` does."""
     debug = "--debug" in sys.argv
     try:
-        app()  # standalone mode: usage errors are printed by typer and exit with status 2
-    except CCMGError as exc:
-        if debug:
-            raise
-        typer.echo(f"error: {exc}", err=True)
-        sys.exit(2)
+        try:
+            app()  # standalone mode: usage errors are printed by typer and exit with status 2
+        except CCMGError as exc:
+            if debug:
+                raise
+            typer.echo(f"error: {exc}", err=True)
+            sys.exit(2)
+    except SystemExit as exc:  # typer ends every command with sys.exit
+        if is_the_command():
+            leave(exc.code)
+        raise
 
 
 # ---------------------------------------------------------------- commands
@@ -180,23 +189,39 @@ def generate_command(
     --bvh / --mp4 also write the dance, decoded once for them and the report's player."""
     from cc_motiongen.inference.generation import edit_request, generate_to_folder, summary_lines
 
-    options: dict[str, Any] = dict(model=model, store_all=all_candidates, refine=refine,
-                                   num_candidates=candidates, steps=steps, guidance_scale=guidance,
-                                   eta=eta, seed=seed, min_passing=min_passing,
-                                   max_candidates=max_candidates)  # fmt: skip
+    options: dict[str, Any] = dict(
+        model=model,
+        store_all=all_candidates,
+        refine=refine,
+        num_candidates=candidates,
+        steps=steps,
+        guidance_scale=guidance,
+        eta=eta,
+        seed=seed,
+        min_passing=min_passing,
+        max_candidates=max_candidates,
+    )
     if audio_dir is not None:  # a catalogue of songs: inference/catalogue.py
         if (bvh, mp4) != (None, None):
-            raise ConfigError("--bvh and --mp4 name one song's files: not with --audio-dir",
-                              key="--bvh/--mp4")  # fmt: skip
-        raise typer.Exit(_catalogue(audio_dir, out, settings_for(config), (features, audio, edit),
-                                    options))  # fmt: skip
+            raise ConfigError(
+                "--bvh and --mp4 name one song's files: not with --audio-dir", key="--bvh/--mp4"
+            )
+        raise typer.Exit(
+            _catalogue(audio_dir, out, settings_for(config), (features, audio, edit), options)
+        )
     request = edit_request(edit, start, end, keep_channels, path)
     bvh_path = dance_path(out, bvh, DEFAULT_BVH, "--bvh")
     mp4_path = dance_path(out, mp4, DEFAULT_MP4, "--mp4")
     result = generate_to_folder(
-        out, settings_for(config), features=features, audio=audio, edit=request, bvh=bvh_path,
-        mp4=mp4_path, **options,
-    )  # fmt: skip
+        out,
+        settings_for(config),
+        features=features,
+        audio=audio,
+        edit=request,
+        bvh=bvh_path,
+        mp4=mp4_path,
+        **options,
+    )
     verdict, *lines = summary_lines(result, out, bvh=bvh_path, mp4=mp4_path)
     passed = result.metrics.selected_passed
     typer.echo(verdict if passed else f"warning: {verdict}", err=not passed)

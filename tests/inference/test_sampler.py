@@ -28,8 +28,8 @@ from cc_motiongen.config import SamplingConfig, load_settings
 from cc_motiongen.errors import ConfigError
 from cc_motiongen.inference.generation import BUNDLED_MODEL
 from cc_motiongen.inference.plan import plan
-from cc_motiongen.inference.ranking import rank_candidates
 from cc_motiongen.inference.sampler import SpeculativeSampler
+from cc_motiongen.inference.select import rank_candidates
 from cc_motiongen.output.folder import jsonable
 from cc_motiongen.types import AudioCondition, MotionDim
 
@@ -188,14 +188,14 @@ def test_diffusion_clip_value_reaches_the_sampler() -> None:
 
 def test_projection_off_is_the_clamp_only_sampler_bit_for_bit() -> None:
     """``sampling.project_x0 = false`` draws exactly what the sampler drew before the in-loop
-    projection existed: ``ddim_sample`` with the x0 clamp as its only hook."""
+    projection existed: ``GaussianDiffusion.sample`` with the x0 clamp as its only hook."""
     loaded = load_model(BUNDLED_MODEL)
     sampler = SpeculativeSampler.from_model(loaded)
     width = loaded.settings.unet.audio_channels
     audio = torch.randn(1, width, 64, generator=torch.Generator().manual_seed(1))
     cfg = sampler.sampling.model_copy(update={"steps": 5, "project_x0": False})
     drawn = sampler.draw(audio, None, [0, 1], 64, cfg, tempo=120.0)
-    before = loaded.diffusion.ddim_sample(
+    before = loaded.diffusion.sample(
         sampler.denoiser,
         (2, MotionDim.CHANNELS, 64),
         audio=audio,
