@@ -180,9 +180,15 @@ def synth_songs(folder: Path, count: int, duration: float) -> list[Song]:
         seed = FIRST_SEED + k
         audio, true_beats = synth_music(seed, float(tempo), duration, SR)
         path = folder / f"synth-{seed}-{tempo:.0f}bpm.wav"
-        sf.write(str(path), audio, SR)
+        if not path.is_file():  # a --work folder resumed keeps the songs its dances heard
+            sf.write(str(path), audio, SR)
         songs.append(Song(path.stem, path, f"synth_music({seed}, {tempo:.1f} bpm)", true_beats))
     return songs
+
+
+def finished(work: Path, song: Song, setting: str) -> bool:
+    out = work / f"{song.name}.beat_phase-{setting}"
+    return (out / "dance.bvh").is_file() and (out / "result.json").is_file()
 
 
 def generate(song: Song, out: Path, beat_phase: str, args: argparse.Namespace) -> float | None:
@@ -309,6 +315,11 @@ def main() -> None:
     parser.add_argument("--extra-audio", type=Path, nargs="*", default=[])
     parser.add_argument("--settings", nargs="+", choices=list(SETTINGS), default=["off", "on"])
     parser.add_argument("--seed", type=int, default=0, help="generate's --seed, every song")
+    parser.add_argument(
+        "--no-generate",
+        action="store_true",
+        help="measure only the songs of --work already generated in every setting",
+    )
     parser.add_argument("--candidates", type=int, default=None, help="default: generate's")
     parser.add_argument("--steps", type=int, default=None, help="DDIM steps; default: generate's")
     parser.add_argument(
@@ -323,6 +334,8 @@ def main() -> None:
         songs += [Song(p.stem, p, f"recording {p}", None) for p in args.extra_audio]
         dances: dict[str, list[Dance]] = {setting: [] for setting in args.settings}
         for song in songs:  # both settings of a song back to back: a cut-short run pairs
+            if args.no_generate and not all(finished(work, song, s) for s in args.settings):
+                continue
             for setting in args.settings:
                 out = work / f"{song.name}.beat_phase-{setting}"
                 dance = measure(
