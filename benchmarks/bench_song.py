@@ -1,6 +1,6 @@
 """A whole song, as ``cc-motiongen generate --audio SONG`` runs it with the defaults.
 
-The steps of ``inference.generation.generate_to_folder`` for an audio file, each timed: load the
+The steps of ``commands.generation.generate_to_folder`` for an audio file, each timed: load the
 bundled model (``load_s``), analyse the song (``featurize_s``), generate it phrase by phrase
 (``generate_song``; its recorded metrics split that into ``sampling_s``, ``validation_s`` and
 ``refinement_s``, the song-level seam check and refinement included), write the folder and render
@@ -71,30 +71,33 @@ def settings_for(args: argparse.Namespace):
 
 def seam_figures(result: GenerationResult) -> dict[str, float]:
     """Largest rotation step (degrees) and jerk within 3 frames of a seam, and of the song."""
-    from cc_motiongen.validation.sanity import jerk_magnitude, max_rotation_deg, quaternion_norms
+    from cc_motiongen.contract import jerk_magnitude
+    from cc_motiongen.types import MotionDim
+    from cc_motiongen.validation.sanity import max_rotation_deg, quaternion_norms
 
     motion = result.best.motion[None]
+    path = motion[..., MotionDim.POSITION]
     rotation, jerk = [0.0], [0.0]
     for seam in (p.start_frame for p in result.phrases[1:]):
         window = motion[:, max(seam - 4, 0) : seam + 3]  # steps and jerks touching the seam
         rotation.append(float(max_rotation_deg(window, quaternion_norms(window))[0]))
-        jerk.append(float(jerk_magnitude(window, result.fps).max()))
+        jerk.append(float(jerk_magnitude(window[..., MotionDim.POSITION], result.fps).max()))
     song_rotation = max_rotation_deg(motion, quaternion_norms(motion))[0]
     return dict(seam_rotation_deg=round(max(rotation), 2), seam_jerk=round(max(jerk), 1),
                 song_rotation_deg=round(float(song_rotation), 2),
-                song_jerk=round(float(jerk_magnitude(motion, result.fps).max()), 1))  # fmt: skip
+                song_jerk=round(float(jerk_magnitude(path, result.fps).max()), 1))  # fmt: skip
 
 
 def timed_song(args: argparse.Namespace) -> tuple[dict[str, float], GenerationResult, float]:
     """The generation's steps, each timed: (seconds per step, the song's result, music s)."""
     from cc_motiongen.checkpoint.exported import load_model
+    from cc_motiongen.commands.report import render_report
     from cc_motiongen.data.features import analyze_audio
     from cc_motiongen.device import resolve_device
     from cc_motiongen.inference.generation import resolve_model, sampling_with
     from cc_motiongen.inference.sampler import SpeculativeSampler
     from cc_motiongen.inference.song import generate_song
     from cc_motiongen.output.folder import write_generation
-    from cc_motiongen.report.render import render_report
     from cc_motiongen.results import with_beat_confidence
 
     settings = settings_for(args)

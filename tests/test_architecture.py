@@ -6,48 +6,58 @@ fake packages built in ``tmp_path``. Every import counts: at module level, insid
 under ``if TYPE_CHECKING:`` (a cycle dodged with a typing-only import is still a cycle).
 
 Files are cut by concept, not by a line count: there is no length limit. What is enforced instead
-is the layering docs/architecture.md states, package by package (``LAYERS``).
+is the layering docs/architecture.md states, package by package (``LAYERS``, which must be the
+document's table row for row), that the document names every module in its package's paragraph,
+and that no two functions of the package have the same body (``duplicate_bodies``: an ast hash of
+each body, so a copy-pasted sibling is found whatever its name, docstring, comments or
+formatting).
 """
 
 from __future__ import annotations
 
 import ast
+import hashlib
+import re
+from collections import defaultdict
 from pathlib import Path
 from textwrap import dedent
 
 PACKAGE = Path(__file__).resolve().parents[1] / "src" / "cc_motiongen"
+DOCUMENT = Path(__file__).resolve().parents[1] / "docs" / "architecture.md"
 
 # What each top-level package or module of cc_motiongen may import (besides itself), as
 # docs/architecture.md states it, from the bottom up (None: the top, which may import anything).
 # A unit missing here is an error: a new package takes its place in the layers, here and in the
 # document, when it is made.
-_FLOOR = {"errors", "types", "results", "atomic", "manifest", "paths", "values"}
+_FLOOR = {"errors", "types", "contract", "results", "atomic", "manifest", "paths"}
 LAYERS: dict[str, set[str] | None] = {
     "errors": set(),
     "types": {"errors"},
+    "contract": {"errors", "types"},
     "results": {"errors", "types"},
     "atomic": {"errors", "types"},
     "manifest": {"errors", "atomic"},
     "paths": {"errors"},
-    "values": {"errors"},
-    "config": {"errors", "types", "values", "paths"},
+    "config": {"errors", "types", "paths"},
     "device_probe": {"atomic", "errors"},
     "device": {"config", "errors", "types", "device_probe"},
+    "distributed": {"config", "errors"},
     "data": _FLOOR | {"config"},
     "model": _FLOOR | {"config", "device", "data"},
     "validation": _FLOOR | {"config", "data"},
     "checkpoint": _FLOOR | {"config", "data", "model"},
-    "training": _FLOOR | {"config", "device", "data", "model", "validation", "checkpoint"},
+    "training": _FLOOR
+    | {"config", "device", "distributed", "data", "model", "validation", "checkpoint"},
     "output": _FLOOR,
     "render": _FLOOR | {"data", "output"},
     "report": _FLOOR | {"config", "validation", "render", "output"},
     "inference": _FLOOR
-    | {"config", "device", "data", "model", "validation", "checkpoint", "output"}
-    | {"render", "report"},
+    | {"config", "device", "data", "model", "validation", "checkpoint", "output", "render"},
     "evaluation": _FLOOR
-    | {"config", "device", "data", "model", "validation", "checkpoint", "output"}
-    | {"render", "report", "inference", "training", "cli_options"},
-    "cli_options": _FLOOR | {"config", "data"},
+    | {"config", "device", "distributed", "data", "model", "validation", "checkpoint"}
+    | {"output", "render", "report", "inference", "training"},
+    "quick_exit": set(),  # the console entry's end of the process
+    "commands": None,  # the command layer: above every package but cli
     "cli": None,  # the top: it may import anything
     "__main__": {"cli"},
     "cc_motiongen": set(),  # the package's __init__ imports nothing of it
@@ -190,6 +200,74 @@ def layer_violations(graph: Graph, layers: dict[str, set[str] | None]) -> list[s
     return found
 
 
+# Bodies smaller than this many ast nodes are idioms, not logic (``...`` of a protocol,
+# ``return self`` of ``__enter__``, ``return self._x``); from ``return a - b`` on they count.
+MIN_BODY_NODES = 6
+
+
+def body_hash(node: ast.FunctionDef | ast.AsyncFunctionDef) -> str | None:
+    """SHA-256 of the function's body (its docstring left out) as ast, or None below
+    :data:`MIN_BODY_NODES`; the function's name, arguments, decorators, docstring, comments
+    and formatting do not count (its local names do)."""
+    body = node.body
+    first = body[0] if body else None
+    if isinstance(first, ast.Expr) and isinstance(first.value, ast.Constant):
+        body = body[1:] if isinstance(first.value.value, str) else body
+    module = ast.Module(body=body, type_ignores=[])
+    if sum(1 for _ in ast.walk(module)) < MIN_BODY_NODES:
+        return None
+    return hashlib.sha256(ast.dump(module, annotate_fields=False).encode()).hexdigest()
+
+
+def duplicate_bodies(root: Path) -> list[list[str]]:
+    """Groups of ``file:line name`` of the functions under ``root`` that share a body."""
+    found: dict[str, list[str]] = defaultdict(list)
+    for path in sorted(root.rglob("*.py")):
+        for node in ast.walk(ast.parse(path.read_text(), filename=str(path))):
+            if isinstance(node, ast.FunctionDef | ast.AsyncFunctionDef):
+                digest = body_hash(node)
+                if digest is not None:
+                    where = path.relative_to(root.parent).as_posix()
+                    found[digest].append(f"{where}:{node.lineno} {node.name}")
+    return sorted(group for group in found.values() if len(group) > 1)
+
+
+def document_layers(text: str, floor: set[str]) -> dict[str, set[str] | None]:
+    """The table of the document's last section: ``| `unit` | may import |`` rows, where a cell
+    names units in backticks, "the floor" (``floor``), "nothing" or "anything" (None)."""
+    layers: dict[str, set[str] | None] = {}
+    for row in re.findall(r"^\| `([\w.]+)` \| (.+) \|$", text, flags=re.MULTILINE):
+        unit, cell = row
+        names = set(re.findall(r"`([\w.]+)`", cell)) | (floor if "the floor" in cell else set())
+        layers[unit] = None if cell.strip() == "anything" else names
+    return layers
+
+
+def unnamed_modules(text: str, root: Path) -> list[str]:
+    """Modules of the package ``root`` the document does not name: a module of a subpackage in
+    backticks (``name`` or ``name.py``) in the paragraph that opens with ``**`package/`**``, a
+    top-level module as ``name.py`` in backticks anywhere."""
+    paragraphs = {
+        match.group(1): paragraph
+        for paragraph in text.split("\n\n")
+        if (match := re.match(r"\*\*`(\w+)/`\*\*", paragraph))
+    }
+    named = set(re.findall(r"`([\w.]+)`", text))
+    missing = []
+    for name, path in sorted(module_names(root).items()):
+        parts = name.split(".")[1:]
+        if not parts or (path.name == "__init__.py" and len(parts) == 1):
+            continue  # the root package; a subpackage is its paragraph
+        if len(parts) == 1:
+            if f"{parts[0]}.py" not in named:
+                missing.append(name)
+            continue
+        tokens = set(re.findall(r"`([\w.]+)`", paragraphs.get(parts[0], "")))
+        if parts[-1] not in tokens and f"{parts[-1]}.py" not in tokens:
+            missing.append(name)
+    return missing
+
+
 def write_package(root: Path, files: dict[str, str]) -> Path:
     """A fake package under ``root``: relative file name -> source; returns the package folder."""
     for name, source in files.items():
@@ -273,6 +351,47 @@ def test_layer_violations_name_the_import_and_the_unknown_unit(tmp_path) -> None
     assert layer_violations(import_graph(pkg), {**layers, "low": {"high"}, "stray": {"low"}}) == []
 
 
+def test_duplicate_bodies_are_found_whatever_their_names_docstrings_and_layout(tmp_path) -> None:
+    pkg = write_package(
+        tmp_path,
+        {
+            "pkg/__init__.py": "",
+            "pkg/a.py": """
+                def speed(v, fps):
+                    \"\"\"One docstring.\"\"\"
+                    return (v[1:] - v[:-1]) * fps  # a comment
+
+
+                class Thing:
+                    def __enter__(self):
+                        return self
+
+                    def stub(self): ...
+            """,
+            "pkg/sub/__init__.py": "",
+            "pkg/sub/b.py": """
+                def rate(v, fps):
+                    \"\"\"Another docstring.\"\"\"
+                    return (v[1:] - v[:-1]) * (
+                        fps
+                    )
+
+
+                def other(v, fps):
+                    return (v[1:] - v[:-1]) / fps
+
+
+                class Other:
+                    def __enter__(self):
+                        return self
+
+                    def stub(self): ...
+            """,
+        },
+    )
+    assert duplicate_bodies(pkg) == [["pkg/a.py:2 speed", "pkg/sub/b.py:2 rate"]]
+
+
 # --- the package ----------------------------------------------------------------------------
 
 
@@ -290,3 +409,54 @@ def test_the_package_follows_the_layers_of_docs_architecture() -> None:
     assert not violations, "imports against the layers of docs/architecture.md:\n" + "\n".join(
         violations
     )
+
+
+def test_no_two_functions_of_the_package_have_the_same_body() -> None:
+    groups = duplicate_bodies(PACKAGE)
+    assert not groups, "functions with the same body (make one serve):\n" + "\n".join(
+        ", ".join(group) for group in groups
+    )
+
+
+def test_the_layers_are_the_table_of_docs_architecture() -> None:
+    stated = document_layers(DOCUMENT.read_text(), _FLOOR)
+    assert stated == LAYERS, {
+        unit: (stated.get(unit), LAYERS.get(unit))
+        for unit in sorted(set(stated) | set(LAYERS))
+        if stated.get(unit) != LAYERS.get(unit)
+    }
+
+
+def test_docs_architecture_names_every_module_in_its_package() -> None:
+    missing = unnamed_modules(DOCUMENT.read_text(), PACKAGE)
+    assert not missing, "modules docs/architecture.md does not name:\n" + "\n".join(missing)
+
+
+def test_the_document_readers_on_a_small_document(tmp_path) -> None:
+    pkg = write_package(
+        tmp_path,
+        {
+            "pkg/__init__.py": "",
+            "pkg/low.py": "",
+            "pkg/high/__init__.py": "",
+            "pkg/high/a.py": "",
+            "pkg/high/b.py": "",
+        },
+    )
+    text = dedent(
+        """\
+        **`high/`** owns `a`.
+
+        Elsewhere `b` and `low.py`.
+
+        | `low` | nothing |
+        | `high` | the floor, `low` |
+        | `top` | anything |
+        """
+    )
+    assert document_layers(text, {"errors"}) == {
+        "low": set(),
+        "high": {"errors", "low"},
+        "top": None,
+    }
+    assert unnamed_modules(text, pkg) == ["pkg.high.b"]  # named, but not in its paragraph

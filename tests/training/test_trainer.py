@@ -10,7 +10,6 @@ from typing import Any
 import pytest
 import torch
 from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
-from training_corpus import TINY, deep_merge
 
 from cc_motiongen.checkpoint.exported import load_model
 from cc_motiongen.checkpoint.training import Progress, latest_checkpoint, load_checkpoint
@@ -23,6 +22,7 @@ from cc_motiongen.training.run import check_data_widths, resumed_settings, smoke
 from cc_motiongen.training.schedule import amp_dtype, lr_factor
 from cc_motiongen.training.train_data import prepare_train_data
 from cc_motiongen.training.trainer import Trainer
+from tiny_model import TINY, deep_merge
 
 QUIET = {"val_every": 1000, "sample_every": 1000}  # cadences off where a test does not need them
 
@@ -175,7 +175,7 @@ def test_model_widths_come_from_the_data_and_load_model_reads_the_export(
     for key, value in loaded.denoiser.state_dict().items():
         assert torch.equal(value, ema[key]), key
     gens = [torch.Generator().manual_seed(k) for k in range(2)]
-    x = loaded.diffusion.ddim_sample(
+    x = loaded.diffusion.sample(
         loaded.denoiser,
         (2, 25, 16),
         audio=torch.zeros(2, 163, 16),

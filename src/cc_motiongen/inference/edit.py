@@ -25,19 +25,19 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-import torch
 
 from cc_motiongen.config import SamplingConfig
+from cc_motiongen.contract import time_derivative
 from cc_motiongen.data.condition import song_condition
 from cc_motiongen.data.features import SongAnalysis
 from cc_motiongen.data.floor_frame import FloorFrame, frame_at, from_floor, to_floor
 from cc_motiongen.errors import ConfigError, DataError
-from cc_motiongen.inference.sampler import MIN_FRAMES, SpeculativeSampler, resample_motion_frames
+from cc_motiongen.inference.inpaint import edit_inpaint
+from cc_motiongen.inference.sampler import MIN_FRAMES, SpeculativeSampler
 from cc_motiongen.inference.song import song_context, song_spans
-from cc_motiongen.output.folder import ReportData
+from cc_motiongen.output.folder import InputRecord, ReportData
 from cc_motiongen.results import GenerationResult, Verdict
-from cc_motiongen.types import AudioCondition, Candidate, MotionDim, time_derivative
-from cc_motiongen.validation.beats import beat_alignment_batch
+from cc_motiongen.types import AudioCondition, Candidate, MotionDim
 
 RAMP_FRAMES = 24  # cross-fade inside the stretch at each seam (fewer in a short stretch)
 HELD_EDGE = 2  # frames at each end of the stretch kept as they were (derivatives reach 2 in)
@@ -66,25 +66,36 @@ def song_frames(analysis: SongAnalysis, fps: float) -> int:
     return max(round(analysis.duration * fps), MIN_FRAMES)
 
 
-def check_previous_song(previous: ReportData, source: Path, song: dict[str, Any]) -> None:
+def check_previous_song(previous: ReportData, source: Path, song: InputRecord) -> None:
     """Refuse an earlier result that is not of this song (``song``: the new run's ``input``
     record: path and SHA-256; the hash decides, the path when the earlier one has none) or
     that holds non-finite frames. The folder was checked against its manifest when read."""
-    given = previous.result.get("input") or {}
+    given = previous.input
     where = source / "result.json"
-    if given.get("audio_sha256") is not None and given["audio_sha256"] != song["audio_sha256"]:
-        raise DataError("the earlier result is of another song (its content differs)", file=where,
-                        key="input.audio_sha256", expected=song["audio_sha256"],
-                        found=given["audio_sha256"])  # fmt: skip
-    if given.get("audio_sha256") is None and not _same_path(given.get("audio"), song["audio"]):
-        raise DataError("the earlier result is of another song (or records none)", file=where,
-                        key="input.audio", expected=song["audio"],
-                        found=given.get("audio"))  # fmt: skip
+    if given.audio_sha256 is not None and given.audio_sha256 != song.audio_sha256:
+        raise DataError(
+            "the earlier result is of another song (its content differs)",
+            file=where,
+            key="input.audio_sha256",
+            expected=song.audio_sha256,
+            found=given.audio_sha256,
+        )
+    if given.audio_sha256 is None and not _same_path(given.audio, song.audio):
+        raise DataError(
+            "the earlier result is of another song (or records none)",
+            file=where,
+            key="input.audio",
+            expected=song.audio,
+            found=given.audio,
+        )
     bad = np.flatnonzero(~np.isfinite(previous.best).all(axis=1))
     if bad.size:
-        raise DataError("the earlier result has non-finite frames", file=source / "best.npy",
-                        expected="finite values",
-                        found=f"{bad.size} frames, first {int(bad[0])}")  # fmt: skip
+        raise DataError(
+            "the earlier result has non-finite frames",
+            file=source / "best.npy",
+            expected="finite values",
+            found=f"{bad.size} frames, first {int(bad[0])}",
+        )
 
 
 def check_previous_grid(
@@ -92,15 +103,23 @@ def check_previous_grid(
 ) -> None:
     """Refuse an earlier result at another frame rate than the model's, or of another length
     than this song's at that rate."""
-    if previous.result["fps"] != fps:
-        raise DataError("the earlier result is at another frame rate than this model's",
-                        file=source / "result.json", key="fps", expected=fps,
-                        found=previous.result["fps"])  # fmt: skip
+    if previous.fps != fps:
+        raise DataError(
+            "the earlier result is at another frame rate than this model's",
+            file=source / "result.json",
+            key="fps",
+            expected=fps,
+            found=previous.fps,
+        )
     total = song_frames(analysis, fps)
     if previous.best.shape[0] != total:
-        raise DataError("the earlier result is not a generation of this song's length",
-                        file=source / "best.npy", key="frames", expected=total,
-                        found=previous.best.shape[0])  # fmt: skip
+        raise DataError(
+            "the earlier result is not a generation of this song's length",
+            file=source / "best.npy",
+            key="frames",
+            expected=total,
+            found=previous.best.shape[0],
+        )
 
 
 def _same_path(a: object, b: object) -> bool:
@@ -126,8 +145,12 @@ def held_channels(names: tuple[str, ...], path: bool) -> list[int]:
     held: set[int] = set()
     for name in (*names, *(("position", "velocity", "acceleration") if path else ())):
         if name not in MotionDim.GROUPS:
-            raise ConfigError("unknown channel group", key="--keep-channels",
-                              expected=sorted(MotionDim.GROUPS), found=name)  # fmt: skip
+            raise ConfigError(
+                "unknown channel group",
+                key="--keep-channels",
+                expected=sorted(MotionDim.GROUPS),
+                found=name,
+            )
         held.update(range(MotionDim.CHANNELS)[MotionDim.GROUPS[name]])
     return sorted(held)
 
@@ -142,8 +165,12 @@ def with_path(previous: np.ndarray, path_file: Path, f0: int, f1: int, fps: floa
     if path.ndim == 2 and path.shape == (previous.shape[0], 3):
         path = path[f0:f1]
     if path.shape != (f1 - f0, 3) or not np.isfinite(path).all():
-        raise DataError("the path must be finite (F, 3): the stretch's or the song's frames",
-                        file=path_file, expected=(f1 - f0, 3), found=path.shape)  # fmt: skip
+        raise DataError(
+            "the path must be finite (F, 3): the stretch's or the song's frames",
+            file=path_file,
+            expected=(f1 - f0, 3),
+            found=path.shape,
+        )
     target = previous.copy()
     target[f0:f1, MotionDim.POSITION] = path
     velocity = time_derivative(target[:, MotionDim.POSITION].astype(np.float64), fps)
@@ -161,30 +188,6 @@ def edit_window(f0: int, f1: int, total: int, pad: int) -> tuple[int, int]:
     return w0, w1
 
 
-def edit_inpaint(
-    sampler: SpeculativeSampler,
-    window: np.ndarray,
-    a: int,
-    b: int,
-    held: list[int],
-    *,
-    tempo: float | None,
-) -> tuple[torch.Tensor, torch.Tensor]:
-    """Known values ``(1, 25, G)`` normalised and mask ``(1, 25, G)`` on the draw grid at
-    ``tempo`` (:meth:`SpeculativeSampler.draw_frames`, as ``generate`` draws it): every
-    channel outside output frames ``a:b`` of ``window (W, 25)``, the held channels inside."""
-    frames = window.shape[0]
-    grid = sampler.draw_frames(frames, tempo)
-    on_grid = window if grid == frames else resample_motion_frames(window, grid)
-    values = sampler.normalizer.normalize_motion(on_grid).astype(np.float32)
-    times = np.arange(grid) * (frames / grid)  # in output frames
-    outside = (times < a) | (times > b - 1)
-    mask = np.zeros((1, MotionDim.CHANNELS, grid), dtype=np.float32)
-    mask[..., outside] = 1.0
-    mask[:, held, :] = 1.0
-    return torch.as_tensor(values.T[None].copy()), torch.as_tensor(mask)
-
-
 def edit_song(
     sampler: SpeculativeSampler,
     analysis: SongAnalysis,
@@ -197,16 +200,20 @@ def edit_song(
     fps = sampler.fps
     total = song_frames(analysis, fps)
     if previous.shape != (total, MotionDim.CHANNELS):
-        raise DataError("the earlier result is not a generation of this song at this model's fps",
-                        file=request.source, expected=(total, MotionDim.CHANNELS),
-                        found=previous.shape)  # fmt: skip
+        raise DataError(
+            "the earlier result is not a generation of this song at this model's fps",
+            file=request.source,
+            expected=(total, MotionDim.CHANNELS),
+            found=previous.shape,
+        )
     f0, f1 = stretch_frames(request, fps, total)
     held = held_channels(request.keep_channels, request.path is not None)
     target = previous if request.path is None else with_path(previous, request.path, f0, f1, fps)
     w0, w1 = edit_window(f0, f1, total, max(sampling.overlap_frames, 1))
     condition = song_condition(analysis, (w0 / fps, w1 / fps))
-    context = song_context(sampler, _before(analysis, target, f0, fps), _index(analysis, f0, fps),
-                           f0 / fps, analysis)  # fmt: skip
+    context = song_context(
+        sampler, _before(analysis, target, f0, fps), _index(analysis, f0, fps), f0 / fps, analysis
+    )
     if context is not None:
         condition = replace(condition, context=context[1])
     # a floor-frame model draws in the window's floor frame; a world model where it is
@@ -217,11 +224,17 @@ def edit_song(
     drawn = sampler.generate(condition, w1 - w0, sampling, inpaint)
     song, chosen = _splice_best(sampler, drawn, target, (f0, f1, w0), held, analysis, frame)
     record = {
-        "source": str(request.source), "from_s": request.start_s, "to_s": request.end_s,
-        "frames": [f0, f1], "window": [w0, w1], "keep_channels": list(request.keep_channels),
-        "held_channels": held, "path": None if request.path is None else str(request.path),
-        "selected_candidate": chosen.index, "seams": seam_jumps(song.motion, [f0, f1]),
-    }  # fmt: skip
+        "source": str(request.source),
+        "from_s": request.start_s,
+        "to_s": request.end_s,
+        "frames": [f0, f1],
+        "window": [w0, w1],
+        "keep_channels": list(request.keep_channels),
+        "held_channels": held,
+        "path": None if request.path is None else str(request.path),
+        "selected_candidate": chosen.index,
+        "seams": seam_jumps(song.motion, [f0, f1]),
+    }
     result = GenerationResult(
         best=song,
         candidates=(song,),
@@ -266,13 +279,13 @@ def _splice_best(
         # the fade's own slope enters D[position]: derive velocity/acceleration after it
         songs[k] = coherent(songs[k], f0, f1, sampler.fps, held)
     condition = song_condition(analysis, (0.0, analysis.duration))
-    reports = sampler.checker.check_batch(songs, sampler.fps, condition.tempo)
+    reports = sampler.assessor.check(songs, condition)
     k = next((i for i, r in enumerate(reports) if r.passed), 0)
-    score = sampler.scorer.score_batch(songs[k : k + 1], sampler.fps, condition)[0]
-    bas = beat_alignment_batch(songs[k : k + 1], sampler.fps, condition, sampler.bas_sigma)[0]
-    song = Candidate(order[k].index, order[k].seed, songs[k], reports[k],
-                     score if reports[k].passed else None, bas)  # fmt: skip
-    return song, order[k]
+    chosen = order[k]
+    song = sampler.assessor.candidates(
+        songs[k : k + 1], [chosen.seed], condition, [reports[k]], [chosen.index]
+    )[0]
+    return song, chosen
 
 
 def coherent(motion: np.ndarray, f0: int, f1: int, fps: float, held: list[int]) -> np.ndarray:

@@ -33,7 +33,7 @@ from __future__ import annotations
 
 import time
 from dataclasses import dataclass, replace
-from typing import Any
+from typing import Any, Literal
 
 import numpy as np
 import torch
@@ -43,15 +43,13 @@ from cc_motiongen.data.condition import song_condition
 from cc_motiongen.data.features import PhraseSpan, SongAnalysis
 from cc_motiongen.data.floor_frame import frame_at, from_floor, to_floor
 from cc_motiongen.data.history import PhraseHistory, bar_phase, build_history, phrase_summary
-from cc_motiongen.inference.refine import RefinementOutcome, refine_candidate
+from cc_motiongen.inference.draw import phrase_sampling
+from cc_motiongen.inference.inpaint import seam_inpaint
 from cc_motiongen.inference.sampler import MIN_FRAMES, SpeculativeSampler
-from cc_motiongen.inference.song_batch import (
-    draw_two_pass,
-    phrase_sampling,
-    seam_inpaint,
-    song_schedule,
-)
+from cc_motiongen.inference.select import RefinementOutcome
+from cc_motiongen.inference.song_batch import draw_two_pass
 from cc_motiongen.model.conditioning import ContextInputs
+from cc_motiongen.model.contract import Beats, ContractProjection
 from cc_motiongen.model.denoiser import ContextDenoiser
 from cc_motiongen.results import (
     GenerationMetrics,
@@ -60,9 +58,9 @@ from cc_motiongen.results import (
     Verdict,
 )
 from cc_motiongen.types import AudioCondition, Candidate
-from cc_motiongen.validation.beats import beat_alignment_batch
 
 Span = tuple[float, float, str]  # start (s), end (s), kind
+Schedule = Literal["two_pass", "in_order"]
 
 
 @dataclass(frozen=True)
@@ -72,6 +70,7 @@ class SongResult:
     result: GenerationResult
     condition: AudioCondition
     history: tuple[np.ndarray, ...] = ()  # per phrase: the (count, 2C) summaries it was given
+    stitched: np.ndarray | None = None  # (F, 25): the song as stitched, before seam refinement
 
 
 def merge_short(spans: list[PhraseSpan], min_s: float) -> list[Span]:
@@ -102,6 +101,11 @@ def song_spans(analysis: SongAnalysis, fps: float) -> list[Span]:
     ]
 
 
+def song_schedule(sampler: SpeculativeSampler, sampling: SamplingConfig) -> Schedule:
+    """The schedule that runs: ``sampling.song_schedule``, in order for a context model."""
+    return "in_order" if isinstance(sampler.denoiser, ContextDenoiser) else sampling.song_schedule
+
+
 def generate_song(
     sampler: SpeculativeSampler,
     analysis: SongAnalysis,
@@ -126,11 +130,11 @@ def generate_song(
         SongPhrase(i, span[2], *frames, span[0], span[1], result, result.refined)
         for i, (span, frames, (result, _)) in enumerate(zip(spans, ranges, drawn, strict=True))
     ]
-    motion = np.concatenate([piece for _, piece in drawn])[:total].astype(np.float32)
-    if sampling.project_x0:  # seams: derivatives made coherent with the stitched position
-        beats = sampler.music_beats(sampling, song_condition(analysis))
-        motion = sampler.projection.time_major(motion[None], fps, None, beats)[0]
     condition = song_condition(analysis, (0.0, analysis.duration))
+    projection = sampler.projection if sampling.project_x0 else None
+    beats = sampler.music_beats(sampling, condition)
+    pieces = [piece for _, piece in drawn]
+    motion = stitch(pieces, total, projection, fps, condition.tempo, beats)
     best, outcome = _stitched(sampler, motion, condition, sampling)
     if outcome is not None and outcome.record.accepted:  # the whole song moved: every phrase
         phrases = [replace(p, refined=True) for p in phrases]
@@ -144,7 +148,34 @@ def generate_song(
         phrases=tuple(phrases),
         schedule=schedule,
     )
-    return SongResult(song, condition, tuple(given))
+    return SongResult(song, condition, tuple(given), motion)
+
+
+def stitch(
+    pieces: list[np.ndarray],
+    total: int,
+    projection: ContractProjection | None,
+    fps: float,
+    tempo: float | None,
+    beats: Beats | None = None,
+) -> np.ndarray:
+    """The song's ``(total, 25)`` float32 motion: the phrases' ``(F_i, 25)`` pieces end to end,
+    projected onto the latent contract at the song's ``tempo`` (and its ``beats``, whose phase
+    the phase channel takes: ``SpeculativeSampler.music_beats``) as each phrase was at its own
+    (``projection`` None: ``sampling.project_x0`` off, the pieces as they are).
+
+    The projection makes the derivatives coherent with the stitched position and orientation
+    and pulls the song's phase rate to the tempo. The rate is a least-squares slope, and each
+    phrase's is pulled to the tempo over its own frames, whose ends it hardly weighs; a phrase's
+    phase stalls at its ends (its last output frames lie past the draw grid's last frame and
+    hold its value; the next phrase's first free frames may stall, held monotone, before its
+    phase runs on: docs/inference.md), and the song's slope, which weighs those ends like any
+    other frames, fell short of the tempo by more than the checker's tolerance although every
+    phrase passed."""
+    motion = np.concatenate(pieces)[:total].astype(np.float32)
+    if projection is None:
+        return motion
+    return projection.time_major(motion[None], fps, tempo, beats)[0]
 
 
 def phrase_ranges(spans: list[Span], total: int, fps: float) -> list[tuple[int, int]]:
@@ -272,27 +303,13 @@ def _stitched(
     condition: AudioCondition,
     sampling: SamplingConfig,
 ) -> tuple[Candidate, RefinementOutcome | None]:
-    """The stitched song checked and scored as one candidate; refined when it fails (and
-    refinement is on), the refinement kept only if the song then passes."""
-    fps = sampler.fps
-    report = sampler.checker.check_batch(motion[None], fps, condition.tempo)[0]
-    score = sampler.scorer.score_batch(motion[None], fps, condition)[0] if report.passed else None
-    song = Candidate(0, sampling.seed, motion, report, score)
-    outcome = None
-    if not report.passed and sampler.refine.enabled:
-        outcome = refine_candidate(
-            song,
-            sampler.refiner,
-            sampler.checker,
-            sampler.scorer,
-            condition,
-            fps,
-            sampler.refine.score_margin,
-            scale=sampler.normalizer.motion_std,
-        )
-        song = outcome.candidate
-    bas = beat_alignment_batch(song.motion[None], fps, condition, sampler.bas_sigma)[0]
-    return replace(song, beat_alignment=bas), outcome
+    """The stitched song assessed as one candidate; refined when it fails (and refinement is
+    on), the refinement kept only if the song then passes."""
+    song = sampler.assessor.candidates(motion[None], [sampling.seed], condition)[0]
+    if song.sanity.passed or not sampler.refine.enabled:
+        return song, None
+    outcome = sampler.assessor.refine(song, condition)
+    return outcome.candidate, outcome
 
 
 def song_metrics(

@@ -28,6 +28,7 @@ change: the pose is joint rotations on fixed offsets.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from pathlib import Path
 
 import numpy as np
 
@@ -38,7 +39,7 @@ from cc_motiongen.render.ik import lock_feet
 from cc_motiongen.render.match_features import root_yaw
 from cc_motiongen.render.matching import Schedule, match
 from cc_motiongen.render.skeleton import Skeleton, cmu, fk_matrices
-from cc_motiongen.types import MotionDim
+from cc_motiongen.types import FramesAtRate, MotionDim
 
 TORSO_SMOOTH_S = 0.1
 
@@ -57,7 +58,7 @@ class DecodeStats:
 
 
 @dataclass(frozen=True)
-class DecodedMotion:
+class DecodedMotion(FramesAtRate):
     """An animated skeleton: root (world, metres, floor at y = 0) and local joint rotations."""
 
     skeleton: Skeleton
@@ -72,10 +73,6 @@ class DecodedMotion:
     @property
     def frames(self) -> int:
         return int(self.root_position.shape[0])
-
-    @property
-    def duration(self) -> float:
-        return self.frames / self.fps
 
 
 def sample(db: MotionDatabase, values: np.ndarray, index: np.ndarray) -> np.ndarray:
@@ -192,3 +189,16 @@ def decode_motion(
         mean_warp=float(schedule.warp.mean()),
     )
     return DecodedMotion(sk, fps, lock.root_position, latent_q, rotvec, joints, stats, lock.locked)
+
+
+def decode_generation(out: str | Path) -> tuple[DecodedMotion, Path | None]:
+    """The decoded ``best.npy`` of a generation folder at its fps, and its music (None when the
+    folder was generated from stored features)."""
+    from cc_motiongen.output.folder import BEST_NAME, RESULT_NAME, load_generation
+
+    out = Path(out)
+    data = load_generation(out)
+    fps = check_fps(data.fps, str(out / RESULT_NAME))
+    motion = decode_motion(data.best, fps, source=str(out / BEST_NAME))
+    audio = data.input.audio
+    return motion, Path(audio) if audio else None
