@@ -9,7 +9,6 @@ import numpy as np
 from inference_fixtures import FPS, condition
 from stub_model import incoherent_velocity, make_sampler, shifted_accents
 from test_song_batch import analysis
-from tiny_model import TinyRun
 
 from cc_motiongen.checkpoint.exported import load_model
 from cc_motiongen.config import load_settings
@@ -27,6 +26,7 @@ from cc_motiongen.inference.inpaint import seam_inpaint
 from cc_motiongen.inference.plan import Plan
 from cc_motiongen.inference.sampler import SpeculativeSampler
 from cc_motiongen.types import MotionDim
+from tiny_model import TinyRun
 
 
 def tiny_sampler(tiny_run: TinyRun) -> SpeculativeSampler:

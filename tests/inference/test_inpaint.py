@@ -8,13 +8,13 @@ import math
 
 import numpy as np
 import torch
-from tiny_model import TinyRun
 
 from cc_motiongen.checkpoint.exported import load_model
 from cc_motiongen.config import load_settings
 from cc_motiongen.inference.inpaint import seam_inpaint
 from cc_motiongen.inference.sampler import SpeculativeSampler
 from cc_motiongen.types import MotionDim
+from tiny_model import TinyRun
 
 
 def tiny_sampler(tiny_run: TinyRun) -> SpeculativeSampler:

@@ -10,7 +10,6 @@ from pathlib import Path
 import numpy as np
 import pytest
 import soundfile as sf
-from cli_runner import cli
 
 from cc_motiongen.config import load_settings
 from cc_motiongen.data.features import PhraseSpan
@@ -18,6 +17,7 @@ from cc_motiongen.inference.generation import BUNDLED_MODEL
 from cc_motiongen.inference.song import merge_short
 from cc_motiongen.output.folder import METRIC_NAMES
 from cc_motiongen.validation.sanity import SanityChecker
+from cli_runner import cli
 
 pytestmark = pytest.mark.slow
 REPO = Path(__file__).resolve().parents[2]

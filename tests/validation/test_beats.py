@@ -10,7 +10,6 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from scipy.ndimage import gaussian_filter
 from scipy.signal import argrelextrema
-from selection_latents import Song
 
 from cc_motiongen.contract import time_derivative
 from cc_motiongen.types import MotionDim
@@ -24,6 +23,7 @@ from cc_motiongen.validation.beats import (
     local_maxima,
     nearest_distance,
 )
+from selection_latents import Song
 
 MOTION = np.array([0.0, 1.0])
 MUSIC = np.array([0.1, 0.5, 1.0])

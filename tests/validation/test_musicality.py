@@ -9,12 +9,12 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 from hypothesis.extra.numpy import arrays
-from selection_latents import AUDIO_FPS, Song
 
 from cc_motiongen.config import MusicalityConfig
 from cc_motiongen.errors import ConfigError, DataError
 from cc_motiongen.types import AudioCondition, AudioFeatures, MotionDim, MotionTrajectory
 from cc_motiongen.validation.musicality import COMPONENTS, MusicalityScorer
+from selection_latents import AUDIO_FPS, Song
 
 FPS = 30.0
 
