@@ -18,7 +18,7 @@ from cc_motiongen.config import RefineConfig, SanityConfig, load_settings
 from cc_motiongen.contract import derivative_operator, time_derivative
 from cc_motiongen.inference.proximal import ProximalRefiner
 from cc_motiongen.inference.select import Assessor, RefinementOutcome, max_change
-from cc_motiongen.model.contract import CoherentProjection, channel_scale
+from cc_motiongen.model.contract import CoherentPath, channel_scale
 from cc_motiongen.types import Candidate, MotionDim
 from cc_motiongen.validation.beats import beat_alignment
 from cc_motiongen.validation.musicality import MusicalityScorer
@@ -124,7 +124,8 @@ def test_coherent_projection_is_the_nearest_coherent_motion() -> None:
     bad = good_motion().astype(np.float64)
     bad[:, :9] += rng.normal(0, 0.05, (len(bad), 9))
     scale = channel_scale(bad, None)
-    proj = CoherentProjection(len(bad), FPS, scale)
+    groups = (MotionDim.POSITION, MotionDim.VELOCITY, MotionDim.ACCELERATION)
+    proj = CoherentPath(len(bad), FPS, [scale[g] for g in groups])
     p, v, a = proj(bad[:, 0:3], bad[:, 3:6], bad[:, 6:9])
     np.testing.assert_allclose(v, time_derivative(p, FPS), atol=1e-9)
     np.testing.assert_allclose(a, time_derivative(v, FPS), atol=1e-9)

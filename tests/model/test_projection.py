@@ -137,7 +137,7 @@ def test_a_song_length_projection_takes_memory_linear_in_its_frames(projection) 
     stated = [rng.standard_normal((SONG_FRAMES, 3)) for _ in range(3)]
     tracemalloc.start()
     try:
-        solve = contract.CoherentProjection(SONG_FRAMES, FPS, projection.scale)
+        solve = contract.CoherentPath(SONG_FRAMES, FPS, projection.path_scales["position"])
         p, v, a = solve(*stated)
         _, peak = tracemalloc.get_traced_memory()
     finally:

@@ -10,7 +10,7 @@ drawn motion; refinement (``inference/proximal.py``) to its anchor and to its re
   in the same weighted least squares as the position), normalised and sign-continuous
   (consecutive dot products >= 0);
 * position, velocity, acceleration replaced by the nearest coherent triple in the std-weighted
-  least squares of :class:`CoherentProjection` (the same solver refinement uses; here its
+  least squares of :class:`CoherentPath` (the same solver refinement uses; here its
   factorisation is applied as one dense linear map per axis, one ``bmm`` per candidate so that a
   candidate's rounding does not depend on its batch), or with ``keep_path`` (refinement after
   its gradient steps) the stated position and quaternion kept and their derivatives rebuilt;
@@ -138,14 +138,6 @@ class CoherentPath:
             ]
             maps.append(np.concatenate([b.T for b in blocks], axis=0))
         return np.stack(maps)
-
-
-class CoherentProjection(CoherentPath):
-    """The nearest coherent (position, velocity, acceleration) of a ``(F, 25)`` motion in the
-    metric of the per-channel ``scale`` (25,): :class:`CoherentPath` of the root's path."""
-
-    def __init__(self, frames: int, fps: float, scale: np.ndarray) -> None:
-        super().__init__(frames, fps, [scale[g] for g in _TRIPLE])
 
 
 def quaternion_derivative(q: Tensor, omega: Tensor, dot: Tensor) -> Tensor:
