@@ -14,6 +14,11 @@ conftest). ``mode="process"`` runs the emulator as a subprocess instead of a thr
 process (for tests whose own process is busy, e.g. blocking torchrun launches; the thread mode is
 faster to start and fine otherwise).
 
+The emulator is made to honour the create-only precondition of an upload
+(``ifGenerationMatch=0``: HTTP 412 when the object exists), which gcp-storage-emulator ignores
+and GCS enforces; the checkpoint mirror's create-only uploads then meet the answer they get
+from GCS (:func:`honour_create_only`, in both modes).
+
 Only 127.0.0.1 is ever contacted: ``NO_GCE_CHECK=true`` stops google-auth probing the cloud
 metadata server, clients use anonymous credentials, and ``GCSFS_EXPERIMENTAL_ZB_HNS_SUPPORT=false``
 keeps gcsfs from a ~60 s gRPC probe of the emulator (gcsfs reads it at import, so this module
@@ -30,8 +35,9 @@ import time
 import urllib.request
 from collections.abc import Iterator
 from contextlib import contextmanager
+from http import HTTPStatus
 from pathlib import Path
-from typing import Literal
+from typing import Any, Literal
 
 import pytest
 
@@ -80,6 +86,46 @@ def _environment(url: str) -> Iterator[None]:
                 os.environ[name] = value
 
 
+def _upload_name(request: Any) -> str | None:
+    """The object name of an upload request: its ``name`` query, else its JSON metadata."""
+    if "name" in request.query:
+        return str(request.query["name"][0])
+    data = request.data
+    meta = data.get("meta", data) if isinstance(data, dict) else {}
+    return meta.get("name") if isinstance(meta, dict) else None
+
+
+def honour_create_only() -> None:
+    """Answer an upload with ``ifGenerationMatch=0`` of an existing object by 412, as GCS does
+    (checked when the upload starts: a simple upload, or a resumable one's first request)."""
+    from gcp_storage_emulator import server
+    from gcp_storage_emulator.exceptions import NotFound
+    from gcp_storage_emulator.handlers import objects
+
+    insert = objects.insert
+    if getattr(insert, "honours_create_only", False):
+        return
+
+    def create_only_insert(request: Any, response: Any, storage: Any, *args: Any, **kw: Any):
+        name = _upload_name(request)
+        if request.query.get("ifGenerationMatch") == ["0"] and "upload_id" not in request.query:
+            try:
+                storage.get_file_obj(request.params["bucket_name"], name)
+            except NotFound:
+                pass
+            else:
+                response.status = HTTPStatus.PRECONDITION_FAILED
+                return None
+        return insert(request, response, storage, *args, **kw)
+
+    create_only_insert.honours_create_only = True  # type: ignore[attr-defined]
+    objects.insert = create_only_insert
+    for _, handlers in server.HANDLERS:
+        for method, handler in list(handlers.items()):
+            if handler is insert:
+                handlers[method] = create_only_insert
+
+
 @contextmanager
 def gcs_emulator(mode: Literal["thread", "process"] = "thread") -> Iterator[str]:
     """Run an in-memory emulator on a free 127.0.0.1 port; yields ``http://127.0.0.1:PORT``."""
@@ -88,6 +134,7 @@ def gcs_emulator(mode: Literal["thread", "process"] = "thread") -> Iterator[str]
     if mode == "thread":
         from gcp_storage_emulator.server import create_server
 
+        honour_create_only()
         server = create_server(HOST, port, in_memory=True)
         server.start()
         try:
@@ -96,18 +143,7 @@ def gcs_emulator(mode: Literal["thread", "process"] = "thread") -> Iterator[str]
         finally:
             server.stop()
         return
-    command = [
-        sys.executable,
-        "-m",
-        "gcp_storage_emulator",
-        "start",
-        "--host",
-        HOST,
-        "--port",
-        str(port),
-        "--in-memory",
-        "--quiet",
-    ]
+    command = [sys.executable, str(Path(__file__).resolve()), str(port)]
     process = subprocess.Popen(command, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     try:
         _wait_ready(url, process)
@@ -154,3 +190,10 @@ def gcs_host() -> Iterator[str]:
     """Pytest fixture: an emulator for one test, ``STORAGE_EMULATOR_HOST`` set meanwhile."""
     with gcs_emulator() as host:
         yield host
+
+
+if __name__ == "__main__":  # the emulator of mode="process": python gcs_emulator.py PORT
+    from gcp_storage_emulator.server import create_server
+
+    honour_create_only()
+    create_server(HOST, int(sys.argv[1]), in_memory=True).run()

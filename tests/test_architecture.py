@@ -29,7 +29,7 @@ DOCUMENT = Path(__file__).resolve().parents[1] / "docs" / "architecture.md"
 # docs/architecture.md states it, from the bottom up (None: the top, which may import anything).
 # A unit missing here is an error: a new package takes its place in the layers, here and in the
 # document, when it is made.
-_FLOOR = {"errors", "types", "contract", "results", "atomic", "manifest", "paths"}
+_FLOOR = {"errors", "types", "contract", "results", "atomic", "manifest", "paths", "storage"}
 LAYERS: dict[str, set[str] | None] = {
     "errors": set(),
     "types": {"errors"},
@@ -38,6 +38,7 @@ LAYERS: dict[str, set[str] | None] = {
     "atomic": {"errors", "types"},
     "manifest": {"errors", "atomic"},
     "paths": {"errors"},
+    "storage": {"errors"},
     "config": {"errors", "types", "paths"},
     "device_probe": {"atomic", "errors"},
     "device": {"config", "errors", "types", "device_probe"},
@@ -409,6 +410,51 @@ def test_the_package_follows_the_layers_of_docs_architecture() -> None:
     assert not violations, "imports against the layers of docs/architecture.md:\n" + "\n".join(
         violations
     )
+
+
+# The storage clients: only cc_motiongen.storage imports them; every other module reaches a
+# bucket (or a local folder) through it.
+STORAGE_CLIENTS = ("fsspec", "gcsfs", "google.cloud", "google.auth", "google.api_core", "s3fs")
+STORAGE_MODULE = "cc_motiongen.storage"
+
+
+def client_imports(root: Path, clients: tuple[str, ...]) -> dict[str, set[str]]:
+    """Module -> the ``clients`` (or their submodules) it imports, at any level of the file."""
+    found: dict[str, set[str]] = defaultdict(set)
+    for name, path in module_names(root).items():
+        is_package = path.name == "__init__.py"
+        for node in ast.walk(ast.parse(path.read_text(), filename=str(path))):
+            for imported in _imported(name, is_package, node):
+                hits = [c for c in clients if imported == c or imported.startswith(c + ".")]
+                found[name].update(hits)
+    return {name: hits for name, hits in found.items() if hits}
+
+
+def test_client_imports_find_dotted_from_and_function_level_imports(tmp_path) -> None:
+    pkg = write_package(
+        tmp_path,
+        {
+            "pkg/__init__.py": "",
+            "pkg/a.py": "def f():\n    from google.cloud import storage\n",
+            "pkg/b.py": "import fsspec.core\nimport google.protobuf\nimport gcsfsx\n",
+            "pkg/c.py": "from gcsfs.retry import HttpError\nimport os\n",
+        },
+    )
+    assert client_imports(pkg, STORAGE_CLIENTS) == {
+        "pkg.a": {"google.cloud"},
+        "pkg.b": {"fsspec"},
+        "pkg.c": {"gcsfs"},
+    }
+
+
+def test_one_storage_client_serves_checkpoints_data_and_the_catalogue() -> None:
+    importers = client_imports(PACKAGE, STORAGE_CLIENTS)
+    assert set(importers) == {STORAGE_MODULE}, importers
+    assert importers[STORAGE_MODULE] >= {"fsspec", "gcsfs"}
+    graph = import_graph(PACKAGE)
+    users = {"cc_motiongen.training.cloud", "cc_motiongen.data.loader"}
+    users |= {"cc_motiongen.commands.catalogue_store", "cc_motiongen.data.synth_real"}
+    assert all(STORAGE_MODULE in graph[user] for user in users)
 
 
 def test_no_two_functions_of_the_package_have_the_same_body() -> None:

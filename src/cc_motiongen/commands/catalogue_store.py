@@ -1,5 +1,5 @@
 """Where a catalogue's songs come from and where their folders go: a local folder or a
-``gs://`` prefix, both through the storage layer (``data.storage``, fsspec).
+``gs://`` prefix, both through :mod:`cc_motiongen.storage` (fsspec).
 
 :func:`list_songs` lists the audio files of the source (by suffix, hidden files skipped, sorted
 by name); :func:`local_song` gives a song as a local file (a ``gs://`` song is downloaded into a
@@ -41,7 +41,6 @@ from cc_motiongen.checkpoint.folder import (
     parse_json,
     staging_folder,
 )
-from cc_motiongen.data.storage import GCS_PROTOCOLS, is_local, open_filesystem
 from cc_motiongen.data.synth_real import AUDIO_SUFFIXES
 from cc_motiongen.errors import CCMGError, DataError
 from cc_motiongen.manifest import MANIFEST_NAME, parse_manifest
@@ -55,6 +54,7 @@ from cc_motiongen.output.folder import (
     seal_generation,
     write_json,
 )
+from cc_motiongen.storage import GCS_PROTOCOLS, WRITER_ROLE, failures, filesystem, is_local
 
 RECORD_KEY = "catalogue"  # result.json's record of a catalogue song, written last
 DATA_FILES = (BEST_NAME, CANDIDATES_NAME, PNG_NAME, HTML_NAME)  # required in the record
@@ -66,11 +66,9 @@ def is_remote(root: str) -> bool:
 
 def list_songs(source: str) -> list[str]:
     """The audio files directly in ``source`` (folder or ``gs://`` prefix), sorted by name."""
-    fs, root = open_filesystem(source)
-    try:
+    with failures("list the audio folder", source, DataError):
+        fs, root = filesystem(source)
         names = fs.ls(root, detail=False) if fs.isdir(root) else None
-    except OSError as exc:
-        raise DataError(f"cannot list the audio folder: {exc}", file=source) from exc
     if names is None:
         raise DataError("audio folder not found", file=source, expected="a folder or gs:// prefix")
     files = [str(n).rstrip("/") for n in names]
@@ -108,13 +106,11 @@ def local_song(song: str) -> Iterator[Path]:
     if not is_remote(song):
         yield Path(song)
         return
-    fs, path = open_filesystem(song)
     with tempfile.TemporaryDirectory(prefix="ccmg-song-") as tmp:
         target = Path(tmp) / song_name(song)
-        try:
+        with failures("download the song", song, DataError):
+            fs, path = filesystem(song)
             fs.get(path, str(target))
-        except OSError as exc:
-            raise DataError(f"cannot download the song: {exc}", file=song) from exc
         yield target
 
 
@@ -169,7 +165,8 @@ class Destination:
 
     def __post_init__(self) -> None:
         self.remote = is_remote(self.root)
-        self.fs, self.path = open_filesystem(self.root)
+        with failures("open the output folder", self.root, DataError, WRITER_ROLE):
+            self.fs, self.path = filesystem(self.root)
         if not is_local(self.fs) and not self.remote:
             raise DataError("--out is a local folder or gs://bucket/prefix", file=self.root)
 

@@ -11,9 +11,10 @@ Timing: the audio frame rate is the metadata ``audio_fps`` or ``sample_rate /
 hop_length``; beat times (seconds from the phrase start) come from the archive, else from the
 metadata, else an even grid from the tempo; bars are every ``audio.beats_per_bar``-th beat.
 
-GCS: with ``STORAGE_EMULATOR_HOST`` set, the loader talks to that endpoint with anonymous
+Storage goes through :mod:`cc_motiongen.storage` (fsspec; gcsfs for ``gs://``, the ``[gcs]``
+extra): with ``STORAGE_EMULATOR_HOST`` set, the loader talks to that endpoint with anonymous
 credentials (tests use gcp-storage-emulator on 127.0.0.1); otherwise gcsfs finds credentials in
-the usual way. Install the ``[gcs]`` extra for ``gs://`` roots.
+the usual way. A storage failure is a :class:`~cc_motiongen.errors.DataError` naming the file.
 """
 
 from __future__ import annotations
@@ -38,8 +39,8 @@ from cc_motiongen.data.schema import (
     parse_metadata,
     phrase_tempo,
 )
-from cc_motiongen.data.storage import file_version, is_local, open_filesystem
 from cc_motiongen.errors import DataError
+from cc_motiongen.storage import failures, file_version, filesystem, is_local
 from cc_motiongen.types import AUDIO_FIELDS, AudioFeatures, PhraseData
 
 logger = logging.getLogger(__name__)
@@ -78,7 +79,8 @@ class PhraseLoader:
         self.root = str(root)
         self.audio, self.data, self.motion = audio, data, motion
         self.limits = ArrayLimits(data.max_array_elements, data.max_npz_bytes)
-        self._fs, self._path = open_filesystem(self.root)
+        with failures("open the data root", self.root, DataError):
+            self._fs, self._path = filesystem(self.root)
         self._files = self._list_files()
         self._tracks = self._read_tracks()
         self._entries = self._build_index()
@@ -87,14 +89,10 @@ class PhraseLoader:
 
     def _list_files(self) -> dict[str, dict[str, Any]]:
         """``{"track/name": info}`` for files exactly two levels below the root."""
-        try:
+        with failures("list the data root", self.root, DataError):
             if not self._fs.isdir(self._path):
                 raise DataError("data root is not a folder", file=self.root)
             found = self._fs.find(self._path, maxdepth=2, detail=True)
-        except DataError:
-            raise
-        except Exception as exc:  # any storage failure (OSError, gcsfs HttpError) is a DataError
-            raise DataError(f"cannot list data root: {exc}", file=self.root) from exc
         prefix = self._path + "/"
         files = {}
         for path, info in found.items():
@@ -219,12 +217,11 @@ class PhraseLoader:
                 expected=f"<= {limit} bytes",
                 found=size,
             )
-        try:
-            raw = self._fs.cat_file(path)
-        except FileNotFoundError as exc:
-            raise DataError("file is missing", file=path) from exc
-        except Exception as exc:  # any storage failure (OSError, gcsfs HttpError) is a DataError
-            raise DataError(f"cannot read file: {exc}", file=path) from exc
+        with failures("read the file", path, DataError):
+            try:
+                raw = self._fs.cat_file(path)
+            except FileNotFoundError as exc:
+                raise DataError("file is missing", file=path) from exc
         if len(raw) > limit:
             raise DataError(
                 "file is larger than the configured limit",

@@ -1,7 +1,7 @@
 """The built-in generator's motion on real music: ``synth-data --audio DIR``.
 
 Each audio file of a folder, a single file or a ``gs://`` prefix (read through
-:mod:`cc_motiongen.data.storage`, copied to a temporary folder first) is analysed by the real
+:mod:`cc_motiongen.storage`, copied to a temporary folder first) is analysed by the real
 front end (``features.analyze_audio``: features, tempo, beats, downbeat, bars, phrases), and
 the built-in corpus's dancer (``synth_motion.synth_motion``) is coupled to that track's own
 energy (RMS), spectral centroid, beats and phrase edges exactly as it is coupled to
@@ -34,10 +34,10 @@ from cc_motiongen.data.features import (
     track_id_from_path,
 )
 from cc_motiongen.data.mocap import encode_bvh, read_take
-from cc_motiongen.data.storage import open_filesystem
 from cc_motiongen.data.synth_motion import ACCENT_STYLES, synth_motion
 from cc_motiongen.data.writer import write_track
 from cc_motiongen.errors import AudioError, ConfigError, DataError
+from cc_motiongen.storage import failures, filesystem
 
 AUDIO_SUFFIXES = (".wav", ".ogg", ".flac", ".mp3")
 SEED_OFFSET = 7919  # real track k draws its dancer from seed * 100003 + SEED_OFFSET + k
@@ -66,14 +66,15 @@ def local_audio(source: str | Path) -> Iterator[list[Path]]:
             raise DataError("audio source not found", file=text, expected="a file or folder")
         yield sorted(p for p in path.iterdir() if p.suffix.lower() in AUDIO_SUFFIXES)
         return
-    fs, root = open_filesystem(text)
-    remote = sorted(p for p in fs.ls(root, detail=False) if p.lower().endswith(AUDIO_SUFFIXES))
     with tempfile.TemporaryDirectory(prefix="ccmg-audio-") as tmp:
-        local = []
-        for name in remote:
-            target = Path(tmp) / Path(name).name
-            fs.get(name, str(target))
-            local.append(target)
+        with failures("copy the audio", text, DataError):
+            fs, root = filesystem(text)
+            names = fs.ls(root, detail=False)
+            local = []
+            for name in sorted(p for p in names if p.lower().endswith(AUDIO_SUFFIXES)):
+                target = Path(tmp) / Path(name).name
+                fs.get(name, str(target))
+                local.append(target)
         yield local
 
 

@@ -9,28 +9,28 @@ Cloud jobs lose their disk when they stop, so their checkpoints live in a bucket
 
 A folder is replaced by deleting its manifest first, then its other objects, then uploading the
 data files and, last, the manifest, so a reader that sees a manifest sees a complete folder, and
-a prefix with data files but no manifest (an interrupted upload) is never resumed from. Uploads
-carry ``if_generation_match=0`` (create only), which makes the client's retries of transient
-errors safe (``DEFAULT_RETRY``: 429, 5xx, connection resets, with backoff); permanent errors
-(a missing bucket, no permission) raise a :class:`~cc_motiongen.errors.CheckpointError` naming
-the object. Resuming lists ``PREFIX/checkpoints/``, takes the newest step whose manifest exists
-and whose files have the manifest's sizes and SHA-256 hashes, downloads it into the local run
-folder and continues from it; a local checkpoint wins only when it is newer (see
-:meth:`BucketMirror.newest`).
+a prefix with data files but no manifest (an interrupted upload) is never resumed from. The
+bucket is reached through :mod:`cc_motiongen.storage` (fsspec and gcsfs), which retries
+transient errors (429, 5xx, connection resets, with backoff); uploads are create-only
+(``ifGenerationMatch=0``), which makes those retries safe: a retry that finds the object its
+own first try wrote goes on, an object of other content is another job writing to the prefix.
+Permanent errors (a missing bucket, no permission) raise a
+:class:`~cc_motiongen.errors.CheckpointError` naming the object. Resuming lists
+``PREFIX/checkpoints/``, takes the newest step whose manifest exists and whose files have the
+manifest's sizes and SHA-256 hashes, downloads it into the local run folder and continues from
+it; a local checkpoint wins only when it is newer (see :meth:`BucketMirror.newest`).
 
-With ``STORAGE_EMULATOR_HOST`` set (tests), the client talks to that endpoint with anonymous
-credentials, project ``test``; otherwise it finds credentials the usual way.
+With ``STORAGE_EMULATOR_HOST`` set (tests), the bucket is that endpoint, with anonymous
+credentials; otherwise gcsfs finds credentials the usual way.
 """
 
 from __future__ import annotations
 
-import base64
 import logging
 import os
 import re
 import shutil
-from collections.abc import Iterator
-from contextlib import contextmanager, suppress
+from contextlib import AbstractContextManager, suppress
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -47,13 +47,12 @@ from cc_motiongen.checkpoint.folder import (
 )
 from cc_motiongen.checkpoint.training import CHECKPOINTS_DIR, step_folder_name
 from cc_motiongen.config import CloudConfig
-from cc_motiongen.data.storage import EMULATOR_ENV
 from cc_motiongen.errors import CheckpointError, ConfigError
+from cc_motiongen.storage import WRITER_ROLE, create_file, failures, filesystem
 
 log = logging.getLogger(__name__)
 
 GS_SCHEME = "gs://"
-EMULATOR_PROJECT = "test"
 CACHE_ENV = "XDG_CACHE_HOME"
 RUNS_CACHE = ("cc_motiongen", "runs")  # local run folder of ``--out gs://...`` under the cache
 _BUCKET_NAME = re.compile(r"^[a-z0-9][a-z0-9._-]{1,220}[a-z0-9]$")
@@ -129,50 +128,6 @@ def _checked(location: RunLocation) -> RunLocation:
     return location
 
 
-def gcs_client() -> Any:  # google.cloud.storage.Client
-    """A storage client: anonymous on the emulator (``STORAGE_EMULATOR_HOST``), else ADC."""
-    try:
-        from google.cloud import storage
-    except ImportError as exc:
-        raise CheckpointError(
-            "checkpoints in a bucket need google-cloud-storage: pip install 'cc-motiongen[gcs]'"
-        ) from exc
-    host = os.environ.get(EMULATOR_ENV, "")
-    if host:
-        from google.auth.credentials import AnonymousCredentials
-
-        url = host if host.startswith(("http://", "https://")) else f"http://{host}"
-        return storage.Client(
-            project=EMULATOR_PROJECT,
-            credentials=AnonymousCredentials(),
-            client_options={"api_endpoint": url},
-        )
-    with _gcs_errors("create a storage client (credentials)", GS_SCHEME):
-        return storage.Client()
-
-
-@contextmanager
-def _gcs_errors(action: str, url: str) -> Iterator[None]:
-    """Turn a permanent storage error (after the client's retries) into a CheckpointError."""
-    from google.api_core import exceptions as api
-    from google.auth import exceptions as auth
-
-    try:
-        yield
-    except api.NotFound as exc:
-        raise CheckpointError(
-            f"cannot {action}: not found (does the bucket exist?): {exc}", file=url
-        ) from exc
-    except (api.Forbidden, api.Unauthorized) as exc:
-        raise CheckpointError(
-            f"cannot {action}: permission denied; the job's service account needs "
-            f"roles/storage.objectUser on the bucket: {exc}",
-            file=url,
-        ) from exc
-    except (api.GoogleAPIError, auth.GoogleAuthError, OSError) as exc:
-        raise CheckpointError(f"cannot {action}: {exc}", file=url) from exc
-
-
 # ---------------------------------------------------------------- the mirror
 
 
@@ -180,12 +135,12 @@ class BucketMirror:
     """A :class:`~cc_motiongen.checkpoint.folder.CheckpointStorage` that also keeps folders in
     GCS."""
 
-    def __init__(self, location: RunLocation, *, keep_last: int, client: Any = None) -> None:
+    def __init__(self, location: RunLocation, *, keep_last: int) -> None:
         if location.bucket is None:
             raise ValueError("BucketMirror needs a location with a bucket")
         self.location, self.keep_last = location, keep_last
-        self.client = client if client is not None else gcs_client()
-        self.bucket = self.client.bucket(location.bucket)
+        with self._failures("open the bucket", location.url()):
+            self.fs, self.root = filesystem(location.url())  # root: "BUCKET/PREFIX"
 
     @property
     def url(self) -> str:
@@ -210,14 +165,12 @@ class BucketMirror:
     # ------------------------------------------------------------ resume
 
     def listing(self) -> Listing:
-        """Every object under ``PREFIX/checkpoints/``, grouped by step."""
-        root = f"{self.location.prefix}/" if self.location.prefix else ""
+        """Every object under ``PREFIX/checkpoints/``, grouped by step (listed afresh)."""
         steps: Listing = {}
-        with _gcs_errors("list checkpoints", self.location.url(CHECKPOINTS_DIR)):
-            for blob in self.client.list_blobs(self.bucket, prefix=f"{root}{CHECKPOINTS_DIR}/"):
-                match = _STEP_OBJECT.match(blob.name[len(root) :])
-                if match:
-                    steps.setdefault(int(match.group(1)), {})[match.group(2)] = int(blob.size)
+        for name, size in self._objects(CHECKPOINTS_DIR, "list checkpoints").items():
+            match = _STEP_OBJECT.match(f"{CHECKPOINTS_DIR}/{name}")
+            if match:
+                steps.setdefault(int(match.group(1)), {})[match.group(2)] = size
         return steps
 
     def complete_steps(self, listing: Listing | None = None) -> list[int]:
@@ -292,45 +245,42 @@ class BucketMirror:
         rel = f"{CHECKPOINTS_DIR}/{step_folder_name(step)}"
         return (local / MANIFEST_NAME).read_bytes() == self._download(rel, MANIFEST_NAME)
 
-    def _download(self, rel: str, name: str) -> bytes | None:
-        """One object's bytes (checksum-verified by the client, retried); None if it is gone."""
-        from google.api_core.exceptions import NotFound
-        from google.cloud.storage.retry import DEFAULT_RETRY
+    def _path(self, rel: str) -> str:
+        """The filesystem path of ``rel`` (a path inside the run folder)."""
+        return f"{self.root}/{rel}"
 
-        blob = self.bucket.blob(self.location.object_name(f"{rel}/{name}"))
-        with _gcs_errors("download", self.location.url(f"{rel}/{name}")):
+    def _failures(self, action: str, url: str) -> AbstractContextManager[None]:
+        return failures(action, url, CheckpointError, WRITER_ROLE)
+
+    def _objects(self, rel: str, action: str) -> dict[str, int]:
+        """``{name under rel/: size}`` of the objects below ``rel``, from the bucket itself."""
+        prefix = self._path(rel) + "/"
+        with self._failures(action, self.location.url(rel)):
+            found = self.fs.find(prefix, detail=True)  # never from gcsfs's listing cache
+        return {n[len(prefix) :]: int(i["size"]) for n, i in found.items() if n.startswith(prefix)}
+
+    def _download(self, rel: str, name: str) -> bytes | None:
+        """One object's bytes (retried by gcsfs); None if it is gone."""
+        url = self.location.url(f"{rel}/{name}")
+        with self._failures("download", url):
             try:
-                return blob.download_as_bytes(retry=DEFAULT_RETRY)
-            except NotFound:  # deleted since the listing (pruned): not a checkpoint to take
-                log.warning("%s vanished during the download", self.location.url(f"{rel}/{name}"))
+                return bytes(self.fs.cat_file(self._path(f"{rel}/{name}")))
+            except FileNotFoundError:  # deleted since the listing (pruned): not one to take
+                log.warning("%s vanished during the download", url)
                 return None
 
     def _upload(self, rel: str, path: Path) -> None:
-        """Create one object; retried on transient errors (safe: create-only precondition)."""
-        from google.api_core.exceptions import PreconditionFailed
-        from google.cloud.storage.retry import DEFAULT_RETRY
-
-        name = self.location.object_name(f"{rel}/{path.name}")
+        """Create one object; retried on transient errors (safe: create only)."""
         url = self.location.url(f"{rel}/{path.name}")
-        blob = self.bucket.blob(name)
-        with _gcs_errors("upload", url):
+        with self._failures("upload", url):
             try:
-                blob.upload_from_filename(str(path), if_generation_match=0, retry=DEFAULT_RETRY)
-            except PreconditionFailed:
-                self._check_own_upload(blob, path, url)
-
-    def _check_own_upload(self, blob: Any, path: Path, url: str) -> None:
-        """After a 412: a retry of our own upload that had landed is fine, anything else not."""
-        import google_crc32c
-
-        blob.reload()
-        local = base64.b64encode(google_crc32c.Checksum(path.read_bytes()).digest()).decode()
-        if blob.crc32c != local or int(blob.size) != path.stat().st_size:
-            raise CheckpointError(
-                "the object appeared with other content while uploading: another job writes "
-                "to this prefix (use one cloud.gcs_prefix per run)",
-                file=url,
-            )
+                create_file(self.fs, path, self._path(f"{rel}/{path.name}"))
+            except FileExistsError as exc:
+                raise CheckpointError(
+                    "the object appeared with other content while uploading: another job "
+                    "writes to this prefix (use one cloud.gcs_prefix per run)",
+                    file=url,
+                ) from exc
 
     def _replace_remote(self, final: Path, rel: str, manifest: dict[str, Any]) -> None:
         self._delete_remote(rel)
@@ -340,16 +290,11 @@ class BucketMirror:
 
     def _delete_remote(self, rel: str) -> None:
         """Delete a remote folder, manifest first (so it never looks complete meanwhile)."""
-        from google.api_core.exceptions import NotFound
-        from google.cloud.storage.retry import DEFAULT_RETRY
-
-        prefix = self.location.object_name(rel) + "/"
-        with _gcs_errors("delete", self.location.url(rel)):
-            blobs = list(self.client.list_blobs(self.bucket, prefix=prefix))
-            blobs.sort(key=lambda b: b.name.rsplit("/", 1)[-1] != MANIFEST_NAME)
-            for blob in blobs:
-                with suppress(NotFound):  # a retried delete that had already succeeded
-                    blob.delete(retry=DEFAULT_RETRY)
+        names = sorted(self._objects(rel, "delete"), key=lambda n: n != MANIFEST_NAME)
+        with self._failures("delete", self.location.url(rel)):
+            for name in names:
+                with suppress(FileNotFoundError):  # a retried delete that had already succeeded
+                    self.fs.rm_file(self._path(f"{rel}/{name}"))
 
     def _prune(self) -> None:
         """Keep the newest ``keep_last`` complete checkpoints in the bucket; drop partial ones."""
