@@ -57,13 +57,17 @@ def test_an_fsspec_url_of_another_protocol_is_its_filesystem() -> None:
 
 
 def test_a_missing_package_and_an_unknown_protocol_become_typed_errors() -> None:
-    with pytest.raises(DataError, match="cannot open the data root: .*s3fs") as missing:
-        with failures("open the data root", "s3://bucket/x", DataError):
-            filesystem("s3://bucket/x")
+    with (
+        pytest.raises(DataError, match="cannot open the data root: .*s3fs") as missing,
+        failures("open the data root", "s3://bucket/x", DataError),
+    ):
+        filesystem("s3://bucket/x")
     assert missing.value.file == "s3://bucket/x"
-    with pytest.raises(DataError, match="cannot open the data root: .*nosuchproto"):
-        with failures("open the data root", "nosuchproto://x", DataError):
-            filesystem("nosuchproto://x")
+    with (
+        pytest.raises(DataError, match="cannot open the data root: .*nosuchproto"),
+        failures("open the data root", "nosuchproto://x", DataError),
+    ):
+        filesystem("nosuchproto://x")
 
 
 def test_the_emulator_is_reached_anonymously(monkeypatch: pytest.MonkeyPatch) -> None:
@@ -94,9 +98,11 @@ def test_create_file_creates_accepts_its_own_retry_and_refuses_other_content(
 def test_a_missing_bucket_is_not_found_and_names_the_url() -> None:
     with gcs_emulator():
         fs, root = filesystem("gs://no-such-bucket/p")
-        with pytest.raises(CheckpointError, match=r"cannot list: not found \(does the bucket"):
-            with failures("list", "gs://no-such-bucket/p", CheckpointError, WRITER_ROLE):
-                fs.find(root, detail=True)
+        with (
+            pytest.raises(CheckpointError, match=r"cannot list: not found \(does the bucket"),
+            failures("list", "gs://no-such-bucket/p", CheckpointError, WRITER_ROLE),
+        ):
+            fs.find(root, detail=True)
 
 
 @pytest.mark.parametrize(
@@ -130,18 +136,20 @@ def test_one_translation_of_a_storage_failure(
 
 
 def test_a_permission_failure_names_the_role_and_the_url() -> None:
-    with pytest.raises(CheckpointError) as write:
-        with failures("upload", "gs://b/run/x", CheckpointError, WRITER_ROLE):
-            raise _client_error("HttpError", {"code": 403, "message": "denied"})
+    with (
+        pytest.raises(CheckpointError) as write,
+        failures("upload", "gs://b/run/x", CheckpointError, WRITER_ROLE),
+    ):
+        raise _client_error("HttpError", {"code": 403, "message": "denied"})
     assert "permission denied" in str(write.value) and WRITER_ROLE in str(write.value)
     assert write.value.file == "gs://b/run/x"
-    with pytest.raises(DataError, match=READER_ROLE):
-        with failures("read", "gs://b/data", DataError):
-            raise OSError("Forbidden: b/data")
-    with pytest.raises(DataError) as local:
-        with failures("read", "/data/x", DataError):
-            raise PermissionError("denied")
+    with pytest.raises(DataError, match=READER_ROLE), failures("read", "gs://b/data", DataError):
+        raise OSError("Forbidden: b/data")
+    with pytest.raises(DataError) as local, failures("read", "/data/x", DataError):
+        raise PermissionError("denied")
     assert "permission denied: denied" in str(local.value) and "role" not in str(local.value)
-    with pytest.raises(KeyError):  # not a storage failure: it passes through unchanged
-        with failures("read", "/data/x", DataError):
-            raise KeyError("k")
+    with (
+        pytest.raises(KeyError),
+        failures("read", "/data/x", DataError),
+    ):  # not a storage failure: it passes through unchanged
+        raise KeyError("k")

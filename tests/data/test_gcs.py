@@ -13,8 +13,8 @@ from phrase_files import write_raw_corpus, write_track
 from cc_motiongen.config import DataConfig
 from cc_motiongen.data.dataset import PhraseDataset
 from cc_motiongen.data.loader import PhraseLoader, PhraseRef
-from cc_motiongen.data.storage import storage_options
 from cc_motiongen.errors import DataError
+from cc_motiongen.storage import storage_options
 from gcs_emulator import create_bucket, gcs_emulator, storage_client, upload_folder
 
 pytestmark = pytest.mark.slow

@@ -407,3 +407,20 @@ def test_files_from_the_shared_writer_load_unchanged(tmp_path: Path) -> None:
     assert (first.tempo, first.section, first.style, first.key) == (120.0, "intro", "house", "A")
     assert second.motion is None and second.tempo == 118.0
     np.testing.assert_allclose(second.beat_times, np.arange(0.0, 2.0 - 1e-9, 60 / 118.0))
+
+
+def test_a_root_of_another_fsspec_protocol_loads_the_same_arrays(tmp_path: Path) -> None:
+    import fsspec
+
+    local = write_raw_corpus(tmp_path / "corpus", tracks=2, phrases=1)
+    memory = fsspec.filesystem("memory")
+    memory.put(str(local), "/loader-corpus", recursive=True)
+    try:
+        remote, here = PhraseLoader("memory://loader-corpus"), PhraseLoader(str(local))
+        assert remote.refs == here.refs and len(here) == 2
+        for i in range(len(here)):
+            a, b = remote.load(i), here.load(i)
+            np.testing.assert_array_equal(a.audio.stack(), b.audio.stack())
+            np.testing.assert_array_equal(a.motion, b.motion)
+    finally:
+        memory.rm("/loader-corpus", recursive=True)

@@ -1,6 +1,7 @@
-"""Checkpoints in a bucket, against the GCS emulator on 127.0.0.1 with the real client.
+"""Checkpoints in a bucket, against the GCS emulator on 127.0.0.1 with the real clients.
 
-The client uses anonymous credentials (``NO_GCE_CHECK=true``, ``STORAGE_EMULATOR_HOST``): the
+The mirror goes through gcsfs with anonymous credentials (``NO_GCE_CHECK=true``,
+``STORAGE_EMULATOR_HOST``), and the tests look at the bucket with google-cloud-storage: the
 uploads, listings and downloads below are real HTTP requests. The end-to-end test kills a
 training run inside an upload (data files sent, manifest not yet), resumes a second run from
 the bucket into an empty folder and compares it with an uninterrupted run by exact equality.
@@ -120,6 +121,29 @@ def test_folders_upload_with_the_manifest_last_and_the_bucket_keeps_the_newest(
             "step-00000002",
             "step-00000003",
         ]
+
+
+def test_an_upload_meeting_other_content_fails_and_a_retry_of_its_own_goes_on(
+    tmp_path: Path,
+) -> None:
+    # Uploads are create-only: what a create finds in place is either its own first try, which
+    # had landed before a retry (the bytes are the file's: done), or another job's object.
+    with gcs_emulator() as host:
+        create_bucket(host, BUCKET)
+        run, rel = tmp_path / "run", STEP.format(1)
+        mirror = _mirror(run)
+        save_checkpoint(run, _checkpoint(1), keep_last=2, storage=mirror)
+        uploaded = _objects("runs/a")
+        mirror._upload(rel, run / rel / "model.safetensors")
+        other = tmp_path / "model.safetensors"
+        other.write_bytes(_tree(run / rel)["model.safetensors"][::-1])  # same size, other bytes
+        with pytest.raises(CheckpointError, match="another job writes to this prefix") as info:
+            mirror._upload(rel, other)
+        assert info.value.file == f"gs://{BUCKET}/runs/a/{rel}/model.safetensors"
+        after = _objects("runs/a")
+        assert {n: b.generation for n, b in after.items()} == {
+            n: b.generation for n, b in uploaded.items()
+        }  # nothing was rewritten
 
 
 # ---------------------------------------------------------------- resume
