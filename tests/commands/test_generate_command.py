@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 from cc_motiongen.inference.generation import BUNDLED_MODEL
-from cc_motiongen.output.folder import METRIC_NAMES
+from cc_motiongen.output.record import METRIC_NAMES
 from cli_runner import cli
 from real_data import shared_data
 from tiny_model import TinyRun

@@ -11,7 +11,7 @@ import pytest
 from stub_model import stub_generation
 
 from cc_motiongen.commands.report import render_report
-from cc_motiongen.output.folder import METRIC_NAMES
+from cc_motiongen.output.record import METRIC_NAMES
 from cc_motiongen.report.figure import HEADLINE_CHARACTERS, _lines
 from cc_motiongen.report.summary import headline, refinement_summary
 

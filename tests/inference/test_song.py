@@ -15,7 +15,7 @@ from cc_motiongen.config import load_settings
 from cc_motiongen.data.features import PhraseSpan
 from cc_motiongen.inference.generation import BUNDLED_MODEL
 from cc_motiongen.inference.song import merge_short
-from cc_motiongen.output.folder import METRIC_NAMES
+from cc_motiongen.output.record import METRIC_NAMES
 from cc_motiongen.validation.sanity import SanityChecker
 from cli_runner import cli
 

@@ -60,7 +60,7 @@ from cc_motiongen.errors import DataError
 from cc_motiongen.evaluation import plots
 from cc_motiongen.evaluation.body import BODY_PHRASE_KEYS, BODY_SET_KEYS
 from cc_motiongen.evaluation.proxy_plots import proxy_png
-from cc_motiongen.report.page import STYLE, _cell, _html_table, _key_values
+from cc_motiongen.report.page import STYLE, _cell, _html_table, key_values
 from cc_motiongen.report.summary import fmt
 
 SCHEMA_VERSION = 1
@@ -194,7 +194,7 @@ def _proxy_html(set_doc: dict[str, Any]) -> str:
     header = ["proxy", "value [low, high] (n)"]
     rows = [[_cell(k, "name"), _cell(interval_text(proxy.get(k)))] for k in PROXY_KEYS]
     bounds = proxy.get("body_bounds") or {}
-    return _html_table(header, rows) + _key_values({f"bound {k}": v for k, v in bounds.items()})
+    return _html_table(header, rows) + key_values({f"bound {k}": v for k, v in bounds.items()})
 
 
 def _skipped_html(set_doc: dict[str, Any]) -> str:
@@ -248,7 +248,7 @@ def _set_html(name: str, set_doc: dict[str, Any]) -> str:
         f'<section id="{_anchor(name)}"><h2>Set {html.escape(name)}</h2>',
         f"<p>{set_doc.get('n_phrases', '?')} phrases from "
         f"{html.escape(str(set_doc.get('source', '?')))}</p>",
-        _key_values(about),
+        key_values(about),
         *(_figure_html(name, caption, png) for caption, png in set_figures(name, set_doc)),
         "<h3>Cells</h3>",
         _cell_tables(cells),
@@ -275,7 +275,7 @@ def _header_html(doc: dict[str, Any], sets: dict[str, Any]) -> str:
         "<h1>cc-motiongen evaluation</h1>"
         f"<p>{html.escape(str(doc.get('model', '?')))} on "
         f"{html.escape(str(doc.get('device', '?')))}, {html.escape(str(doc.get('created', '')))}"
-        f"</p>{_key_values(header)}<nav>sets: {links}</nav>"
+        f"</p>{key_values(header)}<nav>sets: {links}</nav>"
     )
 
 

@@ -22,7 +22,6 @@ from __future__ import annotations
 
 from dataclasses import dataclass, replace
 from pathlib import Path
-from typing import Any
 
 import numpy as np
 
@@ -35,7 +34,8 @@ from cc_motiongen.errors import ConfigError, DataError
 from cc_motiongen.inference.inpaint import edit_inpaint
 from cc_motiongen.inference.sampler import MIN_FRAMES, SpeculativeSampler
 from cc_motiongen.inference.song import song_context, song_spans
-from cc_motiongen.output.folder import InputRecord, ReportData
+from cc_motiongen.output.folder import ReportData
+from cc_motiongen.output.record import EditRecord, InputRecord, SeamJump
 from cc_motiongen.results import GenerationResult, Verdict
 from cc_motiongen.types import AudioCondition, Candidate, MotionDim
 
@@ -58,7 +58,7 @@ class EditRequest:
 class EditResult:
     result: GenerationResult  # the whole edited song as one candidate
     condition: AudioCondition  # the whole song's
-    record: dict[str, Any]  # result.json's "edit" entry
+    record: EditRecord  # result.json's "edit" entry
 
 
 def song_frames(analysis: SongAnalysis, fps: float) -> int:
@@ -223,18 +223,18 @@ def edit_song(
     inpaint = edit_inpaint(sampler, window, f0 - w0, f1 - w0, held, tempo=condition.tempo)
     drawn = sampler.generate(condition, w1 - w0, sampling, inpaint)
     song, chosen = _splice_best(sampler, drawn, target, (f0, f1, w0), held, analysis, frame)
-    record = {
-        "source": str(request.source),
-        "from_s": request.start_s,
-        "to_s": request.end_s,
-        "frames": [f0, f1],
-        "window": [w0, w1],
-        "keep_channels": list(request.keep_channels),
-        "held_channels": held,
-        "path": None if request.path is None else str(request.path),
-        "selected_candidate": chosen.index,
-        "seams": seam_jumps(song.motion, [f0, f1]),
-    }
+    record = EditRecord(
+        source=str(request.source),
+        from_s=request.start_s,
+        to_s=request.end_s,
+        frames=(f0, f1),
+        window=(w0, w1),
+        keep_channels=request.keep_channels,
+        held_channels=tuple(held),
+        path=None if request.path is None else str(request.path),
+        selected_candidate=chosen.index,
+        seams=tuple(SeamJump(**jump) for jump in seam_jumps(song.motion, [f0, f1])),
+    )
     result = GenerationResult(
         best=song,
         candidates=(song,),

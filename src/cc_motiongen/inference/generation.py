@@ -13,13 +13,14 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 from pathlib import Path
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING
 
 from pydantic import ValidationError
 
 from cc_motiongen.config import SamplingConfig, Settings
 from cc_motiongen.errors import CheckpointError, ConfigError
-from cc_motiongen.output.folder import InputRecord, load_generation
+from cc_motiongen.output.folder import load_generation
+from cc_motiongen.output.record import EditRecord, GenerationInfo, InputRecord, ModelRecord
 from cc_motiongen.paths import check_input_file
 from cc_motiongen.results import GenerationResult
 from cc_motiongen.types import AudioCondition
@@ -32,7 +33,6 @@ if TYPE_CHECKING:  # torch-heavy: imported when generating, so a usage error ans
 
 BUNDLED_MODEL = Path(__file__).resolve().parents[1] / "assets" / "model"
 MIN_FRAMES = 16  # the shortest phrase generated (as inference.sampler.MIN_FRAMES)
-RECORDED_SECTIONS = ("refine", "sanity", "musicality")  # stored in result.json after sampling
 
 
 def resolve_model(path: str | Path | None) -> Path:
@@ -144,7 +144,7 @@ class Generation:
 
     result: GenerationResult
     condition: AudioCondition
-    info: dict[str, Any]
+    info: GenerationInfo
     decoded: DecodedMotion
 
 
@@ -187,26 +187,28 @@ def generate(
 
     settings = with_refine(settings, options.refine)
     sampler = SpeculativeSampler.from_model(loaded, settings)
-    extra: dict[str, Any] = {}
+    edited: EditRecord | None = None
     if features is not None:
         result, condition = _generate_phrase(sampler, features, settings, sampling)
     elif edit is not None:
         assert audio is not None  # checked by check_request
-        result, condition, extra["edit"] = _generate_edit(sampler, audio, settings, sampling, edit)
+        result, condition, edited = _generate_edit(sampler, audio, settings, sampling, edit)
     else:
         assert audio is not None  # exactly one of the two, checked by check_request
         result, condition = _generate_song(sampler, audio, settings, sampling)
-    info: dict[str, Any] = {
-        "input": input_record(features, audio, audio_as).to_json(),
-        "model": {"path": str(loaded.source or options.model), "step": loaded.step},
+    info = GenerationInfo(
+        input=input_record(features, audio, audio_as),
+        model=ModelRecord(str(loaded.source or options.model), loaded.step),
         # the timesteps: the model's spacing unless the settings set one (from_model)
-        "sampling": {
+        sampling={
             **sampling.model_dump(),
             "timestep_spacing": sampler.diffusion.config.timestep_spacing,
         },
-        **{name: getattr(settings, name).model_dump() for name in RECORDED_SECTIONS},
-        **extra,
-    }
+        refine=settings.refine.model_dump(),
+        sanity=settings.sanity.model_dump(),
+        musicality=settings.musicality.model_dump(),
+        edit=edited,
+    )
     from cc_motiongen.inference.on_beat import with_body_beats
     from cc_motiongen.render.decode import decode_motion
 
@@ -306,7 +308,7 @@ def _generate_edit(
     settings: Settings,
     sampling: SamplingConfig,
     edit: EditRequest,
-) -> tuple[GenerationResult, AudioCondition, dict[str, Any]]:
+) -> tuple[GenerationResult, AudioCondition, EditRecord]:
     """The song analysed again, the earlier result read, the stretch regenerated."""
     from cc_motiongen.data.features import analyze_audio
     from cc_motiongen.inference.edit import check_previous_grid, edit_song

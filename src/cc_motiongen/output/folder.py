@@ -9,11 +9,12 @@ A generation folder ``OUT/`` holds:
   ``--all``, else only the best), ``index``/``seed``/``passed``/``score`` of every candidate in
   rank order (``score`` NaN where not scored), and the condition series the report draws:
   ``rms``, ``onset_strength`` (audio frames), ``audio_fps``, ``beat_times``, ``bar_times``;
-* ``result.json``: strict JSON: ``status`` and ``message`` (the verdict), ``metrics`` (exactly
+* ``result.json`` (its records and reader: ``output.record``): strict JSON: ``status`` and
+  ``message`` (the verdict), ``metrics`` (exactly
   :data:`METRIC_NAMES`), the selected candidate, refinement before/after, the condition and
   sampling settings, per candidate its seed, checks, score components and both Beat Alignment
   Score directions, and for a song ``phrases``: per phrase what was drawn, what passed before
-  refinement, whether it was refined, and its own metrics (:func:`phrase_records`);
+  refinement, whether it was refined, and its own metrics;
   ``body_beat`` (for the song and each phrase): the decoded body's Beat Alignment Score with
   its chance level (``results.BodyBeat``; null when the motion was not decoded);
 * ``report.png`` / ``report.html``: the picture and a self-contained page (cc_motiongen.report);
@@ -43,32 +44,35 @@ import os
 import shutil
 import sys
 import zipfile
-from collections.abc import Callable, Iterator
+from collections.abc import Callable, Iterator, Mapping
 from contextlib import contextmanager
-from dataclasses import asdict, dataclass, fields
+from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
 
 import numpy as np
 
 from cc_motiongen import manifest
 from cc_motiongen.atomic import write_atomic
 from cc_motiongen.errors import ConfigError, DataError
+from cc_motiongen.output.record import (
+    GenerationInfo,
+    InputRecord,
+    ResultFile,
+    read_result,
+    result_file,
+)
 from cc_motiongen.paths import check_output_folder
-from cc_motiongen.results import GenerationMetrics, GenerationResult, SongPhrase
-from cc_motiongen.types import AudioCondition, Candidate
+from cc_motiongen.results import GenerationResult
+from cc_motiongen.types import AudioCondition
 
 RESULT_NAME = "result.json"
 BEST_NAME = "best.npy"
 CANDIDATES_NAME = "candidates.npz"
 PNG_NAME = "report.png"
 HTML_NAME = "report.html"
-SCHEMA_VERSION = 1
 ZIP_EPOCH = (1980, 1, 1, 0, 0, 0)  # the earliest zip timestamp: fixed, so bytes repeat
-METRIC_NAMES: tuple[str, ...] = tuple(f.name for f in fields(GenerationMetrics))
 MANIFEST_NAME = manifest.MANIFEST_NAME
 KIND_GENERATION = "generation"
-NO_INPUT = {"features": None, "audio": None}  # result.json's input when the caller gives none
 DATA_NAMES = (BEST_NAME, CANDIDATES_NAME, RESULT_NAME)  # the files the manifest covers
 REQUIRED = {KIND_GENERATION: DATA_NAMES}
 
@@ -76,7 +80,7 @@ REQUIRED = {KIND_GENERATION: DATA_NAMES}
 # ---------------------------------------------------------------- strict, repeatable files
 
 
-def jsonable(value: Any) -> Any:
+def jsonable(value: object) -> object:
     """Plain JSON types; non-finite floats become None (strict JSON has no NaN)."""
     if isinstance(value, dict):
         return {str(k): jsonable(v) for k, v in value.items()}
@@ -89,13 +93,13 @@ def jsonable(value: Any) -> Any:
     if isinstance(value, int | np.integer):
         return int(value)
     if isinstance(value, float | np.floating):
-        return float(value) if math.isfinite(value) else None
+        return float(value) if math.isfinite(float(value)) else None
     if value is None or isinstance(value, str):
         return value
     return str(value)
 
 
-def write_json(path: Path, doc: dict[str, Any]) -> None:
+def write_json(path: Path, doc: Mapping[str, object]) -> None:
     """Strict JSON (``allow_nan=False``), indented, keys in insertion order."""
     text = json.dumps(jsonable(doc), indent=2, allow_nan=False) + "\n"
     write_atomic(path, text.encode("utf-8"))
@@ -122,104 +126,11 @@ def npy_bytes(array: np.ndarray) -> bytes:
 # ---------------------------------------------------------------- the record of a generation
 
 
-def metrics_record(metrics: GenerationMetrics) -> dict[str, Any]:
-    """``metrics`` of result.json: exactly :data:`METRIC_NAMES`, in that order."""
-    return {name: getattr(metrics, name) for name in METRIC_NAMES}
-
-
-def candidate_record(rank: int, candidate: Candidate) -> dict[str, Any]:
-    """One candidate of result.json: seed, every check, score components, BAS both ways."""
-    score = candidate.score
-    return {
-        "rank": rank,
-        "index": candidate.index,
-        "seed": candidate.seed,
-        "passed": candidate.sanity.passed,
-        "failed_checks": list(candidate.sanity.failed),
-        "checks": [asdict(check) for check in candidate.sanity.checks],
-        "score": None if score is None else asdict(score),
-        "beat_alignment": (
-            None if candidate.beat_alignment is None else asdict(candidate.beat_alignment)
-        ),
-    }
-
-
-def phrase_record(phrase: SongPhrase) -> dict[str, Any]:
-    """One phrase of a song: its span, what it drew, what passed before refinement, whether
-    the returned motion over its frames was refined, its own refinement and metrics."""
-    result, metrics = phrase.result, phrase.result.metrics
-    refinement = result.refinement
-    return {
-        "index": phrase.index,
-        "kind": phrase.kind,
-        "start_time": phrase.start_time,
-        "end_time": phrase.end_time,
-        "start_frame": phrase.start_frame,
-        "end_frame": phrase.end_frame,
-        "selected_seed": result.best.seed,
-        "selected_passed": result.best.sanity.passed,
-        "drawn": metrics.num_samples,
-        "raw_passed": metrics.raw_passed,
-        "raw_pass_rate": metrics.sanity_pass_rate,
-        "refined": phrase.refined,
-        "refinement": None if refinement is None else asdict(refinement),
-        "metrics": metrics_record(metrics),
-        "body_beat": None if result.body_beat is None else asdict(result.body_beat),
-    }
-
-
-def beat_record(result: GenerationResult) -> dict[str, Any] | None:
-    """The input's beat confidence, its level, and what is unreliable without a steady beat."""
-    beat = result.beat
-    if beat is None:
-        return None
-    return {
-        "confidence": beat.confidence,
-        "level": beat.level,
-        "steady": beat.steady,
-        "unreliable": list(beat.unreliable),
-    }
-
-
-def phrase_records(result: GenerationResult) -> list[dict[str, Any]]:
-    """The ``phrases`` list of result.json (empty for one phrase)."""
-    return [phrase_record(p) for p in result.phrases]
-
-
 def result_record(
-    result: GenerationResult, condition: AudioCondition, info: dict[str, Any]
-) -> dict[str, Any]:
-    """The whole result.json document; ``info`` adds caller facts (input, model, sampling)."""
-    best, song = result.best, bool(result.phrases)
-    song_score = best.score.total if best.score is not None else None
-    return {
-        "schema_version": SCHEMA_VERSION,
-        "status": result.verdict.status,
-        "message": result.verdict.message,
-        "fps": result.fps,
-        "frames": int(best.motion.shape[0]),
-        "selected": {
-            "index": best.index,
-            "seed": best.seed,
-            "passed": best.sanity.passed,
-            "refined": result.refined,
-        },
-        "metrics": metrics_record(result.metrics),
-        "refinement": None if result.refinement is None else asdict(result.refinement),
-        "details": {"song_score": song_score, "song_schedule": result.schedule} if song else {},
-        "beat": beat_record(result),
-        "body_beat": None if result.body_beat is None else asdict(result.body_beat),
-        "condition": {
-            "audio_fps": condition.fps,
-            "duration_s": condition.duration,
-            "tempo": condition.tempo,
-            "num_beats": int(np.asarray(condition.beat_times).size),
-            "num_bars": int(np.asarray(condition.bar_times).size),
-        },
-        **{"input": NO_INPUT, **info},  # readers find an input record in every folder
-        **({"phrases": phrase_records(result)} if song else {}),
-        "candidates": [candidate_record(r, c) for r, c in enumerate(result.candidates)],
-    }
+    result: GenerationResult, condition: AudioCondition, info: GenerationInfo | None = None
+) -> dict[str, object]:
+    """The whole result.json document (``output.record``: :class:`ResultFile`'s JSON)."""
+    return result_file(result, condition, info).to_json()
 
 
 def candidate_arrays(
@@ -251,7 +162,7 @@ def write_generation(
     condition: AudioCondition,
     *,
     store_all: bool = False,
-    info: dict[str, Any] | None = None,
+    info: GenerationInfo | None = None,
 ) -> Path:
     """Write best.npy, candidates.npz, result.json and, last, MANIFEST.json into ``out``
     (created; a staging folder of :func:`staged_generation` when it replaces one); returns
@@ -260,7 +171,7 @@ def write_generation(
     out.mkdir(parents=True, exist_ok=True)
     write_atomic(out / BEST_NAME, npy_bytes(result.best.motion.astype(np.float32)))
     write_atomic(out / CANDIDATES_NAME, npz_bytes(candidate_arrays(result, condition, store_all)))
-    write_json(out / RESULT_NAME, result_record(result, condition, info or {}))
+    write_json(out / RESULT_NAME, result_record(result, condition, info))
     return seal_generation(out)
 
 
@@ -328,45 +239,21 @@ def staged_generation(out: str | Path, note: Callable[[str], None] = _to_stderr)
 
 
 @dataclass(frozen=True)
-class InputRecord:
-    """result.json's ``input``: the file a generation was drawn from (a stored phrase's
-    ``features`` or a song's ``audio``, as given) and the song's SHA-256 (None without one)."""
-
-    features: str | None = None
-    audio: str | None = None
-    audio_sha256: str | None = None
-
-    def to_json(self) -> dict[str, str | None]:
-        """The record as result.json holds it (this key order)."""
-        return {"features": self.features, "audio": self.audio, "audio_sha256": self.audio_sha256}
-
-    @classmethod
-    def from_json(cls, doc: dict[str, Any], path: Path) -> InputRecord:
-        """The record read back; a value that is neither text nor null is a DataError."""
-        values = {}
-        for name in ("features", "audio", "audio_sha256"):
-            value = doc.get(name)
-            if value is not None and not isinstance(value, str):
-                raise DataError("result.json's input names a file by its path (text)",
-                                file=path, key=f"input.{name}", expected="text or null",
-                                found=type(value).__name__)  # fmt: skip
-            values[name] = value
-        return cls(**values)
-
-
-@dataclass(frozen=True)
 class ReportData:
-    """A generation folder read back: result.json (``result``, the whole document the report
-    draws; ``fps`` and ``input`` typed), the returned motion and candidates.npz's arrays."""
+    """A generation folder read back: result.json as its record (``output.record``), the
+    returned motion and candidates.npz's arrays."""
 
-    result: dict[str, Any]
+    result: ResultFile
     best: np.ndarray  # (F, 25)
     arrays: dict[str, np.ndarray]
-    input: InputRecord = InputRecord()
 
     @property
     def fps(self) -> float:
-        return float(self.result["fps"])
+        return self.result.fps
+
+    @property
+    def input(self) -> InputRecord:
+        return self.result.input
 
 
 def load_generation(out: str | Path) -> ReportData:
@@ -384,50 +271,9 @@ def load_generation(out: str | Path) -> ReportData:
             found=found,
         )
     manifest.verify_folder(out, REQUIRED, DataError)
-    result = _result_doc(out / RESULT_NAME)
-    best = _motion(_npy(out / BEST_NAME), out / BEST_NAME, result.get("frames"))
-    arrays = _npz(out / CANDIDATES_NAME)
-    stated = InputRecord.from_json(result["input"], out / RESULT_NAME)
-    return ReportData(result=result, best=best, arrays=arrays, input=stated)
-
-
-RESULT_KEYS: dict[str, type | tuple[type, ...]] = {
-    "fps": (int, float),
-    "input": dict,
-    "candidates": list,
-}
-
-
-def _result_doc(path: Path) -> dict[str, Any]:
-    """result.json as an object holding a positive finite ``fps``, ``input`` and
-    ``candidates``."""
-    doc = manifest.parse_json(path.read_bytes(), path, DataError)
-    for key, kind in RESULT_KEYS.items():
-        value = doc.get(key)
-        if not isinstance(value, kind) or isinstance(value, bool):
-            name = "absent" if key not in doc else f"{type(value).__name__} {value!r}"[:60]
-            raise DataError(
-                "result.json lacks a key readers need",
-                file=path,
-                key=key,
-                expected=_kind_name(kind),
-                found=name,
-            )
-    fps = doc["fps"]
-    if not math.isfinite(fps) or fps <= 0:
-        raise DataError(
-            "result.json's frame rate must be a positive finite number",
-            file=path,
-            key="fps",
-            expected="> 0",
-            found=fps,
-        )
-    return doc
-
-
-def _kind_name(kind: type | tuple[type, ...]) -> str:
-    names = {int: "a number", float: "a number", dict: "an object", list: "a list"}
-    return names[kind[0] if isinstance(kind, tuple) else kind]
+    result = read_result(out / RESULT_NAME)
+    best = _motion(_npy(out / BEST_NAME), out / BEST_NAME, result.frames)
+    return ReportData(result=result, best=best, arrays=_npz(out / CANDIDATES_NAME))
 
 
 def _npy(path: Path) -> np.ndarray:
@@ -439,7 +285,7 @@ def _npy(path: Path) -> np.ndarray:
         ) from exc
 
 
-def _motion(best: np.ndarray, path: Path, frames: object) -> np.ndarray:
+def _motion(best: np.ndarray, path: Path, frames: int) -> np.ndarray:
     """best.npy as a float ``(F, 25)`` array of the frames result.json states."""
     if best.ndim != 2 or best.shape[1] != 25 or not np.issubdtype(best.dtype, np.floating):
         raise DataError(
@@ -448,7 +294,7 @@ def _motion(best: np.ndarray, path: Path, frames: object) -> np.ndarray:
             expected="(F, 25) float",
             found=f"{best.shape} {best.dtype}",
         )
-    if isinstance(frames, int) and frames != best.shape[0]:
+    if frames != best.shape[0]:
         raise DataError(
             "best.npy's frames differ from result.json's",
             file=path,

@@ -19,7 +19,8 @@ from pydantic import ValidationError
 
 from cc_motiongen.config import MusicalityConfig
 from cc_motiongen.output.folder import ReportData
-from cc_motiongen.report.summary import fmt, headline, raw_passed, refinement_summary
+from cc_motiongen.output.record import ResultFile
+from cc_motiongen.report.summary import fmt, headline, refinement_summary, seconds
 from cc_motiongen.types import MotionDim
 from cc_motiongen.validation.beats import kinematic_beats, momentum_accents
 from cc_motiongen.validation.musicality import DEFAULT_BEAT_PERIOD_S, accent_half_window
@@ -61,10 +62,10 @@ def _plot_audio(ax: Any, data: ReportData) -> None:
 def _accents(data: ReportData, momentum: np.ndarray) -> np.ndarray:
     """Frames of the motion accents, found as the musicality scorer finds them."""
     try:
-        config = MusicalityConfig(**data.result.get("musicality", {}))
+        config = MusicalityConfig.model_validate(dict(data.result.info.musicality or {}))
     except ValidationError:  # a result.json from another version: the defaults
         config = MusicalityConfig()
-    tempo = data.result.get("condition", {}).get("tempo")
+    tempo = data.result.condition.tempo
     beats = np.asarray(data.arrays["beat_times"])
     if tempo:
         period = 60.0 / float(tempo)
@@ -97,12 +98,12 @@ def _plot_motion(ax: Any, data: ReportData) -> None:
     ax.set_xlabel("time (s)")
 
 
-def _motion_title(result: dict[str, Any]) -> str:
-    selected = result["selected"]
-    verdict = "passed" if selected["passed"] else "FAILED the sanity checks"
-    if result.get("phrases"):
-        return f"Returned motion: the song's {len(result['phrases'])} phrases stitched ({verdict})"
-    return f"Best candidate #{selected['index']} (seed {selected['seed']}, {verdict})"
+def _motion_title(result: ResultFile) -> str:
+    selected = result.selected
+    verdict = "passed" if selected.passed else "FAILED the sanity checks"
+    if result.phrases:
+        return f"Returned motion: the song's {len(result.phrases)} phrases stitched ({verdict})"
+    return f"Best candidate #{selected.index} (seed {selected.seed}, {verdict})"
 
 
 def _plot_path(ax: Any, best: np.ndarray) -> None:
@@ -119,10 +120,14 @@ def _plot_path(ax: Any, best: np.ndarray) -> None:
     ax.figure.colorbar(points, ax=ax, fraction=0.046, pad=0.02)
 
 
-def _plot_timing(ax: Any, result: dict[str, Any]) -> None:
-    m = result["metrics"]
-    parts = {k: float(m[f"{k}_time_s"] or 0.0) for k in ("diffusion", "validation", "refinement")}
-    parts["other"] = max(float(m["total_time_s"] or 0.0) - sum(parts.values()), 0.0)
+def _plot_timing(ax: Any, result: ResultFile) -> None:
+    m = result.metrics
+    parts = {
+        "diffusion": seconds(m.diffusion_time_s),
+        "validation": seconds(m.validation_time_s),
+        "refinement": seconds(m.refinement_time_s),
+    }
+    parts["other"] = max(seconds(m.total_time_s) - sum(parts.values()), 0.0)
     colours = ["#1565c0", "#ef6c00", "#6a1b9a", "#9e9e9e"]
     left = 0.0
     for (name, value), colour in zip(parts.items(), colours, strict=True):
@@ -133,9 +138,9 @@ def _plot_timing(ax: Any, result: dict[str, Any]) -> None:
     ax.set_ylim(-0.6, 1.4)
     ax.legend(fontsize=8, loc="upper left", ncol=4, frameon=False)
     ax.set_title(
-        f"{m['num_samples']} candidates, {raw_passed(m)} passed as drawn "
-        f"({m['sanity_pass_rate']:.0%}), best score {fmt(m['best_score'])}, total "
-        f"{float(m['total_time_s'] or 0.0):.2f} s\n{refinement_summary(result)}\n"
+        f"{m.num_samples} candidates, {m.raw_passed} passed as drawn "
+        f"({m.sanity_pass_rate:.0%}), best score {fmt(m.best_score)}, total "
+        f"{seconds(m.total_time_s):.2f} s\n{refinement_summary(result)}\n"
         "every candidate's checks and scores: report.html, Candidates",
         loc="left",
         fontsize=9,

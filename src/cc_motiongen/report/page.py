@@ -14,9 +14,12 @@ from __future__ import annotations
 
 import base64
 import html
-from typing import Any
+import math
+from collections.abc import Mapping
+from dataclasses import asdict
 
-from cc_motiongen.output.folder import METRIC_NAMES, ReportData
+from cc_motiongen.output.folder import ReportData
+from cc_motiongen.output.record import ResultFile
 from cc_motiongen.report.player import PLAYER_CSS
 from cc_motiongen.report.summary import (
     PHRASE_HEADER,
@@ -59,13 +62,13 @@ def _wrap(table: str, css: str = "") -> str:
     return f'<div class="table-wrap{" " + css if css else ""}">{table}</div>'
 
 
-def _cell(text: Any, css: str = "", title: str = "") -> str:
+def _cell(text: object, css: str = "", title: str = "") -> str:
     attrs = (f' class="{css}"' if css else "") + (f' title="{html.escape(title)}"' if title else "")
     return f"<td{attrs}>{html.escape(str(text))}</td>"
 
 
-def _candidate_html(result: dict[str, Any]) -> str:
-    cands = result["candidates"]
+def _candidate_html(result: ResultFile) -> str:
+    cands = result.candidates
     if not cands:
         return "<p>no candidates</p>"
     check_names, comp_names = score_columns(cands)
@@ -73,30 +76,44 @@ def _candidate_html(result: dict[str, Any]) -> str:
     header += ["BAS music→motion", "BAS motion→music"]
     rows = []
     for c in cands:
-        row = [_cell(c["rank"]), _cell(c["index"]), _cell(c["seed"])]
-        row.append(_cell("yes" if c["passed"] else "no", "pass" if c["passed"] else "fail"))
-        for ch in c["checks"]:
-            css = "skip" if ch["passed"] is None else ("pass" if ch["passed"] else "fail")
-            value = "skipped" if ch["value"] is None else f"{MARKS[css]} {ch['value']:.4g}"
-            row.append(_cell(value, css, f"threshold {ch['threshold']}"))
-        score = c["score"] or {}
-        row.append(_cell(fmt(score.get("total"))))
-        row += [_cell(fmt(score.get("components", {}).get(n))) for n in comp_names]
-        bas = c["beat_alignment"] or {}
-        row += [_cell(fmt(bas.get("music_to_motion"))), _cell(fmt(bas.get("motion_to_music")))]
+        row = [_cell(c.rank), _cell(c.index), _cell(c.seed)]
+        row.append(_cell("yes" if c.passed else "no", "pass" if c.passed else "fail"))
+        for ch in c.checks:
+            css = "skip" if ch.passed is None else ("pass" if ch.passed else "fail")
+            value = "skipped" if ch.value is None else f"{MARKS[css]} {ch.value:.4g}"
+            row.append(_cell(value, css, f"threshold {ch.threshold}"))
+        score = c.score
+        row.append(_cell(fmt(None if score is None else score.total)))
+        components = {} if score is None else score.components
+        row += [_cell(fmt(components.get(n))) for n in comp_names]
+        bas = c.beat_alignment
+        row += [_cell(fmt(None if bas is None else bas.music_to_motion)),
+                _cell(fmt(None if bas is None else bas.motion_to_music))]  # fmt: skip
         rows.append(row)
     return _html_table([html.escape(h) for h in header], rows)
 
 
-def _value_text(value: Any) -> str:
-    if isinstance(value, dict):
+def _value_text(value: object) -> str:
+    if isinstance(value, Mapping):
         return ", ".join(f"{k}={_value_text(v)}" for k, v in value.items())
     if isinstance(value, float):
         return f"{value:.4g}"
     return str(value)
 
 
-def _key_values(doc: dict[str, Any] | None) -> str:
+def _as_stored(record: object) -> dict[str, object]:
+    """A record's fields as result.json stores them: a non-finite number as None (null)."""
+
+    def stored(value: object) -> object:
+        if isinstance(value, dict):
+            return {k: stored(v) for k, v in value.items()}
+        return None if isinstance(value, float) and not math.isfinite(value) else value
+
+    return {k: stored(v) for k, v in asdict(record).items()}  # type: ignore[call-overload]
+
+
+def key_values(doc: Mapping[str, object] | None) -> str:
+    """A two-column table of a record's names and values ('none' when empty)."""
     if not doc:
         return "<p>none</p>"
     return _html_table(
@@ -104,7 +121,7 @@ def _key_values(doc: dict[str, Any] | None) -> str:
     )
 
 
-def _phrases_html(result: dict[str, Any]) -> str:
+def _phrases_html(result: ResultFile) -> str:
     """A song's phrases: what each drew, what passed as drawn, whether and how it was refined,
     and how long each took (empty for one phrase)."""
     rows = phrase_rows(result)
@@ -115,11 +132,11 @@ def _phrases_html(result: dict[str, Any]) -> str:
     return "<h2>Phrases</h2>" + _wrap(table, "phrases")
 
 
-def _refinement_html(result: dict[str, Any]) -> str:
-    record = result.get("refinement")
-    if record is None and result.get("phrases"):
+def _refinement_html(result: ResultFile) -> str:
+    record = result.refinement
+    if record is None and result.phrases:
         return "<p>the stitched song was not refined as a whole (see the phrases)</p>"
-    return _key_values(record)
+    return key_values(None if record is None else _as_stored(record))
 
 
 def render_html(data: ReportData, png: bytes, player: str = "") -> str:
@@ -127,8 +144,7 @@ def render_html(data: ReportData, png: bytes, player: str = "") -> str:
     from :func:`cc_motiongen.report.player.player_html`; none when empty), the inlined picture,
     metrics, refinement, a song's phrases, candidates, condition and sampling."""
     result = data.result
-    ok = result["selected"]["passed"]
-    metrics = {name: result["metrics"].get(name) for name in METRIC_NAMES}
+    ok = result.selected.passed
     image = base64.b64encode(png).decode("ascii")
     parts = [
         '<!doctype html><html lang="en"><head><meta charset="utf-8">'
@@ -137,23 +153,23 @@ def render_html(data: ReportData, png: bytes, player: str = "") -> str:
         "</head><body>",
         "<h1>cc-motiongen generation</h1>",
         f'<p class="status {"pass" if ok else "fail"}">'
-        f"{html.escape(result.get('message') or result.get('status', ''))}</p>",
+        f"{html.escape(result.verdict.message or result.verdict.status)}</p>",
         f'<p class="summary">{html.escape(refinement_summary(result))}</p>',
         _on_beat_html(result),
         player,
         f'<img alt="generation report" src="data:image/png;base64,{image}">',
-        "<h2>Metrics</h2>" + _wrap(_key_values(metrics)),
+        "<h2>Metrics</h2>" + _wrap(key_values(_as_stored(result.metrics))),
         "<h2>Refinement</h2>" + _wrap(_refinement_html(result)),
         _phrases_html(result),
         "<h2>Candidates (rank order)</h2>" + _wrap(_candidate_html(result)),
-        "<h2>Condition</h2>" + _wrap(_key_values(result.get("condition"))),
-        "<h2>Sampling</h2>" + _wrap(_key_values(result.get("sampling"))),
+        "<h2>Condition</h2>" + _wrap(key_values(_as_stored(result.condition))),
+        "<h2>Sampling</h2>" + _wrap(key_values(result.info.sampling)),
         CREDIT if player else "",
         "</body></html>",
     ]
     return "\n".join(parts) + "\n"
 
 
-def _on_beat_html(result: dict[str, Any]) -> str:
+def _on_beat_html(result: ResultFile) -> str:
     text = body_beat_summary(result)
     return "" if text is None else f'<p class="summary">{html.escape(text)}</p>'

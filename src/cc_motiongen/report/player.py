@@ -35,6 +35,7 @@ import numpy as np
 
 from cc_motiongen.errors import AudioError, CCMGError
 from cc_motiongen.output.folder import BEST_NAME, CANDIDATES_NAME, ReportData
+from cc_motiongen.output.record import ResultFile
 
 if TYPE_CHECKING:  # torch-heavy: imported when the player is built
     from cc_motiongen.render.decode import DecodedMotion
@@ -127,10 +128,10 @@ def motion_payload(shown: Shown) -> dict[str, Any]:
 # ---------------------------------------------------------------- music
 
 
-def music_file(out: Path, result: dict[str, Any]) -> Path | None:
+def music_file(out: Path, result: ResultFile) -> Path | None:
     """The song the folder was generated from (``input.audio`` as given, else beside the
     folder's files by its name); None for a generation from stored features or a lost file."""
-    given = (result.get("input") or {}).get("audio")
+    given = result.input.audio
     if not given:
         return None
     for path in (Path(given), out / Path(given).name):
@@ -184,7 +185,7 @@ def player_parts(out: Path, data: ReportData, best: DecodedMotion | None = None)
         except CCMGError as exc:
             notes.append(f"playing silently: {exc.message}")
     elif shown:
-        given = (data.result.get("input") or {}).get("audio")
+        given = data.result.input.audio
         why = f"the music file {given} is not found" if given else "generated from features"
         notes.append(f"playing silently ({why}: no song file)")
     return PlayerParts(shown, audio, notes)
@@ -201,7 +202,7 @@ PLAYER_CSS = _asset("player.css")
 
 
 def _timeline(data: ReportData) -> dict[str, Any]:
-    phrases = [[p["start_time"], p["end_time"]] for p in data.result.get("phrases") or []]
+    phrases = [[p.start_time, p.end_time] for p in data.result.phrases]
     return {
         "beats": np.asarray(data.arrays.get("beat_times", []), dtype=float).round(4).tolist(),
         "bars": np.asarray(data.arrays.get("bar_times", []), dtype=float).round(4).tolist(),
