@@ -98,6 +98,7 @@ def timed_song(args: argparse.Namespace) -> tuple[dict[str, float], GenerationRe
     from cc_motiongen.inference.sampler import SpeculativeSampler
     from cc_motiongen.inference.song import generate_song
     from cc_motiongen.output.folder import write_generation
+    from cc_motiongen.output.record import GenerationInfo, InputRecord
     from cc_motiongen.results import with_beat_confidence
 
     settings = settings_for(args)
@@ -115,7 +116,9 @@ def timed_song(args: argparse.Namespace) -> tuple[dict[str, float], GenerationRe
     )
     times["song_s"], tick = time.perf_counter() - tick, time.perf_counter()
     with tempfile.TemporaryDirectory(prefix="bench-song-") as out:
-        write_generation(out, result, song.condition, info={"input": {"audio": str(args.audio)}})
+        write_generation(
+            out, result, song.condition, info=GenerationInfo(InputRecord(audio=str(args.audio)))
+        )
         render_report(out)
     times["report_s"] = time.perf_counter() - tick
     times["total_s"] = time.perf_counter() - start

@@ -599,7 +599,7 @@ def test_generate_into_an_earlier_folder_replaces_it_whole_and_says_so(
     assert f"note: replaced the earlier generation folder {out} as a whole" in err
     assert not (out / "stale.txt").exists()
     data = load_generation(out)  # complete, and the phrase's, not the song's
-    assert data.result["input"]["features"] == str(sweep.run.phrase)
+    assert data.input.features == str(sweep.run.phrase)
     assert sorted(p.name for p in tmp_path.iterdir()) == ["out"]
 
 
@@ -616,6 +616,7 @@ def test_demo_honours_the_config_file_and_the_environment(
                          capsys)  # fmt: skip
     assert code == 0, err
     doc = load_generation(out).result
-    assert (doc["sampling"]["num_candidates"], doc["sampling"]["steps"]) == (3, 2)
-    assert doc["input"]["audio"] == str(out / "music.wav")  # where the music is, after the swap
+    assert doc.info.sampling is not None
+    assert (doc.info.sampling["num_candidates"], doc.info.sampling["steps"]) == (3, 2)
+    assert doc.input.audio == str(out / "music.wav")  # where the music is, after the swap
     assert {"music.wav", "dance.bvh", "dance.mp4", "report.html"} <= {p.name for p in out.iterdir()}

@@ -26,6 +26,7 @@ from cc_motiongen.data.normalize import Normalizer
 from cc_motiongen.inference.sampler import SpeculativeSampler
 from cc_motiongen.model.diffusion import GaussianDiffusion
 from cc_motiongen.output.folder import write_generation
+from cc_motiongen.output.record import GenerationInfo, InputRecord
 from cc_motiongen.types import MotionDim
 
 SETTINGS = load_settings()
@@ -134,4 +135,6 @@ def stub_generation(out: Path, refine: bool = True) -> Path:
     # refine.when "always": the passing top candidate is refined too, so the folder carries a
     # kept refinement record (the default "failing" would return it as drawn)
     result = make_sampler(BANK, refine=refine, refine_when="always").generate(cond, FRAMES)
-    return write_generation(out, result, cond, store_all=True, info={"input": {"features": "x"}})
+    return write_generation(
+        out, result, cond, store_all=True, info=GenerationInfo(InputRecord(features="x"))
+    )

@@ -9,6 +9,7 @@ from inference_fixtures import condition
 from stub_model import BANK, FRAMES, make_sampler
 
 from cc_motiongen.output.folder import write_generation
+from cc_motiongen.output.record import read_result
 from cc_motiongen.report.summary import headline
 from cc_motiongen.results import BEAT_DEPENDENT, with_beat_confidence
 
@@ -26,7 +27,7 @@ def test_below_the_level_the_status_warns_and_the_motion_is_kept(tmp_path) -> No
     assert noisy.verdict.status == "no_steady_beat"
     assert "no steady beat found" in noisy.verdict.message
     assert np.array_equal(noisy.best.motion, result.best.motion)
-    write_generation(tmp_path, noisy, condition(), store_all=False, info={})
+    write_generation(tmp_path, noisy, condition(), store_all=False)
     doc = json.loads((tmp_path / "result.json").read_text())
     assert doc["status"] == "no_steady_beat"
     assert doc["beat"] == {
@@ -35,16 +36,17 @@ def test_below_the_level_the_status_warns_and_the_motion_is_kept(tmp_path) -> No
         "steady": False,
         "unreliable": list(BEAT_DEPENDENT),
     }
-    assert "NO steady beat" in headline(doc) and "phase_rate" in headline(doc)
+    text = headline(read_result(tmp_path / "result.json"))
+    assert "NO steady beat" in text and "phase_rate" in text
 
 
 def test_a_steady_beat_keeps_the_status_and_is_stated(tmp_path) -> None:
     steady = with_beat_confidence(generated(), 0.63, LEVEL)
     assert steady.verdict.status == "ok"
-    write_generation(tmp_path, steady, condition(), store_all=False, info={})
+    write_generation(tmp_path, steady, condition(), store_all=False)
     doc = json.loads((tmp_path / "result.json").read_text())
     assert doc["beat"]["steady"] is True and doc["beat"]["unreliable"] == []
-    assert "Beat: steady; beat confidence 0.630" in headline(doc)
+    assert "Beat: steady; beat confidence 0.630" in headline(read_result(tmp_path / "result.json"))
 
 
 def test_a_failed_motion_keeps_its_failure_status() -> None:

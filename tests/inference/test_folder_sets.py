@@ -62,7 +62,7 @@ def test_writing_into_an_earlier_folder_replaces_it_whole_and_says_so(earlier: P
     assert not (earlier / "stale.txt").exists()  # the whole folder was replaced
     assert notes == [f"note: replaced the earlier generation folder {earlier} as a whole"]
     assert [p.name for p in earlier.parent.iterdir()] == ["out"]  # no staging, no retired copy
-    assert load_generation(earlier).result["refinement"] is None  # the new run's record
+    assert load_generation(earlier).result.refinement is None  # the new run's record
 
 
 def test_a_failed_write_leaves_the_earlier_folder_as_it_was(earlier: Path) -> None:
@@ -124,7 +124,7 @@ def test_sealing_records_a_rewritten_result(earlier: Path) -> None:
     with pytest.raises(DataError, match="result.json"):
         load_generation(earlier)
     seal_generation(earlier)
-    assert load_generation(earlier).result["input"]["audio"] == "gs://bucket/song.ogg"
+    assert load_generation(earlier).input.audio == "gs://bucket/song.ogg"
 
 
 def test_the_current_folder_and_the_root_are_never_swapped_away(

@@ -14,7 +14,6 @@ from stub_model import BANK, EXPECTED_ORDER, FRAMES, make_sampler, stub_generati
 
 from cc_motiongen.errors import DataError
 from cc_motiongen.output.folder import (
-    METRIC_NAMES,
     ZIP_EPOCH,
     jsonable,
     load_generation,
@@ -22,6 +21,7 @@ from cc_motiongen.output.folder import (
     write_generation,
     write_json,
 )
+from cc_motiongen.output.record import METRIC_NAMES, SelectedRecord
 from cc_motiongen.validation.sanity import CHECK_NAMES
 
 
@@ -57,18 +57,21 @@ def test_metric_names_are_the_metrics_fields_with_refined_fraction_last() -> Non
 def test_generation_folder_round_trip(generation: Path) -> None:
     data = load_generation(generation)
     result = data.result
-    assert list(result["metrics"]) == list(METRIC_NAMES)
-    assert [c["index"] for c in result["candidates"]] == EXPECTED_ORDER
-    assert result["selected"] == {"index": 3, "seed": 3, "passed": True, "refined": True}
-    assert result["refinement"]["accepted"] and result["status"] == "ok"
-    assert result["metrics"]["refined_fraction"] == 1.0  # one phrase, refined
-    assert result["details"] == {} and "phrases" not in result  # one phrase: no song fields
-    first = result["candidates"][0]
-    assert {"seed", "checks", "score", "beat_alignment"} <= set(first)
-    assert {"music_to_motion", "motion_to_music", "sigma_s", "fps"} == set(first["beat_alignment"])
-    assert len(first["checks"]) == len(CHECK_NAMES) and set(first["score"]["components"]) >= {
-        "energy_match"
-    }
+    doc = json.loads((generation / "result.json").read_text())
+    assert list(doc["metrics"]) == list(METRIC_NAMES)
+    assert [c.index for c in result.candidates] == EXPECTED_ORDER
+    assert result.selected == SelectedRecord(index=3, seed=3, passed=True, refined=True)
+    assert result.refinement is not None and result.refinement.accepted
+    assert result.verdict.status == "ok"
+    assert result.metrics.refined_fraction == 1.0  # one phrase, refined
+    assert doc["details"] == {} and "phrases" not in doc  # one phrase: no song fields
+    assert result.details is None and result.phrases == ()
+    first = result.candidates[0]
+    assert first.beat_alignment is not None and first.score is not None
+    assert {"music_to_motion", "motion_to_music", "sigma_s", "fps"} == set(
+        doc["candidates"][0]["beat_alignment"]
+    )
+    assert len(first.checks) == len(CHECK_NAMES) and set(first.score.components) >= {"energy_match"}
     assert data.best.shape == (FRAMES, 25) and data.best.dtype == np.float32
     arrays = data.arrays
     assert arrays["motion"].shape == (8, FRAMES, 25)  # store_all
@@ -80,10 +83,10 @@ def test_generation_folder_round_trip(generation: Path) -> None:
 def test_without_refinement_the_record_says_so(tmp_path: Path) -> None:
     cond = condition()
     result = make_sampler(BANK, refine=False).generate(cond, FRAMES)
-    doc = load_generation(write_generation(tmp_path, result, cond)).result
-    assert doc["refinement"] is None and doc["selected"]["refined"] is False
-    assert doc["metrics"]["refined_fraction"] == 0.0
-    assert doc["metrics"]["refinement_time_s"] == 0.0
+    record = load_generation(write_generation(tmp_path, result, cond)).result
+    assert record.refinement is None and record.selected.refined is False
+    assert record.metrics.refined_fraction == 0.0
+    assert record.metrics.refinement_time_s == 0.0
 
 
 def test_not_a_generation_folder(tmp_path: Path) -> None:

@@ -5,15 +5,17 @@ from __future__ import annotations
 import base64
 import json
 import re
+from dataclasses import replace
 from pathlib import Path
 
 import pytest
 from stub_model import stub_generation
 
 from cc_motiongen.commands.report import render_report
-from cc_motiongen.output.record import METRIC_NAMES
+from cc_motiongen.output.record import METRIC_NAMES, ResultFile, SelectedRecord, read_result
 from cc_motiongen.report.figure import HEADLINE_CHARACTERS, _lines
 from cc_motiongen.report.summary import headline, refinement_summary
+from cc_motiongen.results import Verdict
 
 PNG_SIGNATURE = b"\x89PNG\r\n\x1a\n"
 
@@ -55,21 +57,38 @@ def test_report_re_renders_from_the_files_alone(generation: Path) -> None:
     assert png.read_bytes().startswith(PNG_SIGNATURE) and page.is_file()
 
 
-def test_headline_says_plainly_when_nothing_passed() -> None:
-    result = {
-        "status": "no_candidate_passed",
-        "selected": {"index": 2, "seed": 9, "passed": False, "refined": False},
-        "metrics": {"sanity_pass_rate": 0.0, "num_samples": 4, "best_score": 0.0},
-    }
+def _record(generation: Path, **changes: object) -> ResultFile:
+    return replace(read_result(generation / "result.json"), **changes)  # type: ignore[arg-type]
+
+
+def test_headline_says_plainly_when_nothing_passed(generation: Path) -> None:
+    record = read_result(generation / "result.json")
+    result = _record(
+        generation,
+        verdict=Verdict("no_candidate_passed", "none passed"),
+        selected=SelectedRecord(index=2, seed=9, passed=False, refined=False),
+        metrics=replace(record.metrics, sanity_pass_rate=0.0, num_samples=4, best_score=0.0),
+        body_beat=None,
+    )
     text = headline(result)
     assert text.startswith("No candidate passed") and "FAILED" in text and "0 of 4" in text
+    assert "candidate 2 (seed 9)" in text and "score 0.000" in text
 
 
-def test_refinement_summary_when_refinement_is_off() -> None:
-    result = {"metrics": {"refinement_time_s": 0.0, "total_time_s": 2.5}, "refinement": None}
+def test_refinement_summary_when_refinement_is_off(generation: Path) -> None:
+    record = read_result(generation / "result.json")
+    metrics = replace(record.metrics, refinement_time_s=0.0, total_time_s=2.5)
+    result = _record(generation, metrics=metrics, refinement=None)
     assert refinement_summary(result) == (
         "Refinement: not attempted; 0.00 s of 2.50 s went to refinement"
     )
+
+
+def test_a_time_stored_as_null_reads_as_none_spent(generation: Path) -> None:
+    record = read_result(generation / "result.json")
+    metrics = replace(record.metrics, refinement_time_s=float("nan"), total_time_s=2.5)
+    result = _record(generation, metrics=metrics, refinement=None)
+    assert refinement_summary(result).endswith("0.00 s of 2.50 s went to refinement")
 
 
 def test_every_checks_verdict_is_written_beside_its_value(generation: Path) -> None:

@@ -18,6 +18,7 @@ from stub_model import BANK, FRAMES, make_sampler, shifted_accents
 from cc_motiongen.data.features import PhraseSpan, SongAnalysis
 from cc_motiongen.inference.song import generate_song
 from cc_motiongen.output.folder import write_generation
+from cc_motiongen.output.record import GenerationInfo, InputRecord
 from cc_motiongen.types import AudioFeatures
 
 FPS = 30.0
@@ -41,7 +42,7 @@ def phrase_folder(out: Path) -> Path:
     music = write_music(out / "music.wav", FRAMES / FPS)
     cond = condition()
     result = make_sampler(BANK, refine=True).generate(cond, FRAMES)
-    info = {"input": {"features": None, "audio": str(music)}}
+    info = GenerationInfo(InputRecord(audio=str(music)))
     return write_generation(out, result, cond, store_all=True, info=info)
 
 
@@ -60,5 +61,5 @@ def song_folder(out: Path) -> Path:
     bank = [shifted_accents(0, 3), shifted_accents(2, 7)]
     sampler = make_sampler(bank, num_candidates=1, overlap_frames=0)
     song = generate_song(sampler, analysis, sampler.sampling)
-    info = {"input": {"features": None, "audio": str(music)}}
+    info = GenerationInfo(InputRecord(audio=str(music)))
     return write_generation(out, song.result, song.condition, info=info)
