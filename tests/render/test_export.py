@@ -22,8 +22,12 @@ from cc_motiongen.types import MotionDim
 FRAMES = 60
 
 
+PHRASE_RECORD = Path(__file__).resolve().parents[1] / "output" / "fixtures" / "phrase.result.json"
+
+
 def generation_folder(root: Path, z: np.ndarray, fps: float = 30.0) -> Path:
-    """A minimal generation folder (the three files load_generation reads) with its music."""
+    """A generation folder of ``z`` (the three files load_generation reads: result.json a
+    phrase's record, tests/output/fixtures, at ``fps`` and ``z``'s frames) with its music."""
     out = root / "gen"
     out.mkdir()
     music = out / "music.wav"
@@ -31,7 +35,9 @@ def generation_folder(root: Path, z: np.ndarray, fps: float = 30.0) -> Path:
     sf.write(music, (0.2 * np.sin(2 * np.pi * 220 * t)).astype(np.float32), 22050)
     np.save(out / "best.npy", z.astype(np.float32))
     np.savez(out / "candidates.npz", motion=z[None].astype(np.float32))
-    doc = {"fps": fps, "input": {"audio": str(music), "features": None}, "candidates": []}
+    doc = json.loads(PHRASE_RECORD.read_text())
+    doc |= {"fps": fps, "frames": int(z.shape[0])}
+    doc["input"] = {"features": None, "audio": str(music), "audio_sha256": None}
     (out / "result.json").write_text(json.dumps(doc))
     return seal_generation(out)
 
