@@ -21,6 +21,7 @@ from cc_motiongen.commands.options import ModelOption, echo
 from cc_motiongen.errors import ConfigError
 
 if TYPE_CHECKING:
+    from cc_motiongen.evaluation.document import EvaluationDoc, Metric
     from cc_motiongen.evaluation.evaluate import EvaluateOptions
 
 QUICK_PHRASES = 3
@@ -186,40 +187,36 @@ def build_options(
     )
 
 
-def write_outputs(doc: dict[str, Any], out: Path) -> list[str]:
-    """Write ``evaluation.json`` and ``evaluation.html`` under ``out``; the lines to print."""
+def write_outputs(doc: EvaluationDoc, out: Path) -> list[str]:
+    """Write ``evaluation.json`` (from the record) and ``evaluation.html`` under ``out``; the
+    lines to print."""
     from cc_motiongen.evaluation.page import write_evaluation_html
     from cc_motiongen.output.folder import write_json
 
     out.mkdir(parents=True, exist_ok=True)
-    write_json(out / "evaluation.json", doc)
+    write_json(out / "evaluation.json", doc.to_json())
     write_evaluation_html(doc, out / "evaluation.html")
     return [*headline_lines(doc), f"wrote {out}/evaluation.json, {out}/evaluation.html"]
 
 
-def headline_lines(doc: dict[str, Any]) -> list[str]:
+def headline_lines(doc: EvaluationDoc) -> list[str]:
     """One line per set: the base cell's headline metrics with intervals."""
-    base = doc.get("base_cell", {})
     lines = []
-    for name, record in doc.get("sets", {}).items():
+    for name, record in doc.sets.items():
         cell = next(
-            (
-                c
-                for c in record["cells"]
-                if c["ablation"] is None and all(c[k] == v for k, v in base.items())
-            ),
-            record["cells"][0] if record["cells"] else None,
+            (c for c in record.cells if c.ablation is None and c.key == doc.base_cell),
+            record.cells[0] if record.cells else None,
         )
         if cell is None:
             continue
-        parts = [f"{k} {_fmt(cell['metrics'].get(k))}" for k in HEADLINE]
-        lines.append(f"{name} ({record['n_phrases']} phrases): " + ", ".join(parts))
+        parts = [f"{k} {_fmt(cell.metrics.get(k))}" for k in HEADLINE]
+        lines.append(f"{name} ({record.n_phrases} phrases): " + ", ".join(parts))
     return lines
 
 
-def _fmt(m: dict[str, Any] | None) -> str:
-    if not m or m.get("value") is None:
+def _fmt(m: Metric | None) -> str:
+    if m is None or m.value is None:
         return "-"
-    low, high = m.get("low"), m.get("high")
+    low, high = m.low, m.high
     interval = f" [{low:.3g}, {high:.3g}]" if low is not None and high is not None else ""
-    return f"{m['value']:.3g}{interval}"
+    return f"{m.value:.3g}{interval}"

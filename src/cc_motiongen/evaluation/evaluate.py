@@ -3,7 +3,8 @@
 :func:`run_evaluation` loads the model, builds the evaluation sets (``--audio-dir``, ``--data``,
 else held-out built-in tracks), the reference set and its feature statistics, evaluates every
 set over the grid's cells and the ablations (and the ``--compare`` models at the base cell) and
-returns the document that ``evaluation.json`` holds (schema in docs/evaluation.md).
+returns the document that ``evaluation.json`` holds (``evaluation.document.EvaluationDoc``;
+what it means in docs/evaluation.md).
 """
 
 from __future__ import annotations
@@ -12,10 +13,11 @@ import itertools
 import math
 import time
 from collections.abc import Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from datetime import UTC, datetime
 from pathlib import Path
-from typing import Any
+
+import numpy as np
 
 from cc_motiongen.checkpoint.exported import LoadedModel, load_model
 from cc_motiongen.config import Settings
@@ -23,6 +25,7 @@ from cc_motiongen.device import capabilities, resolve_device
 from cc_motiongen.errors import ConfigError
 from cc_motiongen.evaluation.body import BodyContext, build_body_context
 from cc_motiongen.evaluation.cells import ABLATIONS, Cell, Selectors
+from cc_motiongen.evaluation.document import CellKey, EvaluationDoc
 from cc_motiongen.evaluation.reference import build_reference, mocap_at
 from cc_motiongen.evaluation.runner import SetContext, evaluate_set
 from cc_motiongen.evaluation.sets import (
@@ -35,7 +38,6 @@ from cc_motiongen.evaluation.sets import (
 from cc_motiongen.evaluation.summary import FeatureScale
 from cc_motiongen.inference.generation import resolve_model
 
-SCHEMA_VERSION = 1
 BUILTIN = "builtin"  # --data builtin: held-out built-in tracks
 CORPORA = "corpora"  # under --out: the held-out and reference corpora, built once
 
@@ -153,9 +155,9 @@ def context_for(
     settings: Settings,
     opts: EvaluateOptions,
     scale: FeatureScale,
-    reference: dict[str, Any],
+    reference: dict[str, np.ndarray],
     body: BodyContext | None = None,
-    reference_motions: tuple[Any, ...] = (),
+    reference_motions: tuple[np.ndarray, ...] = (),
 ) -> SetContext:
     return SetContext(
         Selectors(loaded, settings),
@@ -170,7 +172,7 @@ def context_for(
     )
 
 
-def run_evaluation(opts: EvaluateOptions, settings: Settings) -> dict[str, Any]:
+def run_evaluation(opts: EvaluateOptions, settings: Settings) -> EvaluationDoc:
     """The evaluation document (``evaluation.json``) of ``opts``."""
     start = time.perf_counter()
     device = resolve_device(settings.device)
@@ -190,31 +192,27 @@ def run_evaluation(opts: EvaluateOptions, settings: Settings) -> dict[str, Any]:
         other = load_model(resolve_model(folder), device=device)
         octx = context_for(other, settings, opts, scale, reference, body, ref.motions)
         for eset in sets:
-            record = evaluate_set(octx, eset, [base], base)["cells"][0]
-            records[eset.name]["cells"].append(record | {"ablation": f"model:{name}"})
+            record = evaluate_set(octx, eset, [base], base).cells[0]
+            compared = replace(record, ablation=f"model:{name}")
+            records[eset.name] = replace(
+                records[eset.name], cells=(*records[eset.name].cells, compared)
+            )
     sampler = ctx.selectors.shipped
-    return {
-        "schema_version": SCHEMA_VERSION,
-        "model": str(loaded.source),
-        "compare": {name: str(folder) for name, folder in opts.compare},
-        "device": capabilities(device.split(":")[0]).describe(),
-        "created": datetime.now(UTC).isoformat(timespec="seconds"),
-        "command": opts.command,
-        "grid": {
-            "candidates": list(opts.grid.candidates),
-            "steps": list(opts.grid.steps),
-            "guidance": list(opts.grid.guidance),
-        },
-        "base_cell": {
-            "candidates": base.candidates,
-            "steps": base.steps,
-            "guidance": base.guidance,
-        },
-        "ablations": list(opts.ablations),
-        "seeds": list(opts.seeds),
-        "bas": {"sigma_s": sampler.assessor.bas_sigma, "fps": sampler.fps},
-        "reference": {"description": ref.description, "n_phrases": len(ref.motions)},
-        "body_reference": None if body is None else body.reference.description,
-        "sets": records,
-        "wall_s": round(time.perf_counter() - start, 1),
-    }
+    return EvaluationDoc(
+        model=str(loaded.source),
+        compare={name: str(folder) for name, folder in opts.compare},
+        device=capabilities(device.split(":")[0]).describe(),
+        created=datetime.now(UTC).isoformat(timespec="seconds"),
+        command=opts.command,
+        grid=(opts.grid.candidates, opts.grid.steps, opts.grid.guidance),
+        base_cell=CellKey(base.candidates, base.steps, base.guidance),
+        ablations=opts.ablations,
+        seeds=opts.seeds,
+        bas_sigma_s=sampler.assessor.bas_sigma,
+        bas_fps=sampler.fps,
+        reference=ref.description,
+        reference_phrases=len(ref.motions),
+        body_reference=None if body is None else body.reference.description,
+        sets=records,
+        wall_s=round(time.perf_counter() - start, 1),
+    )

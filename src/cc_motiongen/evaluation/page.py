@@ -1,13 +1,14 @@
 """The evaluation page, ``evaluation.html``, of ``cc-motiongen evaluate``.
 
-Rendered from the evaluation document (the parsed ``evaluation.json``). Self-contained: the
+Rendered from the evaluation document (``evaluation.document.EvaluationDoc``, the records
+``evaluation.json`` is written from and read back into). Self-contained: the
 figures (evaluation/plots.py) inlined as base64 PNG, the style of report/page.py, no script and
 no network URL. A header names model, device, command and time; then one section per set
 (its source, n_phrases, figures, every cell with every metric as ``value [low, high] (n)``,
 the ground-truth row, the skipped files with reasons). A null value reads "–"; a metric, cell,
 ablation or ground truth that is absent is left out, never an error.
 
-The document (the one contract between the grid that writes it and this page)::
+The document as JSON holds it::
 
     {"schema_version": 1, "model": "<path>", "device": "<cpu model / gpu and capabilities>",
      "created": "<iso time>", "command": "<the command line>",
@@ -53,17 +54,15 @@ from __future__ import annotations
 import base64
 import html
 from pathlib import Path
-from typing import Any
 
 from cc_motiongen.atomic import write_atomic
-from cc_motiongen.errors import DataError
 from cc_motiongen.evaluation import plots
 from cc_motiongen.evaluation.body import BODY_PHRASE_KEYS, BODY_SET_KEYS
+from cc_motiongen.evaluation.document import CellRecord, EvaluationDoc, Metric, SetRecord
 from cc_motiongen.evaluation.proxy_plots import proxy_png
 from cc_motiongen.report.page import STYLE, _cell, _html_table, key_values
 from cc_motiongen.report.summary import fmt
 
-SCHEMA_VERSION = 1
 BODY_METRICS = (*BODY_PHRASE_KEYS, *BODY_SET_KEYS)
 MAIN_METRICS = (
     "raw_pass_rate",
@@ -102,13 +101,11 @@ CELL_COLUMNS = ("candidates", "steps", "guidance", "ablation", "wall_s", "second
 EXTRA_STYLE = "td.name,th.name{text-align:left} figure{margin:1em 0} nav a{margin-right:1em}"
 
 
-def interval_text(metric: Any) -> str:
+def interval_text(metric: Metric | None) -> str:
     """``value [low, high] (n)`` in three decimals; '–' for a null or absent value."""
-    if not isinstance(metric, dict) or metric.get("value") is None:
+    if metric is None or metric.value is None:
         return "–"
-    n = metric.get("n")
-    count = f" ({n})" if n is not None else ""
-    return f"{fmt(metric['value'])} [{fmt(metric.get('low'))}, {fmt(metric.get('high'))}]{count}"
+    return f"{fmt(metric.value)} [{fmt(metric.low)}, {fmt(metric.high)}] ({metric.n})"
 
 
 def metric_families(names: list[str]) -> list[tuple[str, list[str]]]:
@@ -124,44 +121,21 @@ def metric_families(names: list[str]) -> list[tuple[str, list[str]]]:
     return tables + [(f"{prefix}.*", sorted(members)) for prefix, members in families.items()]
 
 
-def _mapping(value: Any, key: str) -> dict[str, Any]:
-    if not isinstance(value, dict):
-        raise DataError(
-            "the evaluation document is malformed",
-            key=key,
-            expected="an object",
-            found=type(value).__name__,
-        )
-    return value
-
-
-def _cells_of(set_doc: dict[str, Any], key: str) -> list[dict[str, Any]]:
-    cells = set_doc.get("cells") or []
-    if not isinstance(cells, list):
-        raise DataError(
-            "the evaluation document is malformed",
-            key=f"{key}.cells",
-            expected="a list of cells",
-            found=type(cells).__name__,
-        )
-    return [_mapping(cell, f"{key}.cells[{i}]") for i, cell in enumerate(cells)]
-
-
-def _metric_names(cells: list[dict[str, Any]]) -> list[str]:
+def _metric_names(cells: tuple[CellRecord, ...]) -> list[str]:
     names: dict[str, None] = {}
     for cell in cells:
-        names.update(dict.fromkeys(cell.get("metrics") or {}))
+        names.update(dict.fromkeys(cell.metrics))
     return list(names)
 
 
-def _column_text(cell: dict[str, Any], column: str) -> str:
-    value = cell.get(column)
+def _column_text(cell: CellRecord, column: str) -> str:
+    value = getattr(cell, column)
     if column == "ablation":
         return "none" if value is None else str(value)
     return fmt(value) if column in ("wall_s", "seconds_per_minute") else str(value)
 
 
-def _cell_tables(cells: list[dict[str, Any]]) -> str:
+def _cell_tables(cells: tuple[CellRecord, ...]) -> str:
     """Every cell with every metric, one table per family of metrics."""
     if not cells:
         return "<p>no cells</p>"
@@ -171,48 +145,42 @@ def _cell_tables(cells: list[dict[str, Any]]) -> str:
         rows = []
         for cell in cells:
             row = [_cell(_column_text(cell, column)) for column in CELL_COLUMNS]
-            metrics = cell.get("metrics") or {}
-            rows.append(row + [_cell(interval_text(metrics.get(n))) for n in names])
+            rows.append(row + [_cell(interval_text(cell.metrics.get(n))) for n in names])
         parts.append(f"<h4>{html.escape(family)}</h4>" + _html_table(header, rows))
     return "\n".join(parts)
 
 
-def _ground_truth_html(set_doc: dict[str, Any]) -> str:
-    truth = set_doc.get("ground_truth")
+def _ground_truth_html(record: SetRecord) -> str:
+    truth = record.ground_truth
     if not truth:
         return "<p>no ground truth in this set; FID is measured against the reference set</p>"
-    truth = _mapping(truth, "ground_truth")
     names = [n for _, family in metric_families(list(truth)) for n in family]
     rows = [[_cell(interval_text(truth[n])) for n in names]]
     return _html_table([html.escape(n) for n in names], rows)
 
 
-def _proxy_html(set_doc: dict[str, Any]) -> str:
-    proxy = set_doc.get("proxy_validation")
-    if not proxy:
+def _proxy_html(record: SetRecord) -> str:
+    proxy = record.proxy_validation
+    if proxy is None:
         return "<p>no proxy validation (the body was not decoded)</p>"
     header = ["proxy", "value [low, high] (n)"]
-    rows = [[_cell(k, "name"), _cell(interval_text(proxy.get(k)))] for k in PROXY_KEYS]
-    bounds = proxy.get("body_bounds") or {}
+    rows = [[_cell(k, "name"), _cell(interval_text(proxy.estimates.get(k)))] for k in PROXY_KEYS]
+    bounds = proxy.body_bounds
     return _html_table(header, rows) + key_values({f"bound {k}": v for k, v in bounds.items()})
 
 
-def _skipped_html(set_doc: dict[str, Any]) -> str:
-    skipped = set_doc.get("skipped") or []
+def _skipped_html(record: SetRecord) -> str:
+    skipped = record.skipped
     if not skipped:
         return "<p>no file skipped</p>"
-    rows = [
-        [_cell(s.get("file", "?"), "name"), _cell(s.get("reason", ""), "name")]
-        for s in skipped
-        if isinstance(s, dict)
-    ]
+    rows = [[_cell(s.file, "name"), _cell(s.reason, "name")] for s in skipped]
     return f"<p>{len(rows)} skipped</p>" + _html_table(["file", "reason"], rows)
 
 
-def set_figures(name: str, set_doc: dict[str, Any]) -> list[tuple[str, bytes]]:
+def set_figures(name: str, record: SetRecord) -> list[tuple[str, bytes]]:
     """(caption, PNG) of a set's figures: the grid's three where it has cells without an
     ablation, the ablation bars where it has ablations, the histograms where it has measures."""
-    cells = _cells_of(set_doc, name)
+    cells = list(record.cells)
     figures: list[tuple[str, bytes | None]] = []
     if plots.grid_cells(cells):
         figures += [
@@ -221,11 +189,8 @@ def set_figures(name: str, set_doc: dict[str, Any]) -> list[tuple[str, bytes]]:
             ("quality-latency frontier", plots.frontier_png(cells, name)),
         ]
     figures.append(("ablations", plots.ablation_png(cells, name)))
-    measures = set_doc.get("measures")
-    measures = _mapping(measures, f"{name}.measures") if measures is not None else None
-    figures.append(("constraint measures", plots.measures_png(measures, name)))
-    proxy = set_doc.get("proxy_validation")
-    proxy = _mapping(proxy, f"{name}.proxy_validation") if proxy is not None else None
+    figures.append(("constraint measures", plots.measures_png(record.measures, name)))
+    proxy = record.proxy_validation
     figures.append(("latent proxies against the body", proxy_png(proxy, name)))
     return [(caption, png) for caption, png in figures if png is not None]
 
@@ -240,68 +205,58 @@ def _anchor(name: str) -> str:
     return "set-" + "".join(ch if ch.isalnum() else "-" for ch in name)
 
 
-def _set_html(name: str, set_doc: dict[str, Any]) -> str:
-    cells = _cells_of(set_doc, name)
-    about = {k: set_doc.get(k) for k in ("source", "n_phrases", "music_s", "has_ground_truth")}
-    about["cells"] = len(cells)
+def _set_html(name: str, record: SetRecord) -> str:
+    about: dict[str, object] = {"source": record.source, "n_phrases": record.n_phrases,
+                                "music_s": record.music_s,
+                                "has_ground_truth": record.has_ground_truth,
+                                "cells": len(record.cells)}  # fmt: skip
     parts = [
         f'<section id="{_anchor(name)}"><h2>Set {html.escape(name)}</h2>',
-        f"<p>{set_doc.get('n_phrases', '?')} phrases from "
-        f"{html.escape(str(set_doc.get('source', '?')))}</p>",
+        f"<p>{record.n_phrases} phrases from {html.escape(record.source)}</p>",
         key_values(about),
-        *(_figure_html(name, caption, png) for caption, png in set_figures(name, set_doc)),
+        *(_figure_html(name, caption, png) for caption, png in set_figures(name, record)),
         "<h3>Cells</h3>",
-        _cell_tables(cells),
+        _cell_tables(record.cells),
         "<h3>Ground truth</h3>",
-        _ground_truth_html(set_doc),
+        _ground_truth_html(record),
         "<h3>Proxy validation</h3>",
-        _proxy_html(set_doc),
+        _proxy_html(record),
         "<h3>Skipped files</h3>",
-        _skipped_html(set_doc),
+        _skipped_html(record),
         "</section>",
     ]
     return "\n".join(parts)
 
 
-def _plain(value: Any) -> Any:
+def _plain(value: object) -> object:
     """A list of the header as comma-separated words."""
     return ", ".join(map(str, value)) if isinstance(value, list) else value
 
 
-def _header_html(doc: dict[str, Any], sets: dict[str, Any]) -> str:
-    header = {key: _plain(doc[key]) for key in HEADER_KEYS if key in doc}
-    links = " ".join(f'<a href="#{_anchor(n)}">{html.escape(n)}</a>' for n in sets)
+def _header_html(doc: EvaluationDoc) -> str:
+    stored = doc.header()
+    header = {key: _plain(stored[key]) for key in HEADER_KEYS}
+    links = " ".join(f'<a href="#{_anchor(n)}">{html.escape(n)}</a>' for n in doc.sets)
     return (
         "<h1>cc-motiongen evaluation</h1>"
-        f"<p>{html.escape(str(doc.get('model', '?')))} on "
-        f"{html.escape(str(doc.get('device', '?')))}, {html.escape(str(doc.get('created', '')))}"
+        f"<p>{html.escape(doc.model)} on "
+        f"{html.escape(doc.device)}, {html.escape(doc.created)}"
         f"</p>{key_values(header)}<nav>sets: {links}</nav>"
     )
 
 
-def render_evaluation_html(doc: dict[str, Any]) -> str:
-    """The self-contained evaluation page of an evaluation document (contract above); a
-    :class:`DataError` naming the key when the document is not of that shape."""
-    doc = _mapping(doc, "<document>")
-    version = doc.get("schema_version", SCHEMA_VERSION)
-    if version != SCHEMA_VERSION:
-        raise DataError(
-            "unsupported evaluation document",
-            key="schema_version",
-            expected=SCHEMA_VERSION,
-            found=version,
-        )
-    sets = _mapping(doc.get("sets"), "sets")
+def render_evaluation_html(doc: EvaluationDoc) -> str:
+    """The self-contained evaluation page of an evaluation document (contract above)."""
     parts = [
         '<!doctype html><html lang="en"><head><meta charset="utf-8">',
         f"<title>cc-motiongen evaluation</title><style>{STYLE}{EXTRA_STYLE}</style></head><body>",
-        _header_html(doc, sets),
-        *(_set_html(name, _mapping(s, f"sets.{name}")) for name, s in sets.items()),
+        _header_html(doc),
+        *(_set_html(name, record) for name, record in doc.sets.items()),
         "</body></html>",
     ]
     return "\n".join(parts) + "\n"
 
 
-def write_evaluation_html(doc: dict[str, Any], path: str | Path) -> Path:
+def write_evaluation_html(doc: EvaluationDoc, path: str | Path) -> Path:
     """Render the document and write it to ``path`` atomically; returns the path."""
     return write_atomic(path, render_evaluation_html(doc).encode("utf-8"))

@@ -18,9 +18,11 @@ from __future__ import annotations
 import io
 import math
 from collections.abc import Callable, Iterable
-from typing import Any
+from typing import Any, TypeGuard
 
 import numpy as np
+
+from cc_motiongen.evaluation.document import CellKey, CellRecord, MeasuresRecord
 
 DPI = 80
 PANEL_INCHES = (4.6, 3.2)  # width, height of one panel with its labels and title
@@ -40,40 +42,39 @@ ABLATION_METRICS = (
     "fid_k",
     "fid_g",
 )
-Cell = dict[str, Any]
+Cell = CellRecord
 Point = tuple[float, float, float]  # a metric's value, low, high
 Panel = Callable[[Any], None]  # draws one matplotlib Axes
 
 
 # ------------------------------------------------------------------ reading cells and metrics
-def base_key(cell: Cell) -> tuple[Any, Any, Any]:
+def base_key(cell: Cell) -> CellKey:
     """The grid point of a cell: (candidates, steps, guidance)."""
-    return cell.get("candidates"), cell.get("steps"), cell.get("guidance")
+    return cell.key
 
 
-def cell_label(cell: Cell) -> str:
+def cell_label(key: CellKey, ablation: str | None = None) -> str:
     """A short name of a cell, e.g. 'c16 s50 g2.5' or 'c16 s50 g2.5 no-ranking'."""
-    c, s, g = base_key(cell)
-    label = f"c{c} s{s} g{_number(g)}"
-    return f"{label} {cell['ablation']}" if cell.get("ablation") else label
+    label = f"c{key.candidates} s{key.steps} g{_number(key.guidance)}"
+    return f"{label} {ablation}" if ablation else label
 
 
-def _number(value: Any) -> str:
-    return f"{value:g}" if isinstance(value, int | float) else str(value)
+def _number(value: float) -> str:
+    return f"{value:g}"
 
 
 def interval(cell: Cell, name: str) -> Point | None:
     """(value, low, high) of a cell's metric; None when absent or null (low/high default to it)."""
-    metric = (cell.get("metrics") or {}).get(name)
-    if not isinstance(metric, dict) or not _is_number(metric.get("value")):
+    metric = cell.metrics.get(name)
+    if metric is None or not _is_number(metric.value):
         return None
-    value = float(metric["value"])
-    low = float(metric["low"]) if _is_number(metric.get("low")) else value
-    high = float(metric["high"]) if _is_number(metric.get("high")) else value
+    value = float(metric.value)
+    low = float(metric.low) if _is_number(metric.low) else value
+    high = float(metric.high) if _is_number(metric.high) else value
     return value, low, high
 
 
-def _is_number(value: Any) -> bool:
+def _is_number(value: object) -> TypeGuard[float]:
     return isinstance(value, int | float) and not isinstance(value, bool) and math.isfinite(value)
 
 
@@ -82,7 +83,7 @@ def _points(cells: list[Cell], x_key: str, metric: str) -> list[tuple[Cell, floa
     metric."""
     found = []
     for cell in cells:
-        point, x = interval(cell, metric), cell.get(x_key, math.nan)
+        point, x = interval(cell, metric), getattr(cell, x_key)
         if point is not None and _is_number(x):
             found.append((cell, float(x), point))
     return found
@@ -95,7 +96,7 @@ def _errors(points: list[Point]) -> np.ndarray:
 
 def grid_cells(cells: list[Cell]) -> list[Cell]:
     """The cells without an ablation."""
-    return [c for c in cells if not c.get("ablation")]
+    return [c for c in cells if not c.ablation]
 
 
 # ------------------------------------------------------------------ drawing helpers
@@ -173,11 +174,11 @@ def _lines(cells: list[Cell], x_key: str, group: Callable[[Cell], str], metric: 
 
 # ------------------------------------------------------------------ (a), (b), (c)
 def _by_steps_guidance(cell: Cell) -> str:
-    return f"s{cell.get('steps')} g{_number(cell.get('guidance'))}"
+    return f"s{cell.steps} g{_number(cell.guidance)}"
 
 
 def _by_guidance(cell: Cell) -> str:
-    return f"guidance {_number(cell.get('guidance'))}"
+    return f"guidance {_number(cell.guidance)}"
 
 
 def pass_rate_png(cells: list[Cell], set_name: str) -> bytes:
@@ -191,9 +192,9 @@ def steps_png(cells: list[Cell], set_name: str) -> bytes:
     """(b) Musicality and BAS (music->motion) against steps, one line per guidance, at the
     largest candidate count."""
     grid = grid_cells(cells)
-    counts = [c["candidates"] for c in grid if _is_number(c.get("candidates"))]
+    counts = [c.candidates for c in grid]
     top = max(counts) if counts else None
-    chosen = [c for c in grid if c.get("candidates") == top]
+    chosen = [c for c in grid if c.candidates == top]
     panels = [
         ("musicality", _lines(chosen, "steps", _by_guidance, "musicality")),
         ("BAS music→motion", _lines(chosen, "steps", _by_guidance, "bas_music_to_motion")),
@@ -207,14 +208,14 @@ def _frontier(cells: list[Cell], metric: str) -> Panel:
         if not shown:
             _no_values(ax)
             return
-        grid = [(x, p) for c, x, p in shown if not c.get("ablation")]
-        ablated = [(x, p) for c, x, p in shown if c.get("ablation")]
+        grid = [(x, p) for c, x, p in shown if not c.ablation]
+        ablated = [(x, p) for c, x, p in shown if c.ablation]
         if grid:
             _errorbar(ax, grid, ls="none", marker="o", label="grid")
         if ablated:
             _errorbar(ax, ablated, ls="none", marker="s", mfc="white", label="ablation")
         for cell, x, point in shown:
-            label = cell_label(cell)
+            label = cell_label(cell.key, cell.ablation)
             ax.annotate(label, (x, point[0]), fontsize=6, xytext=(3, 3), textcoords="offset points")
         _log_x(ax, minor=True)
         ax.margins(x=0.15)  # room for the labels of the rightmost points
@@ -239,16 +240,16 @@ def ablation_bars(cells: list[Cell]) -> list[tuple[str, Cell]]:
     """(label, cell) of each ablation, preceded by the 'none' cell it modifies (same
     candidates, steps and guidance, ablation null) where the document has one."""
     bases = {base_key(c): c for c in grid_cells(cells)}
-    keys = list(dict.fromkeys(base_key(c) for c in cells if c.get("ablation")))
+    keys = list(dict.fromkeys(base_key(c) for c in cells if c.ablation))
     several = len(keys) > 1
     bars: list[tuple[str, Cell]] = []
     for key in keys:
-        prefix = f"{cell_label(bases[key])}: " if several and key in bases else ""
+        prefix = f"{cell_label(key)}: " if several and key in bases else ""
         if key in bases:
             bars.append((f"{prefix}none", bases[key]))
         for cell in cells:
-            if cell.get("ablation") and base_key(cell) == key:
-                label = str(cell["ablation"]) if key in bases else cell_label(cell)
+            if cell.ablation and base_key(cell) == key:
+                label = cell.ablation if key in bases else cell_label(key, cell.ablation)
                 bars.append((f"{prefix}{label}", cell))
     return bars
 
@@ -262,7 +263,7 @@ def _bar_panel(bars: list[tuple[str, Cell]], metric: str) -> Panel:
             return
         ys = np.arange(len(shown))
         points = [point for _, point, _ in shown]
-        colours = [ABLATION_COLOUR if cell.get("ablation") else NONE_COLOUR for _, _, cell in shown]
+        colours = [ABLATION_COLOUR if cell.ablation else NONE_COLOUR for _, _, cell in shown]
         ax.barh(ys, [v for v, _, _ in points], xerr=_errors(points), color=colours, capsize=3)
         ax.set_yticks(ys, [label for label, _, _ in shown], fontsize=7)
         ax.invert_yaxis()
@@ -275,7 +276,7 @@ def ablation_png(cells: list[Cell], set_name: str) -> bytes | None:
     """(d) One bar per ablation and its 'none' cell per metric, with 95 % intervals; None when
     the set has no ablation."""
     bars = ablation_bars(cells)
-    if not any(cell.get("ablation") for _, cell in bars):
+    if not any(cell.ablation for _, cell in bars):
         return None
     panels = [(metric, _bar_panel(bars, metric)) for metric in ABLATION_METRICS]
     title = f"{set_name}: ablations (grey: the cell they modify)"
@@ -283,14 +284,14 @@ def ablation_png(cells: list[Cell], set_name: str) -> bytes | None:
 
 
 # ------------------------------------------------------------------ (e) constraint measures
-def finite_values(values: Iterable[Any] | None) -> tuple[np.ndarray, int]:
+def finite_values(values: Iterable[float | None] | None) -> tuple[np.ndarray, int]:
     """The finite numbers of a list (None, inf and NaN left out) and how many were left out."""
     raw = list(values or [])
     kept = np.array([float(v) for v in raw if _is_number(v)], dtype=np.float64)
     return kept, len(raw) - kept.size
 
 
-def histogram_edges(data: np.ndarray, threshold: Any) -> tuple[np.ndarray, bool]:
+def histogram_edges(data: np.ndarray, threshold: float | None) -> tuple[np.ndarray, bool]:
     """Bin edges over the data and the threshold; log-spaced (True) where the positive values
     span two decades or more and are most of the data."""
     positive = data[data > 0]
@@ -320,7 +321,11 @@ def _hist(ax: Any, data: np.ndarray, edges: np.ndarray, colour: str, label: str)
         )
 
 
-def _measure_panel(generated: Any, truth: Any, threshold: Any) -> tuple[str, Panel]:
+def _measure_panel(
+    generated: tuple[float | None, ...],
+    truth: tuple[float | None, ...] | None,
+    threshold: float | None,
+) -> tuple[str, Panel]:
     gen, gen_off = finite_values(generated)
     gt, gt_off = finite_values(truth)
     edges, log = histogram_edges(np.concatenate([gen, gt]), threshold)
@@ -347,19 +352,15 @@ def _measure_panel(generated: Any, truth: Any, threshold: Any) -> tuple[str, Pan
     return caption, draw
 
 
-def measures_png(measures: dict[str, Any] | None, set_name: str) -> bytes | None:
+def measures_png(measures: MeasuresRecord | None, set_name: str) -> bytes | None:
     """(e) One histogram per constraint measure; None when the set recorded no measures."""
-    measures = measures or {}
-    generated = measures.get("generated") or {}
-    if not generated:
+    if measures is None or not measures.generated:
         return None
-    truth = measures.get("ground_truth")  # null for a set without ground truth
-    thresholds = measures.get("thresholds") or {}
+    truth = measures.ground_truth  # None for a set without ground truth
     panels = []
-    for name, values in generated.items():
-        gt = None if truth is None else truth.get(name, [])
-        caption, draw = _measure_panel(values, gt, thresholds.get(name))
+    for name, values in measures.generated.items():
+        gt = None if truth is None else truth.get(name, ())
+        caption, draw = _measure_panel(values, gt, measures.thresholds.get(name))
         panels.append((f"{name}\n{caption}", draw))
-    where = measures.get("cell")
-    at = f" at {cell_label(where)}" if isinstance(where, dict) else ""
+    at = f" at {cell_label(measures.cell)}"
     return _png(panels, f"{set_name}: constraint measures{at} (dashed: threshold)", HIST_COLUMNS)

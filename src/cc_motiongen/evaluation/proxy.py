@@ -24,12 +24,12 @@ from __future__ import annotations
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass
-from typing import Any
 
 import numpy as np
 from scipy.stats import spearmanr
 
 from cc_motiongen.evaluation.body import BodyDecoder, verdict_measures
+from cc_motiongen.evaluation.document import Metric, ProxyPoints, ProxyRecord
 from cc_motiongen.evaluation.sets import EvalPhrase
 from cc_motiongen.evaluation.stats import Estimate, bootstrap_mean, bootstrap_statistic
 from cc_motiongen.inference.draw import Drawn
@@ -132,7 +132,7 @@ def proxy_record(
     draws: Sequence[Drawn],
     candidates: int,
     seed: int,
-) -> dict[str, Any]:
+) -> ProxyRecord:
     """``proxy_validation`` of a set: the estimates, the bounds and the scatter points."""
     pairs = [
         phrase_pairs(
@@ -141,18 +141,24 @@ def proxy_record(
         for p, d in zip(phrases, draws, strict=True)
     ]
     estimates = proxy_estimates(pairs, seed)
-    return {k: v.to_json() for k, v in estimates.items()} | {
-        "candidates": candidates,
-        "body_bounds": {k: round(v, 4) for k, v in bounds.items()},
-        "points": [
-            {
-                "musicality": p.musicality.round(4).tolist(),
-                "body_bas": p.body_bas.round(4).tolist(),
-                "jerk": p.jerk.round(2).tolist(),
-                "body_jitter": p.body_jitter.round(3).tolist(),
-                "sanity_pass": p.sanity_pass.tolist(),
-                "body_pass": p.body_pass.tolist(),
-            }
+    return ProxyRecord(
+        estimates={k: Metric.of(v) for k, v in estimates.items()},
+        candidates=candidates,
+        body_bounds={k: round(v, 4) for k, v in bounds.items()},
+        points=tuple(
+            ProxyPoints(
+                musicality=_stored(p.musicality.round(4)),
+                body_bas=_stored(p.body_bas.round(4)),
+                jerk=_stored(p.jerk.round(2)),
+                body_jitter=_stored(p.body_jitter.round(3)),
+                sanity_pass=tuple(bool(v) for v in p.sanity_pass),
+                body_pass=tuple(bool(v) for v in p.body_pass),
+            )
             for p in pairs
-        ],
-    }
+        ),
+    )
+
+
+def _stored(values: np.ndarray) -> tuple[float | None, ...]:
+    """Values as evaluation.json stores them (a non-finite one as None)."""
+    return tuple(float(v) if np.isfinite(v) else None for v in values.tolist())

@@ -12,16 +12,22 @@ from typing import Any
 
 import numpy as np
 
+from cc_motiongen.evaluation.document import ProxyPoints, ProxyRecord
 from cc_motiongen.evaluation.plots import Panel, _no_values, _png
 
 PALETTE = ("#1565c0", "#ef6c00", "#2e7d32", "#6a1b9a", "#c62828", "#00838f", "#5d4037")
 
 
-def _scatter(points: list[dict[str, Any]], x: str, y: str, xlabel: str, ylabel: str) -> Panel:
+def _series(values: tuple[float | None, ...]) -> list[float]:
+    """A stored series as numbers to draw (None, a non-finite value, as NaN: not drawn)."""
+    return [np.nan if v is None else v for v in values]
+
+
+def _scatter(points: tuple[ProxyPoints, ...], x: str, y: str, xlabel: str, ylabel: str) -> Panel:
     def draw(ax: Any) -> None:
         drawn = False
         for k, phrase in enumerate(points):
-            xs, ys = phrase.get(x) or [], phrase.get(y) or []
+            xs, ys = _series(getattr(phrase, x)), _series(getattr(phrase, y))
             if xs and len(xs) == len(ys):
                 ax.scatter(xs, ys, s=14, color=PALETTE[k % len(PALETTE)], alpha=0.8)
                 drawn = True
@@ -33,10 +39,10 @@ def _scatter(points: list[dict[str, Any]], x: str, y: str, xlabel: str, ylabel: 
     return draw
 
 
-def _verdicts(points: list[dict[str, Any]]) -> Panel:
+def _verdicts(points: tuple[ProxyPoints, ...]) -> Panel:
     def draw(ax: Any) -> None:
-        sanity = [bool(v) for p in points for v in p.get("sanity_pass") or []]
-        body = [bool(v) for p in points for v in p.get("body_pass") or []]
+        sanity = [v for p in points for v in p.sanity_pass]
+        body = [v for p in points for v in p.body_pass]
         if not sanity or len(sanity) != len(body):
             _no_values(ax)
             return
@@ -52,11 +58,11 @@ def _verdicts(points: list[dict[str, Any]]) -> Panel:
     return draw
 
 
-def proxy_png(proxy: dict[str, Any] | None, set_name: str) -> bytes | None:
+def proxy_png(proxy: ProxyRecord | None, set_name: str) -> bytes | None:
     """The figure of a set's proxy validation; None when the set has none."""
-    if not proxy or not proxy.get("points"):
+    if proxy is None or not proxy.points:
         return None
-    points = [p for p in proxy["points"] if isinstance(p, dict)]
+    points = proxy.points
     panels = [
         ("musicality vs body BAS", _scatter(points, "musicality", "body_bas", "musicality", "BAS")),
         ("jerk vs body jitter", _scatter(points, "jerk", "body_jitter", "jerk p99", "jitter")),

@@ -10,7 +10,7 @@ its unconditional sibling (same candidates and steps, guidance 0) for
 from __future__ import annotations
 
 from collections.abc import Sequence
-from dataclasses import dataclass, replace
+from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
@@ -19,6 +19,17 @@ from tqdm import tqdm
 from cc_motiongen.config import SamplingConfig
 from cc_motiongen.evaluation.body import BodyContext
 from cc_motiongen.evaluation.cells import Cell, Outcome, Selectors
+from cc_motiongen.evaluation.document import (
+    CellKey,
+    CellRecord,
+    MeasuresRecord,
+    Metrics,
+    ProxyRecord,
+    SetRecord,
+    SkippedFile,
+    Values,
+    metrics_of,
+)
 from cc_motiongen.evaluation.draws import draw_phrases
 from cc_motiongen.evaluation.proxy import proxy_record
 from cc_motiongen.evaluation.ratios import median_ratios
@@ -31,7 +42,6 @@ from cc_motiongen.evaluation.summary import (
     mean_rows,
     phrase_estimates,
     set_estimates,
-    to_json,
 )
 from cc_motiongen.inference.draw import Drawn
 from cc_motiongen.inference.generation import sampling_with
@@ -99,7 +109,7 @@ def draw_all(ctx: SetContext, eset: EvalSet, cells: Sequence[Cell]) -> dict[Any,
     return draws
 
 
-def evaluate_set(ctx: SetContext, eset: EvalSet, cells: Sequence[Cell], base: Cell) -> dict:
+def evaluate_set(ctx: SetContext, eset: EvalSet, cells: Sequence[Cell], base: Cell) -> SetRecord:
     """The set's record of ``evaluation.json`` (docs/evaluation.md has the contract)."""
     wanted = list(dict.fromkeys([*cells, *(unconditional(c) for c in cells)]))
     draws = draw_all(ctx, eset, wanted)
@@ -110,25 +120,25 @@ def evaluate_set(ctx: SetContext, eset: EvalSet, cells: Sequence[Cell], base: Ce
             for i, phrase in enumerate(eset.phrases):
                 d = draws[seed, cell.draw_key][i]
                 outcomes[cell, seed, i] = ctx.selectors.outcome(cell, d, phrase, seed * 7919 + i)
-    records = [cell_record(ctx, eset, cell, draws, outcomes) for cell in cells]
+    records = tuple(cell_record(ctx, eset, cell, draws, outcomes) for cell in cells)
     fps = ctx.selectors.shipped.fps
-    return {
-        "source": eset.source,
-        "n_phrases": len(eset.phrases),
-        "music_s": round(eset.music_s(fps), 3),
-        "has_ground_truth": eset.has_ground_truth,
-        "fid_against": "ground truth of this set" if eset.has_ground_truth else "reference",
-        "skipped": [{"file": s.file, "reason": s.reason} for s in eset.skipped],
-        "ground_truth": ground_truth_record(ctx, eset) if eset.has_ground_truth else None,
-        "measures": measures_record(ctx, eset, draws[ctx.seeds[0], base.draw_key], base),
-        "proxy_validation": proxy_validation(ctx, eset, draws[ctx.seeds[0], base.draw_key], base),
-        "cells": records,
-    }
+    return SetRecord(
+        source=eset.source,
+        n_phrases=len(eset.phrases),
+        music_s=round(eset.music_s(fps), 3),
+        has_ground_truth=eset.has_ground_truth,
+        fid_against="ground truth of this set" if eset.has_ground_truth else "reference",
+        skipped=tuple(SkippedFile(s.file, s.reason) for s in eset.skipped),
+        ground_truth=ground_truth_record(ctx, eset) if eset.has_ground_truth else None,
+        measures=measures_record(ctx, eset, draws[ctx.seeds[0], base.draw_key], base),
+        proxy_validation=proxy_validation(ctx, eset, draws[ctx.seeds[0], base.draw_key], base),
+        cells=records,
+    )
 
 
 def proxy_validation(
     ctx: SetContext, eset: EvalSet, draws: list[Drawn], base: Cell
-) -> dict[str, Any] | None:
+) -> ProxyRecord | None:
     """Do the latent proxies follow the decoded body (evaluation/proxy.py)? None without body."""
     if ctx.body is None:
         return None
@@ -151,7 +161,7 @@ def cell_record(
     cell: Cell,
     draws: dict[Any, list[Drawn]],
     outcomes: dict[tuple[Cell, int, int], Outcome],
-) -> dict[str, Any]:
+) -> CellRecord:
     """One cell: per-phrase metrics (seeds averaged), set metrics, time."""
     scoring, other = ctx.scoring, mismatched(eset.phrases)
     rows, returned, seconds = [], [], 0.0
@@ -187,15 +197,15 @@ def cell_record(
     if against:
         metrics |= median_ratios(returned, against, fps, BOOTSTRAP_SEED, paired)
     minutes = eset.music_s(fps) / SECONDS_PER_MINUTE
-    return {
-        "candidates": cell.candidates,
-        "steps": cell.steps,
-        "guidance": cell.guidance,
-        "ablation": cell.ablation,
-        "wall_s": round(seconds, 3),
-        "seconds_per_minute": round(seconds / minutes, 3),
-        "metrics": to_json(metrics),
-    }
+    return CellRecord(
+        candidates=cell.candidates,
+        steps=cell.steps,
+        guidance=cell.guidance,
+        ablation=cell.ablation,
+        wall_s=round(seconds, 3),
+        seconds_per_minute=round(seconds / minutes, 3),
+        metrics=metrics_of(metrics),
+    )
 
 
 def phrase_row(
@@ -223,7 +233,7 @@ def phrase_row(
     return row
 
 
-def ground_truth_record(ctx: SetContext, eset: EvalSet) -> dict[str, Any]:
+def ground_truth_record(ctx: SetContext, eset: EvalSet) -> Metrics:
     """The set's ground truth measured like a cell's returned motion."""
     scoring, assessor = ctx.scoring, ctx.selectors.shipped.assessor
     rows = []
@@ -244,12 +254,12 @@ def ground_truth_record(ctx: SetContext, eset: EvalSet) -> dict[str, Any]:
     if ctx.body is not None:
         metrics |= ctx.body.set_estimates(truth, BOOTSTRAP_SEED)
     metrics |= median_ratios(truth, [t[0] for t in truth], scoring.fps, BOOTSTRAP_SEED, True)
-    return to_json(metrics)
+    return metrics_of(metrics)
 
 
 def measures_record(
     ctx: SetContext, eset: EvalSet, draws: list[Drawn], base: Cell
-) -> dict[str, Any]:
+) -> MeasuresRecord:
     """The constraint measures of every raw candidate of the base cell (first seed) and of
     ground truth, with the thresholds: the histograms of the page."""
     sampler = ctx.selectors.shipped
@@ -263,13 +273,16 @@ def measures_record(
         )
         if phrase.truth is not None:
             _extend(truth, sampler.assessor.checker.measure(phrase.truth[None], sampler.fps, tempo))
-    cell = replace(base, ablation=None)
-    return {
-        "thresholds": sampler.assessor.checker.thresholds(),
-        "cell": {"candidates": cell.candidates, "steps": cell.steps, "guidance": cell.guidance},
-        "generated": generated,
-        "ground_truth": truth if eset.has_ground_truth else None,
-    }
+    return MeasuresRecord(
+        thresholds=dict(sampler.assessor.checker.thresholds()),
+        cell=CellKey(base.candidates, base.steps, base.guidance),
+        generated=_values(generated),
+        ground_truth=_values(truth) if eset.has_ground_truth else None,
+    )
+
+
+def _values(values: dict[str, list[float | None]]) -> Values:
+    return {name: tuple(v) for name, v in values.items()}
 
 
 def _extend(into: dict[str, list[float | None]], values: dict[str, np.ndarray]) -> None:

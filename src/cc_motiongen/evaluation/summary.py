@@ -168,7 +168,3 @@ def candidate_diversity(candidates: np.ndarray, scale: FeatureScale, fps: float)
     if len(finite) < 2:
         return float("nan")
     return diversity(scale.z(finite, fps)["k"])
-
-
-def to_json(estimates: dict[str, Estimate]) -> dict[str, dict[str, float | int | None]]:
-    return {k: v.to_json() for k, v in sorted(estimates.items())}
