@@ -1,7 +1,8 @@
 """The evaluation page (evaluation/page.py, evaluation/plots.py): a realistic
 document of two sets renders every cell's numbers with their intervals, the skipped files and
 one inline PNG per expected figure, with no network URL; a minimal document renders too; the
-write is atomic; a malformed document is a typed error naming the key."""
+write is atomic; a malformed document is a typed error naming the key. Each document is
+written as evaluation.json holds it and read back (evaluation/document.py) before rendering."""
 
 from __future__ import annotations
 
@@ -16,6 +17,7 @@ import numpy as np
 import pytest
 
 from cc_motiongen.errors import DataError
+from cc_motiongen.evaluation.document import EvaluationDoc, Metric, read_evaluation
 from cc_motiongen.evaluation.page import (
     interval_text,
     render_evaluation_html,
@@ -70,7 +72,7 @@ def _cells(rng: np.random.Generator, ablations: tuple[str, ...]) -> list[dict[st
 
 
 def _measures(rng: np.random.Generator, truth: bool) -> dict[str, Any]:
-    spread = [*(10.0 ** rng.uniform(-3, 2, size=60)), None, float("inf"), 0.0]
+    spread = [*(10.0 ** rng.uniform(-3, 2, size=60)), None, None, 0.0]  # inf is stored as null
     generated = {
         "jerk_max": spread,
         "quaternion_norm": list(rng.uniform(0, 0.01, size=60)),
@@ -85,48 +87,72 @@ def _measures(rng: np.random.Generator, truth: bool) -> dict[str, Any]:
     }
 
 
-def full_document() -> dict[str, Any]:
-    rng = np.random.default_rng(0)
-    data = {
-        "source": "data/held_out",
-        "n_phrases": 12,
-        "music_s": 96.0,
-        "has_ground_truth": True,
-        "skipped": [],
-        "ground_truth": {"musicality": _metric(rng), "bas_music_to_motion": _metric(rng)},
-        "measures": _measures(rng, truth=True),
-        "cells": _cells(rng, ABLATIONS),
-    }
-    audio = {
-        "source": "../shared/data/music",
-        "n_phrases": 7,
-        "music_s": 56.0,
-        "has_ground_truth": False,
-        "skipped": SKIPPED,
-        "ground_truth": None,
-        "measures": _measures(rng, truth=False),
-        "cells": _cells(rng, ()),
-    }
+NO_MEASURES = {
+    "thresholds": {},
+    "cell": {"candidates": 1, "steps": 10, "guidance": 2.5},
+    "generated": {},
+    "ground_truth": None,
+}
+
+
+def _set(source: str, n: int, cells: list[dict[str, Any]], **more: Any) -> dict[str, Any]:
+    """A set as evaluation.json holds it: no ground truth, measures or proxies unless given."""
+    doc = {"source": source, "n_phrases": n, "music_s": 8.0 * n, "has_ground_truth": False,
+           "fid_against": "reference", "skipped": [], "ground_truth": None,
+           "measures": NO_MEASURES, "proxy_validation": None, "cells": cells}  # fmt: skip
+    return doc | more
+
+
+def document_json(sets: dict[str, Any], **header: Any) -> dict[str, Any]:
+    """A whole document as evaluation.json holds it."""
     return {
         "schema_version": 1,
         "model": "src/cc_motiongen/assets/model",
+        "compare": {},
         "device": "AMD EPYC (avx2)",
         "created": "2025-01-01T00:00:00+00:00",
         "command": "cc-motiongen evaluate --data data --audio-dir music",
         "grid": {"candidates": [1, 4], "steps": [10, 20], "guidance": [0.0, 2.5]},
+        "base_cell": {"candidates": 4, "steps": 20, "guidance": 2.5},
         "ablations": list(ABLATIONS),
         "seeds": [0],
         "bas": {"sigma_s": 0.1, "fps": 30.0},
         "reference": {"description": REFERENCE, "n_phrases": 40},
-        "sets": {"data": data, "audio_dir": audio},
+        "body_reference": None,
+        **header,
+        "sets": sets,
+        "wall_s": 12.5,
     }
 
 
-def minimal_document() -> dict[str, Any]:
+def _read(doc: dict[str, Any]) -> EvaluationDoc:
+    return read_evaluation(json.dumps(doc, allow_nan=False).encode(), "evaluation.json")
+
+
+def full_json() -> dict[str, Any]:
+    rng = np.random.default_rng(0)
+    truth = {"musicality": _metric(rng), "bas_music_to_motion": _metric(rng)}
+    data = _set("data/held_out", 12, _cells(rng, ABLATIONS), has_ground_truth=True,
+                fid_against="ground truth of this set", ground_truth=truth,
+                measures=_measures(rng, truth=True))  # fmt: skip
+    audio = _set("../shared/data/music", 7, _cells(rng, ()), skipped=SKIPPED,
+                 measures=_measures(rng, truth=False))  # fmt: skip
+    return document_json({"data": data, "audio_dir": audio})
+
+
+def full_document() -> EvaluationDoc:
+    return _read(full_json())
+
+
+def minimal_json() -> dict[str, Any]:
     cell = {"candidates": 1, "steps": 10, "guidance": 2.5, "ablation": None, "wall_s": 1.5}
-    cell |= {"seconds_per_minute": 11.25, "metrics": {"raw_pass_rate": {"value": 1.0, "n": 1}}}
-    audio = {"source": "music", "n_phrases": 1, "skipped": [], "ground_truth": None}
-    return {"schema_version": 1, "model": "m", "sets": {"audio_dir": audio | {"cells": [cell]}}}
+    metric = {"value": 1.0, "low": None, "high": None, "n": 1}
+    cell |= {"seconds_per_minute": 11.25, "metrics": {"raw_pass_rate": metric}}
+    return document_json({"audio_dir": _set("music", 1, [cell])}, model="m")
+
+
+def minimal_document() -> EvaluationDoc:
+    return _read(minimal_json())
 
 
 def _images(page: str) -> list[tuple[str, bytes]]:
@@ -152,7 +178,7 @@ class _Nesting(HTMLParser):
 
 
 @pytest.fixture(scope="module")
-def full() -> tuple[dict[str, Any], str]:
+def full() -> tuple[EvaluationDoc, str]:
     """The realistic document and its page, rendered once for the tests that read it."""
     doc = full_document()
     return doc, render_evaluation_html(doc)
@@ -165,29 +191,31 @@ def test_full_document_shows_every_set_cell_interval_and_skipped_file(full: Any)
     parser.feed(page.split(">", 1)[1])  # after the doctype
     assert parser.open == []
     assert page.count("<section") == 2
-    for name, set_doc in doc["sets"].items():
+    for name, record in doc.sets.items():
         assert f"<h2>Set {name}</h2>" in page
-        assert f"{set_doc['n_phrases']} phrases from {set_doc['source']}" in page
-        for cell in set_doc["cells"]:
-            for metric in cell["metrics"].values():
-                if metric["value"] is not None:
+        assert f"{record.n_phrases} phrases from {record.source}" in page
+        for cell in record.cells:
+            for metric in cell.metrics.values():
+                if metric.value is not None:
                     assert _text(metric) in page
-    for metric in doc["sets"]["data"]["ground_truth"].values():
+    truth = doc.sets["data"].ground_truth
+    assert truth is not None
+    for metric in truth.values():
         assert _text(metric) in page
     assert "<td>–</td>" in page  # fid_g is null in every cell
     for skipped in SKIPPED:
         assert skipped["file"] in page and skipped["reason"] in page
-    for key in ("model", "device", "command", "created"):
-        assert doc[key] in page
+    for text in (doc.model, doc.device, doc.command, doc.created):
+        assert text in page
     assert "no ground truth in this set" in page  # the audio set
     assert "<h4>raw_pass_rate.*</h4>" in page and "<h4>musicality.*</h4>" in page  # families
     assert "<th>raw_pass_rate.jerk_max</th>" in page
     assert "<th>musicality.beat_alignment</th>" in page
 
 
-def _text(metric: dict[str, Any]) -> str:
-    low, high = f"{metric['low']:.3f}", f"{metric['high']:.3f}"
-    return f"{metric['value']:.3f} [{low}, {high}] ({metric['n']})"
+def _text(metric: Metric) -> str:
+    low, high = f"{metric.low:.3f}", f"{metric.high:.3f}"
+    return f"{metric.value:.3f} [{low}, {high}] ({metric.n})"
 
 
 def test_one_png_per_expected_figure(full: Any) -> None:
@@ -225,37 +253,33 @@ def test_minimal_document_renders_with_grid_figures_only() -> None:
     assert "no file skipped" in page and "no ground truth" in page
 
 
-def test_cells_and_sets_missing_keys_render() -> None:
-    doc = minimal_document()
-    doc["sets"]["empty"] = {"cells": []}  # nothing but a name
-    bare = {"ablation": None, "metrics": {"musicality": {"value": 0.25}}}  # no grid keys
-    doc["sets"]["bare"] = {"source": "x", "cells": [bare, {"metrics": None}], "measures": {}}
-    page = render_evaluation_html(doc)
+def test_a_set_without_cells_and_cells_without_intervals_render() -> None:
+    doc = minimal_json()
+    doc["sets"]["empty"] = _set("x", 0, [])
+    bare = dict(doc["sets"]["audio_dir"]["cells"][0], metrics={})  # a cell with no metrics
+    bare["metrics"]["musicality"] = {"value": 0.25, "low": None, "high": None, "n": 3}
+    doc["sets"]["bare"] = _set("x", 1, [bare, dict(bare, steps=20, metrics={})])
+    page = render_evaluation_html(_read(doc))
     assert "<h2>Set empty</h2>" in page and "no cells" in page
-    assert "0.250 [–, –]" in page
+    assert "0.250 [–, –] (3)" in page
     assert [alt for alt, _ in _images(page) if alt.startswith("empty")] == []
     assert len([alt for alt, _ in _images(page) if alt.startswith("bare")]) == 3
 
 
 def test_a_set_of_ablations_only_draws_bars_without_the_grid() -> None:
-    doc = minimal_document()
-    cells = doc["sets"]["audio_dir"]["cells"]
-    cells[0]["ablation"] = "no-ranking"
-    assert [c for c, _ in set_figures("audio_dir", doc["sets"]["audio_dir"])] == ["ablations"]
-    assert ablation_bars(cells) == [("c1 s10 g2.5 no-ranking", cells[0])]
+    doc = minimal_json()
+    doc["sets"]["audio_dir"]["cells"][0]["ablation"] = "no-ranking"
+    record = _read(doc).sets["audio_dir"]
+    assert [c for c, _ in set_figures("audio_dir", record)] == ["ablations"]
+    assert ablation_bars(list(record.cells)) == [("c1 s10 g2.5 no-ranking", record.cells[0])]
 
 
 def test_ablations_stand_beside_the_cell_they_modify() -> None:
-    cells = full_document()["sets"]["data"]["cells"]
+    cells = list(full_document().sets["data"].cells)
     labels = [label for label, _ in ablation_bars(cells)]
     assert labels == ["none", *ABLATIONS]
     base = ablation_bars(cells)[0][1]
-    assert (base["candidates"], base["steps"], base["guidance"], base["ablation"]) == (
-        4,
-        20,
-        2.5,
-        None,
-    )
+    assert (base.candidates, base.steps, base.guidance, base.ablation) == (4, 20, 2.5, None)
 
 
 def test_spread_measures_get_log_bins_and_off_scale_values_are_counted() -> None:
@@ -268,15 +292,13 @@ def test_spread_measures_get_log_bins_and_off_scale_values_are_counted() -> None
 
 
 def test_interval_text_of_null_and_absent_values() -> None:
-    assert interval_text({"value": None, "low": None, "high": None, "n": 0}) == "–"
+    assert interval_text(Metric(None, None, None, 0)) == "–"
     assert interval_text(None) == "–"
-    assert interval_text({"value": 0.5, "low": 0.25, "high": 0.75, "n": 8}) == (
-        "0.500 [0.250, 0.750] (8)"
-    )
+    assert interval_text(Metric(0.5, 0.25, 0.75, 8)) == "0.500 [0.250, 0.750] (8)"
 
 
 def test_write_is_atomic_and_round_trips(tmp_path: Path) -> None:
-    doc = json.loads(json.dumps(minimal_document()))  # as parsed from evaluation.json
+    doc = minimal_document()  # as read from evaluation.json
     target = tmp_path / "evaluation.html"
     target.write_text("old")
     assert write_evaluation_html(doc, target) == target
@@ -289,12 +311,16 @@ def test_write_is_atomic_and_round_trips(tmp_path: Path) -> None:
     [
         (lambda d: d.pop("sets"), "sets"),
         (lambda d: d.update(schema_version=2), "schema_version"),
-        (lambda d: d["sets"]["audio_dir"].update(cells={"a": 1}), "audio_dir.cells"),
+        (lambda d: d["sets"]["audio_dir"].update(cells={"a": 1}), "sets.audio_dir.cells"),
+        (lambda d: d["sets"]["audio_dir"]["cells"][0].pop("wall_s"),
+         "sets.audio_dir.cells[0].wall_s"),
+        (lambda d: d["sets"]["audio_dir"]["cells"][0]["metrics"]["raw_pass_rate"].update(n="1"),
+         "sets.audio_dir.cells[0].metrics.raw_pass_rate.n"),
     ],
-)
+)  # fmt: skip
 def test_malformed_document_is_a_data_error_naming_the_key(mutate: Any, key: str) -> None:
-    doc = minimal_document()
+    doc = minimal_json()
     mutate(doc)
     with pytest.raises(DataError) as error:
-        render_evaluation_html(doc)
-    assert error.value.key == key
+        _read(doc)
+    assert error.value.key == key and error.value.file == "evaluation.json"
