@@ -15,6 +15,7 @@ import json
 import logging
 import shutil
 from collections import Counter
+from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Any
 
@@ -28,8 +29,9 @@ from cc_motiongen.data.loader import PhraseLoader
 from cc_motiongen.data.normalize import Normalizer
 from cc_motiongen.data.synthetic import synth_corpus
 from cc_motiongen.errors import ConfigError
-from cc_motiongen.evaluation.cv import fold_dir, run_cv
+from cc_motiongen.evaluation.cv import CvRun, fold_dir, run_cv
 from cc_motiongen.evaluation.folds import Fold, cv_folds
+from cc_motiongen.output.fields import Fields
 from tiny_model import TINY_UNET
 
 TRACKS = [f"t{i:02d}" for i in range(7)]
@@ -129,6 +131,26 @@ def _settings(**training: Any) -> Settings:
     return load_settings(**{**TINY, "training": {**TINY["training"], **training}})
 
 
+@dataclass(frozen=True)
+class Seen:
+    """What a fold's model was trained on against what it is tested on (the fold's record)."""
+
+    trained_on: tuple[str, ...]
+    tested_on: tuple[str, ...]
+    leaked: tuple[str, ...]
+    normalizer_is_train_tracks: bool
+    step: int
+
+    def to_json(self) -> dict[str, object]:
+        doc = asdict(self)
+        return {k: list(v) if isinstance(v, tuple) else v for k, v in doc.items()}
+
+    @classmethod
+    def read(cls, doc: Fields) -> Seen:
+        return cls(doc.texts("trained_on"), doc.texts("tested_on"), doc.texts("leaked"),
+                   doc.flag("normalizer_is_train_tracks"), doc.integer("step"))  # fmt: skip
+
+
 class Recorder:
     """evaluate_fold: what the fold's model trained on against what it is tested on."""
 
@@ -136,7 +158,7 @@ class Recorder:
         self.corpus, self.settings, self.fail_on = corpus, settings, fail_on
         self.calls: list[int] = []
 
-    def __call__(self, model_dir: Path, fold: Fold) -> dict[str, Any]:
+    def __call__(self, model_dir: Path, fold: Fold) -> Seen:
         self.calls.append(fold.index)
         if fold.index == self.fail_on:
             raise RuntimeError("evaluation interrupted")
@@ -149,24 +171,23 @@ class Recorder:
             PhraseDataset(full, s.data, None, train=True, indices=train_idx)
         )
         model = load_model(model_dir)
-        return {
-            "trained_on": sorted({r.track_id for r in seen.refs}),
-            "tested_on": list(fold.test_tracks),
-            "leaked": sorted({r.track_id for r in seen.refs} & set(fold.test_tracks)),
-            "normalizer_is_train_tracks": bool(
+        return Seen(
+            trained_on=tuple(sorted({r.track_id for r in seen.refs})),
+            tested_on=fold.test_tracks,
+            leaked=tuple(sorted({r.track_id for r in seen.refs} & set(fold.test_tracks))),
+            normalizer_is_train_tracks=bool(
                 np.allclose(model.normalizer.motion_mean, expected.motion_mean)
                 and np.allclose(model.normalizer.audio_std, expected.audio_std)
             ),
-            "step": model.step,
-        }
+            step=int(model.step),
+        )
 
 
 def _cv(
     corpus: Path, out: Path, settings: Settings, evaluate: Recorder, k: int = 2, seed: int = 0
-) -> dict[str, Any]:
-    return run_cv(
-        corpus, out, settings, k=k, by="track", seed=seed, evaluate_fold=evaluate, progress=False
-    )
+) -> CvRun[Seen]:
+    return run_cv(corpus, out, settings, k=k, by="track", seed=seed, evaluate_fold=evaluate,
+                  read_fold=Seen.read, progress=False)  # fmt: skip
 
 
 def _stamps(out: Path) -> dict[str, tuple[int, int]]:
@@ -185,22 +206,21 @@ def test_run_cv_trains_evaluates_skips_and_resumes(
     out, settings = tmp_path / "eval", _settings()
     record = Recorder(corpus, settings)
     first = _cv(corpus, out, settings, record)
-    assert [f["status"] for f in first["folds"]] == ["trained", "trained"]
-    assert [f["start_step"] for f in first["folds"]] == [0, 0]
-    for entry in first["folds"]:
-        ev = entry["evaluation"]
-        assert ev["trained_on"] == entry["train_tracks"] and ev["tested_on"] == entry["test_tracks"]
-        assert ev["leaked"] == [] and ev["normalizer_is_train_tracks"] and ev["step"] == MAX_STEPS
-    assert json.loads((out / "cv" / "cv.json").read_text()) == first
+    assert [f.status for f in first.summary.folds] == ["trained", "trained"]
+    assert [f.start_step for f in first.summary.folds] == [0, 0]
+    for entry, ev in zip(first.summary.folds, first.evaluations, strict=True):
+        assert ev.trained_on == entry.train_tracks and ev.tested_on == entry.test_tracks
+        assert ev.leaked == () and ev.normalizer_is_train_tracks and ev.step == MAX_STEPS
+    assert json.loads((out / "cv" / "cv.json").read_text()) == first.to_json()
     stamps = _stamps(out)
     assert any("checkpoints/step-00000002" in name for name in stamps)
 
     # a second call: both folds skipped, nothing trained, evaluated or rewritten
     again = Recorder(corpus, settings)
     second = _cv(corpus, out, settings, again)
-    assert [f["status"] for f in second["folds"]] == ["skipped-done", "skipped-done"]
+    assert [f.status for f in second.summary.folds] == ["skipped-done", "skipped-done"]
     assert again.calls == [] and _stamps(out) == stamps
-    assert [f["evaluation"] for f in second["folds"]] == [f["evaluation"] for f in first["folds"]]
+    assert second.evaluations == first.evaluations  # read back from the folds' records
 
     # fold 0 lost its evaluation; fold 1 was interrupted after its step-2 checkpoint
     fold0, fold1 = fold_dir(out, 0), fold_dir(out, 1)
@@ -224,12 +244,11 @@ def test_run_cv_trains_evaluates_skips_and_resumes(
     last = Recorder(corpus, settings)
     third = _cv(corpus, out, settings, last)
     assert last.calls == [1] and _stamps(out) == now
-    assert [f["status"] for f in third["folds"]] == ["skipped-done", "resumed"]
-    assert third["folds"][1]["evaluation"] == first["folds"][1]["evaluation"]
+    assert [f.status for f in third.summary.folds] == ["skipped-done", "resumed"]
+    assert third.evaluations[1] == first.evaluations[1]
     record1 = json.loads((fold1 / "evaluation.json").read_text())
-    assert (
-        record1["start_step"] == MAX_STEPS
-        and record1["fold"]["test_tracks"] == (first["folds"][1]["test_tracks"])
+    assert record1["start_step"] == MAX_STEPS and record1["fold"]["test_tracks"] == list(
+        first.summary.folds[1].test_tracks
     )
     fold0_record = json.loads((fold0 / "evaluation.json").read_text())
     assert fold0_record["status"] == "resumed" and fold0_record["start_step"] == MAX_STEPS
@@ -255,7 +274,8 @@ def test_run_cv_refuses_before_training(corpus: Path, tmp_path: Path) -> None:
     ]
     for kwargs, s, key in cases:
         with pytest.raises(ConfigError) as err:
-            run_cv(out=tmp_path, settings=s, seed=0, evaluate_fold=never, progress=False, **kwargs)
+            run_cv(out=tmp_path, settings=s, seed=0, evaluate_fold=never, read_fold=Seen.read,
+                   progress=False, **kwargs)  # fmt: skip
         assert err.value.key == key
     assert never.calls == [] and not (tmp_path / "cv").exists()
 

@@ -9,9 +9,9 @@ strict-JSON-safe dict, :func:`format_table` its text form.
 from __future__ import annotations
 
 import sys
-from dataclasses import asdict
+from dataclasses import asdict, dataclass, replace
 from pathlib import Path
-from typing import TYPE_CHECKING, Annotated, Any
+from typing import TYPE_CHECKING, Annotated
 
 import typer
 
@@ -26,7 +26,7 @@ from cc_motiongen.commands.options import (
 )
 from cc_motiongen.errors import ConfigError, ShapeError
 from cc_motiongen.paths import check_input_file
-from cc_motiongen.types import MotionDim
+from cc_motiongen.types import BeatAlignment, MotionDim, MusicalityScore, SanityReport
 
 if TYPE_CHECKING:  # the CLI imports this module: the scorers only when the command runs
     import numpy as np
@@ -89,7 +89,26 @@ def score_command(
     import json
 
     result = score_file(motion, settings_for(config), features=features, audio=audio, fps=fps)
-    echo(json.dumps(result, allow_nan=False) if as_json else format_table(result))
+    echo(json.dumps(result.to_json(), allow_nan=False) if as_json else format_table(result))
+
+
+@dataclass(frozen=True)
+class ScoreResult:
+    """What ``score`` finds: the sanity report (values JSON-safe: :func:`json_float`), and with
+    music and a finite motion its musicality and Beat Alignment Score (else None)."""
+
+    sanity: SanityReport
+    musicality: MusicalityScore | None = None
+    beat_alignment: BeatAlignment | None = None
+
+    def to_json(self) -> dict[str, object]:
+        """``{"sanity": {"passed", "checks"}, "musicality", "beat_alignment"}`` (``--json``)."""
+        checks = [asdict(c) for c in self.sanity.checks]
+        return {
+            "sanity": {"passed": self.sanity.passed, "checks": checks},
+            "musicality": None if self.musicality is None else asdict(self.musicality),
+            "beat_alignment": None if self.beat_alignment is None else asdict(self.beat_alignment),
+        }
 
 
 def score_file(
@@ -99,7 +118,7 @@ def score_file(
     features: Path | None = None,
     audio: Path | None = None,
     fps: float | None = None,
-) -> dict[str, Any]:
+) -> ScoreResult:
     """``cc-motiongen score``: read the motion and the music, :func:`evaluate` them. The motion
     fps is ``fps``, else the one the phrase's track states, else ``motion.fps``."""
     data = read_motion(motion, settings)
@@ -110,31 +129,25 @@ def score_file(
 
 def evaluate(
     motion: np.ndarray, fps: float, condition: AudioCondition | None, settings: Settings
-) -> dict[str, Any]:
-    """``{"sanity", "musicality", "beat_alignment"}``; the last two are None without music or
-    when the motion is not finite (the first check)."""
+) -> ScoreResult:
+    """The sanity report, musicality and Beat Alignment Score; the last two are None without
+    music or when the motion is not finite (the first check)."""
     from cc_motiongen.validation.beats import beat_alignment
     from cc_motiongen.validation.musicality import MusicalityScorer
     from cc_motiongen.validation.sanity import SanityChecker
 
     tempo = None if condition is None else condition.tempo
     report = SanityChecker(settings.sanity).check_batch(motion[None], fps, tempo)[0]
-    checks = [
-        {**asdict(c), "value": json_float(c.value), "threshold": json_float(c.threshold)}
+    checks = tuple(
+        replace(c, value=json_float(c.value), threshold=json_float(c.threshold))
         for c in report.checks
-    ]
-    result: dict[str, Any] = {
-        "sanity": {"passed": report.passed, "checks": checks},
-        "musicality": None,
-        "beat_alignment": None,
-    }
+    )
+    sanity = SanityReport(report.passed, checks)
     if condition is None or report.checks[0].passed is False:
-        return result
+        return ScoreResult(sanity)
     score = MusicalityScorer(settings.musicality).score_batch(motion[None], fps, condition)[0]
-    result["musicality"] = asdict(score)
     bas = beat_alignment(motion, fps, condition, settings.musicality.bas_sigma_s)
-    result["beat_alignment"] = asdict(bas)
-    return result
+    return ScoreResult(sanity, score, bas)
 
 
 def json_float(value: float | None) -> float | None:
@@ -144,27 +157,26 @@ def json_float(value: float | None) -> float | None:
     return max(min(value, sys.float_info.max), -sys.float_info.max)
 
 
-def format_table(result: dict[str, Any]) -> str:
+def format_table(result: ScoreResult) -> str:
     """The text form of :func:`evaluate`'s result."""
-    sanity = result["sanity"]
-    verdict = "PASSED" if sanity["passed"] else "FAILED"
+    sanity = result.sanity
+    verdict = "PASSED" if sanity.passed else "FAILED"
     lines = [f"sanity: {verdict}", f"  {'check':<24}{'result':<9}{'value':>12}{'threshold':>12}"]
-    for c in sanity["checks"]:
-        state = {True: "pass", False: "FAIL", None: "skipped"}[c["passed"]]
-        value = "-" if c["value"] is None else f"{c['value']:.4g}"
-        lines.append(f"  {c['name']:<24}{state:<9}{value:>12}{c['threshold']:>12.4g}")
-    music = result["musicality"]
-    if music is None:
+    for c in sanity.checks:
+        state = {True: "pass", False: "FAIL", None: "skipped"}[c.passed]
+        value = "-" if c.value is None else f"{c.value:.4g}"
+        lines.append(f"  {c.name:<24}{state:<9}{value:>12}{c.threshold:>12.4g}")
+    music, bas = result.musicality, result.beat_alignment
+    if music is None or bas is None:
         lines.append("musicality: not scored (no --features/--audio, or non-finite motion)")
         return "\n".join(lines)
-    lines.append(f"musicality: total {music['total']:.4f}, confidence {music['confidence']:.3f}")
-    lines += [f"  {name:<24}{value:.4f}" for name, value in music["components"].items()]
+    lines.append(f"musicality: total {music.total:.4f}, confidence {music.confidence:.3f}")
+    lines += [f"  {name:<24}{value:.4f}" for name, value in music.components.items()]
     lines.append(
-        f"  energy lag {music['energy_lag_s']:+.3f} s, tension lag {music['tension_lag_s']:+.3f} s"
+        f"  energy lag {music.energy_lag_s:+.3f} s, tension lag {music.tension_lag_s:+.3f} s"
     )
-    bas = result["beat_alignment"]
     lines.append(
-        f"beat alignment score (sigma {bas['sigma_s']:g} s, {bas['fps']:g} fps): "
-        f"music->motion {bas['music_to_motion']:.4f}, motion->music {bas['motion_to_music']:.4f}"
+        f"beat alignment score (sigma {bas.sigma_s:g} s, {bas.fps:g} fps): "
+        f"music->motion {bas.music_to_motion:.4f}, motion->music {bas.motion_to_music:.4f}"
     )
     return "\n".join(lines)

@@ -4,9 +4,8 @@
 ``OUT/cv/``) an ``evaluate_fold`` that runs the same evaluation as without ``--cv``, restricted to
 the fold's held-out tracks. The document it returns has one set per fold (``fold-<i>``), so
 ``evaluation.json`` and ``evaluation.html`` read as for one model, plus ``cv`` (the folds and
-their status). Each fold's evaluation is read back from what ``run_cv`` recorded
-(``evaluation.document``), so a fold reused from an earlier run reads as one just evaluated.
-Folds are drawn with ``data.split_seed``.
+their status); a fold reused from an earlier run is read back from its evaluation.json
+(``evaluation.document``). Folds are drawn with ``data.split_seed``.
 """
 
 from __future__ import annotations
@@ -16,11 +15,10 @@ from pathlib import Path
 
 from cc_motiongen.config import Settings
 from cc_motiongen.errors import ConfigError
-from cc_motiongen.evaluation.cv import CV_DIR, CV_FILE, run_cv
-from cc_motiongen.evaluation.document import CvSummary, EvaluationDoc, FoldSummary, evaluation_from
+from cc_motiongen.evaluation.cv import run_cv
+from cc_motiongen.evaluation.document import EvaluationDoc, evaluation_from
 from cc_motiongen.evaluation.evaluate import EvaluateOptions, run_evaluation
 from cc_motiongen.evaluation.folds import Fold
-from cc_motiongen.output.fields import Fields
 
 
 def cross_validate(opts: EvaluateOptions, settings: Settings, *, k: int, by: str) -> EvaluationDoc:
@@ -31,14 +29,14 @@ def cross_validate(opts: EvaluateOptions, settings: Settings, *, k: int, by: str
         raise ConfigError("--cv evaluates held-out tracks of --data only", key="--audio-dir")
     data = opts.data
 
-    def evaluate_fold(model_dir: Path, fold: Fold) -> dict[str, object]:
+    def evaluate_fold(model_dir: Path, fold: Fold) -> EvaluationDoc:
         fold_opts = replace(
             opts,
             model=model_dir,
             tracks=fold.test_tracks,
             out=opts.out / "cv" / f"fold-{fold.index}",
         )
-        return run_evaluation(fold_opts, settings).to_json()
+        return run_evaluation(fold_opts, settings)
 
     cv = run_cv(
         data,
@@ -48,22 +46,10 @@ def cross_validate(opts: EvaluateOptions, settings: Settings, *, k: int, by: str
         by=by,
         seed=settings.data.split_seed,
         evaluate_fold=evaluate_fold,
+        read_fold=evaluation_from,
         progress=opts.progress,
     )
-    where = Path(opts.out) / CV_DIR / CV_FILE
-    run = Fields(cv, where)
-    folds = run.nodes("folds")
-    evaluations = [evaluation_from(f.node("evaluation")) for f in folds]
-    summary = CvSummary(
-        k=run.integer("k"),
-        by=run.text("by"),
-        seed=run.integer("seed"),
-        data=run.text("data"),
-        tracks_without_motion=run.texts("tracks_without_motion"),
-        folds=tuple(FoldSummary.read(f) for f in folds),
-    )
-    sets = {
-        f"fold-{f.index}": e.sets["data"] for f, e in zip(summary.folds, evaluations, strict=True)
-    }
+    folds = zip(cv.summary.folds, cv.evaluations, strict=True)
+    sets = {f"fold-{fold.index}": evaluation.sets["data"] for fold, evaluation in folds}
     model = f"{k} fold models (OUT/cv/fold-*/run/model)"
-    return replace(evaluations[0], model=model, sets=sets, cv=summary)
+    return replace(cv.evaluations[0], model=model, sets=sets, cv=cv.summary)

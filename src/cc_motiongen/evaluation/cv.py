@@ -22,8 +22,9 @@ import logging
 import os
 import shutil
 from collections.abc import Callable
+from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, cast
+from typing import Generic, Protocol, TypeVar, cast
 
 from tqdm.auto import tqdm
 
@@ -34,7 +35,9 @@ from cc_motiongen.checkpoint.training import STEP_PREFIX, latest_checkpoint
 from cc_motiongen.config import Settings, settings_to_dict
 from cc_motiongen.data.loader import PhraseLoader
 from cc_motiongen.errors import CCMGError, CheckpointError, ConfigError
+from cc_motiongen.evaluation.document import CvSummary, FoldSummary
 from cc_motiongen.evaluation.folds import Fold, FoldBy, cv_folds
+from cc_motiongen.output.fields import Fields
 from cc_motiongen.training.run import PREEMPTED_EXIT, train
 
 log = logging.getLogger(__name__)
@@ -59,7 +62,60 @@ HASH_EXCLUDED = (
 )
 DEFINITION_KEYS = ("index", "k", "by", "seed", "train_tracks", "test_tracks", "config_hash")
 
-EvaluateFold = Callable[[Path, Fold], dict[str, Any]]
+
+class FoldResult(Protocol):
+    """What a fold's evaluation returns: a record written into the fold's evaluation.json."""
+
+    def to_json(self) -> dict[str, object]: ...
+
+
+R = TypeVar("R", bound=FoldResult)
+EvaluateFold = Callable[[Path, Fold], R]  # RUN/model and the fold -> its record
+ReadFold = Callable[[Fields], R]  # the record read back from a fold's evaluation.json
+
+
+@dataclass(frozen=True)
+class FoldDefinition:
+    """What a fold's records must agree on for its model and evaluation to be reused."""
+
+    index: int
+    k: int
+    by: str
+    seed: int
+    train_tracks: tuple[str, ...]
+    test_tracks: tuple[str, ...]
+    test_styles: tuple[str, ...]
+    config_hash: str
+
+    def to_json(self) -> dict[str, object]:
+        """The definition as fold.json and a fold's evaluation.json hold it."""
+        return {
+            "index": self.index,
+            "k": self.k,
+            "by": self.by,
+            "seed": self.seed,
+            "train_tracks": list(self.train_tracks),
+            "test_tracks": list(self.test_tracks),
+            "test_styles": list(self.test_styles),
+            "config_hash": self.config_hash,
+        }
+
+
+@dataclass(frozen=True)
+class CvRun(Generic[R]):
+    """What :func:`run_cv` returns (and ``OUT/cv/cv.json`` holds): the folds and, per fold,
+    what ``evaluate_fold`` returned (or its record read back when reused)."""
+
+    summary: CvSummary
+    evaluations: tuple[R, ...]
+
+    def to_json(self) -> dict[str, object]:
+        doc = self.summary.to_json()
+        doc["folds"] = [
+            {**fold.to_json(), "evaluation": evaluation.to_json()}
+            for fold, evaluation in zip(self.summary.folds, self.evaluations, strict=True)
+        ]
+        return doc
 
 
 class FoldPreempted(CCMGError):
@@ -85,24 +141,18 @@ def fold_dir(out: str | Path, index: int) -> Path:
     return Path(out) / CV_DIR / f"fold-{index}"
 
 
-def fold_definition(fold: Fold, *, k: int, by: str, seed: int, digest: str) -> dict[str, Any]:
+def fold_definition(fold: Fold, *, k: int, by: str, seed: int, digest: str) -> FoldDefinition:
     """What a fold's records must agree on for its model and evaluation to be reused."""
-    return {
-        "index": fold.index,
-        "k": k,
-        "by": by,
-        "seed": seed,
-        "train_tracks": list(fold.train_tracks),
-        "test_tracks": list(fold.test_tracks),
-        "test_styles": list(fold.test_styles),
-        "config_hash": digest,
-    }
+    return FoldDefinition(fold.index, k, by, seed, fold.train_tracks, fold.test_tracks,
+                          fold.test_styles, digest)  # fmt: skip
 
 
-def check_definition(recorded: Any, wanted: dict[str, Any], file: Path) -> None:
-    """ConfigError naming the first key where a recorded fold definition differs."""
+def check_definition(recorded: object, definition: FoldDefinition, file: Path) -> None:
+    """ConfigError naming the first key where a recorded fold definition (JSON as read)
+    differs from ``definition``."""
     if not isinstance(recorded, dict):
         raise ConfigError("no fold definition in the record", file=file, key="fold")
+    wanted = definition.to_json()
     for key in DEFINITION_KEYS:
         if recorded.get(key) != wanted[key]:
             raise ConfigError(
@@ -115,7 +165,7 @@ def check_definition(recorded: Any, wanted: dict[str, Any], file: Path) -> None:
             )
 
 
-def _short(value: Any) -> Any:
+def _short(value: object) -> object:
     if isinstance(value, list) and len(value) > 6:
         return f"[{', '.join(map(str, value[:6]))}, ... {len(value)} in all]"
     return value
@@ -171,7 +221,7 @@ def checkpoint_step(run_dir: Path) -> int:
     return 0 if latest is None else int(latest.name[len(STEP_PREFIX) :])
 
 
-def _read_record(path: Path) -> dict[str, Any] | None:
+def _read_record(path: Path) -> dict[str, object] | None:
     return parse_json(path.read_bytes(), path) if path.is_file() else None
 
 
@@ -183,16 +233,19 @@ def run_cv(
     k: int,
     by: str,
     seed: int,
-    evaluate_fold: EvaluateFold,
+    evaluate_fold: EvaluateFold[R],
+    read_fold: ReadFold[R],
     progress: bool = True,
-) -> dict[str, Any]:
-    """Train and evaluate one model per fold; write and return ``OUT/cv/cv.json``.
+) -> CvRun[R]:
+    """Train and evaluate one model per fold; write ``OUT/cv/cv.json`` and return it.
 
     ``evaluate_fold(model_dir, fold)`` evaluates ``RUN/model`` on the fold's held-out tracks and
-    returns a JSON-able dict. Returns ``{"k", "by", "seed", "data", "tracks_without_motion",
-    "folds": [{"index", "train_tracks", "test_tracks", "test_styles", "status", "start_step",
-    "model_step", "evaluation"}]}`` with status ``trained`` (from step 0), ``resumed`` (from a
-    checkpoint, or a finished model evaluated) or ``skipped-done`` (evaluation.json reused).
+    returns its record; ``read_fold`` reads that record back from a fold's evaluation.json (a
+    fold reused). ``OUT/cv/cv.json`` holds ``{"k", "by", "seed", "data",
+    "tracks_without_motion", "folds": [{"index", "train_tracks", "test_tracks", "test_styles",
+    "status", "start_step", "model_step", "evaluation"}]}`` with status ``trained`` (from step
+    0), ``resumed`` (from a checkpoint, or a finished model evaluated) or ``skipped-done``
+    (evaluation.json reused).
     """
     root = _local_root(data_root)
     if settings.cloud.gcs_bucket:
@@ -209,17 +262,11 @@ def run_cv(
     entries = []
     for fold in tqdm(folds, desc="cv folds", disable=not progress):
         definition = fold_definition(fold, k=k, by=by, seed=seed, digest=digest)
-        entries.append(_run_fold(root, out, settings, fold, definition, evaluate_fold))
-    summary = {
-        "k": k,
-        "by": by,
-        "seed": seed,
-        "data": str(data_root),
-        "tracks_without_motion": without,
-        "folds": entries,
-    }
-    write_atomic(Path(out) / CV_DIR / CV_FILE, json_bytes(summary))
-    return summary
+        entries.append(_run_fold(root, out, settings, fold, definition, evaluate_fold, read_fold))
+    summary = CvSummary(k, by, seed, str(data_root), tuple(without), tuple(s for s, _ in entries))
+    run = CvRun(summary, tuple(e for _, e in entries))
+    write_atomic(Path(out) / CV_DIR / CV_FILE, json_bytes(run.to_json()))
+    return run
 
 
 def _local_root(data_root: str | Path) -> Path:
@@ -240,9 +287,10 @@ def _run_fold(
     out: str | Path,
     settings: Settings,
     fold: Fold,
-    definition: dict[str, Any],
-    evaluate_fold: EvaluateFold,
-) -> dict[str, Any]:
+    definition: FoldDefinition,
+    evaluate_fold: EvaluateFold[R],
+    read_fold: ReadFold[R],
+) -> tuple[FoldSummary, R]:
     """One fold: reuse its evaluation, or train (or resume) it, then evaluate it."""
     folder = fold_dir(out, fold.index)
     fold_file, eval_file = folder / FOLD_FILE, folder / EVALUATION_FILE
@@ -253,9 +301,12 @@ def _run_fold(
     if done is not None:
         check_definition(done.get("fold"), definition, eval_file)
         log.info("fold %d: evaluation.json matches; skipped", fold.index)
-        return _entry(fold, "skipped-done", done["start_step"], done["model_step"], done)
+        stored = Fields(done, eval_file)
+        reused = read_fold(stored.node("evaluation"))
+        steps = stored.integer("start_step"), stored.integer("model_step")
+        return _entry(fold, "skipped-done", *steps), reused
     folder.mkdir(parents=True, exist_ok=True)
-    write_atomic(fold_file, json_bytes(definition))
+    write_atomic(fold_file, json_bytes(definition.to_json()))
     run_dir = folder / RUN_DIR
     start = finished_model(run_dir)
     if start is None:
@@ -267,14 +318,14 @@ def _run_fold(
     evaluation = evaluate_fold(run_dir / MODEL_DIR, fold)
     status = "trained" if start == 0 else "resumed"
     record = {
-        "fold": definition,
+        "fold": definition.to_json(),
         "status": status,
         "start_step": start,
         "model_step": model_step,
-        "evaluation": evaluation,
+        "evaluation": evaluation.to_json(),
     }
     write_atomic(eval_file, json_bytes(record))
-    return _entry(fold, status, start, model_step, record)
+    return _entry(fold, status, start, model_step), evaluation
 
 
 def _train_fold(root: Path, folder: Path, run_dir: Path, settings: Settings, fold: Fold) -> None:
@@ -290,13 +341,6 @@ def _train_fold(root: Path, folder: Path, run_dir: Path, settings: Settings, fol
         )
 
 
-def _entry(
-    fold: Fold, status: str, start: int, model_step: int, record: dict[str, Any]
-) -> dict[str, Any]:
-    return {
-        **fold.to_dict(),
-        "status": status,
-        "start_step": start,
-        "model_step": model_step,
-        "evaluation": record["evaluation"],
-    }
+def _entry(fold: Fold, status: str, start: int, model_step: int) -> FoldSummary:
+    return FoldSummary(fold.index, fold.train_tracks, fold.test_tracks, fold.test_styles,
+                       status, start, model_step)  # fmt: skip

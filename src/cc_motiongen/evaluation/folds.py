@@ -30,15 +30,6 @@ class Fold:
     test_tracks: tuple[str, ...]
     test_styles: tuple[str, ...] = ()  # the held-out tracks' styles (sorted; () when unknown)
 
-    def to_dict(self) -> dict[str, Any]:
-        """The JSON form of the fold (lists of ids)."""
-        return {
-            "index": self.index,
-            "train_tracks": list(self.train_tracks),
-            "test_tracks": list(self.test_tracks),
-            "test_styles": list(self.test_styles),
-        }
-
 
 def cv_folds(
     track_ids: Sequence[str],

@@ -29,7 +29,7 @@ import json
 from dataclasses import dataclass
 from importlib import resources
 from pathlib import Path
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING, Any, TypedDict
 
 import numpy as np
 
@@ -102,7 +102,26 @@ def shown_motions(
     return shown, notes
 
 
-def motion_payload(shown: Shown) -> dict[str, Any]:
+class CameraPayload(TypedDict):
+    """The fixed camera of the MP4, as the page's script reads it."""
+
+    eye: list[float]
+    basis: list[list[float]]
+    focal: float
+
+
+class MotionPayload(TypedDict):
+    """One motion of the page's data (see the module)."""
+
+    label: str
+    frames: int
+    joints: str  # int16 little-endian joints (F, J, 3), base64
+    offset: list[float]
+    scale: float
+    camera: CameraPayload
+
+
+def motion_payload(shown: Shown) -> MotionPayload:
     """One motion for the page: int16 joints in base64, offset and scale, the camera."""
     from cc_motiongen.render.video import camera_for
 
