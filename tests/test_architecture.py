@@ -460,3 +460,98 @@ def test_the_document_readers_on_a_small_document(tmp_path) -> None:
         "top": None,
     }
     assert unnamed_modules(text, pkg) == ["pkg.high.b"]  # named, but not in its paragraph
+
+
+# ---------------------------------------------------------------- typed package boundaries
+
+# The packages whose public functions meet the packages around them through typed records
+# (results.py, output/record.py, evaluation/document.py), never a string-keyed dict of anything.
+TYPED_BOUNDARY = ("report", "evaluation", "commands", "inference")
+LOOSE = re.compile(r"^(?:dict|Dict|Mapping|MutableMapping)\[str, Any\]$|^(?:dict|Dict)$")
+# Genuinely free-form, each with its reason: "module.function" (a method: "module.Class.method").
+FREE_FORM = {
+    # a manifest's header: the JSON fields its caller adds (kind, step, ...), written as given
+    "cc_motiongen.manifest.manifest_doc": "**header",
+}
+# Not typed yet, and said so: the file belongs to the bucket-client change now in flight;
+# output.record.CatalogueRecord is the typed form of what it returns.
+NOT_YET_TYPED = {"cc_motiongen.commands.catalogue_store.catalogue_record": "return"}
+
+
+def _annotation(node: ast.expr | None) -> str:
+    return "" if node is None else ast.unparse(node)
+
+
+def loose_signatures(root: Path, packages: tuple[str, ...]) -> list[str]:
+    """``name: part`` of every public function (and public method) under ``packages`` of
+    ``root`` that takes or returns ``dict[str, Any]`` (or a bare dict), and of every public
+    function anywhere under ``root`` that takes ``**kwargs: Any``."""
+    found = []
+    for name, path in module_names(root).items():
+        tree = ast.parse(path.read_text(encoding="utf-8"))
+        in_boundary = name.split(".")[1] in packages if "." in name else False
+        for qualified, fn in _public_functions(name, tree):
+            args = fn.args
+            if args.kwarg is not None and _annotation(args.kwarg.annotation) == "Any":
+                found.append(f"{qualified}: **{args.kwarg.arg}")
+            if not in_boundary:
+                continue
+            for arg in (*args.posonlyargs, *args.args, *args.kwonlyargs):
+                if LOOSE.match(_annotation(arg.annotation)):
+                    found.append(f"{qualified}: {arg.arg}")
+            if LOOSE.match(_annotation(fn.returns)):
+                found.append(f"{qualified}: return")
+    return found
+
+
+def _public_functions(
+    module: str, tree: ast.Module
+) -> list[tuple[str, ast.FunctionDef | ast.AsyncFunctionDef]]:
+    """Module-level functions and methods of module-level classes, without a leading _."""
+    functions = (ast.FunctionDef, ast.AsyncFunctionDef)
+    found = []
+    for node in tree.body:
+        if isinstance(node, functions) and not node.name.startswith("_"):
+            found.append((f"{module}.{node.name}", node))
+        if isinstance(node, ast.ClassDef) and not node.name.startswith("_"):
+            found += [(f"{module}.{node.name}.{m.name}", m) for m in node.body
+                      if isinstance(m, functions) and not m.name.startswith("_")]  # fmt: skip
+    return found
+
+
+def test_package_boundaries_take_and_return_typed_records() -> None:
+    allowed = {f"{name}: {part}" for name, part in (FREE_FORM | NOT_YET_TYPED).items()}
+    found = set(loose_signatures(PACKAGE, TYPED_BOUNDARY))
+    assert found <= allowed, "dict[str, Any] or **kwargs: Any at a package boundary:\n" + (
+        "\n".join(sorted(found - allowed))
+    )
+    assert allowed <= found, f"allowed but gone (remove from the list): {sorted(allowed - found)}"
+
+
+def test_the_boundary_check_finds_loose_signatures(tmp_path) -> None:
+    pkg = write_package(
+        tmp_path,
+        {
+            "pkg/__init__.py": "",
+            "pkg/report/__init__.py": "",
+            "pkg/report/a.py": (
+                "from typing import Any\n"
+                "def page(doc: dict[str, Any]) -> str: ...\n"
+                "def words(doc: Record) -> dict: ...\n"
+                "def _inner(doc: dict[str, Any]) -> None: ...\n"
+                "class Reader:\n"
+                "    def read(self) -> Mapping[str, Any]: ...\n"
+                "    def _raw(self) -> dict[str, Any]: ...\n"
+            ),
+            "pkg/low.py": (
+                "def settings(**overrides: Any) -> None: ...\n"
+                "def table(doc: dict[str, Any]) -> None: ...\n"  # outside the boundary
+            ),
+        },
+    )
+    assert sorted(loose_signatures(pkg, ("report",))) == [
+        "pkg.low.settings: **overrides",
+        "pkg.report.a.Reader.read: return",
+        "pkg.report.a.page: doc",
+        "pkg.report.a.words: return",
+    ]

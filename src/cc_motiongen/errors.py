@@ -61,13 +61,13 @@ class CheckpointError(CCMGError):
 class TrainingDivergedError(CCMGError):
     """The training loss became non-finite; the last good checkpoint is left intact."""
 
-    def __init__(self, step: int, loss: float, **kwargs: Any) -> None:
+    def __init__(self, step: int, loss: float, *, file: str | Path | None = None) -> None:
         self.step = step
         self.loss = loss
         super().__init__(
             f"training diverged at optimizer step {step}: loss is {loss}; "
             "lower training.lr or enable gradient clipping (training.grad_clip)",
-            **kwargs,
+            file=file,
         )
 
 

@@ -15,6 +15,7 @@ from cc_motiongen.paths import check_output_file
 
 if TYPE_CHECKING:
     from cc_motiongen.config import Settings
+    from cc_motiongen.config.settings import Override
 
 echo = typer.echo  # every command prints through typer (stdout, or stderr with err=True)
 
@@ -24,7 +25,7 @@ ConfigOption = Annotated[
 ]
 
 
-def settings_for(config: Path | None, **overrides: object) -> Settings:
+def settings_for(config: Path | None, **overrides: Override) -> Settings:
     """Resolve settings for a command: file, environment, then explicit overrides."""
     from cc_motiongen.config import load_settings
 

@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import json
 import os
+from collections.abc import Mapping
 from pathlib import Path
 from typing import Any, ClassVar
 
@@ -251,8 +252,12 @@ def _check_env_typos() -> None:
             )
 
 
-def load_settings(config_file: str | Path | None = None, **overrides: Any) -> Settings:
-    """Build the settings from defaults, a file, the environment and keyword overrides.
+Override = str | Mapping[str, object]  # a section's fields by name (``device``: its value)
+
+
+def load_settings(config_file: str | Path | None = None, **overrides: Override) -> Settings:
+    """Build the settings from defaults, a file, the environment and keyword overrides (one per
+    section, e.g. ``run={"max_steps": 5}``, validated as the file's keys are).
 
     ``config_file`` wins over ``CCMG_CONFIG_FILE``. Every error is a :class:`ConfigError`
     naming the bad key and, for typos, the allowed keys. Re-entrant: the file is a property of

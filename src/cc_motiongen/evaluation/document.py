@@ -19,22 +19,17 @@ does not know are not read (their names are kept in :attr:`EvaluationDoc.ignored
 
 from __future__ import annotations
 
-import math
 from collections.abc import Mapping
 from dataclasses import dataclass
 from pathlib import Path
 
 from cc_motiongen import manifest
 from cc_motiongen.errors import DataError
-from cc_motiongen.evaluation.stats import Estimate
+from cc_motiongen.evaluation.stats import Estimate, stored_float
 from cc_motiongen.output.fields import Fields
 
 SCHEMA_VERSION = 1
 Json = dict[str, object]
-
-
-def _stored(x: float) -> float | None:
-    return float(x) if math.isfinite(x) else None
 
 
 @dataclass(frozen=True)
@@ -50,7 +45,7 @@ class Metric:
     def of(cls, estimate: Estimate) -> Metric:
         """The stored form of an estimate (NaN and inf as None)."""
         e = estimate
-        return cls(_stored(e.value), _stored(e.low), _stored(e.high), int(e.n))
+        return cls(stored_float(e.value), stored_float(e.low), stored_float(e.high), int(e.n))
 
     def to_json(self) -> Json:
         return {"value": self.value, "low": self.low, "high": self.high, "n": self.n}

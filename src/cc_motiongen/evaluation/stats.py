@@ -57,14 +57,15 @@ class Estimate:
     def to_json(self) -> dict[str, float | int | None]:
         """``{"value", "low", "high", "n"}`` with NaN and inf written as None (strict JSON)."""
         return {
-            "value": _json_float(self.value),
-            "low": _json_float(self.low),
-            "high": _json_float(self.high),
+            "value": stored_float(self.value),
+            "low": stored_float(self.low),
+            "high": stored_float(self.high),
             "n": int(self.n),
         }
 
 
-def _json_float(x: float) -> float | None:
+def stored_float(x: float) -> float | None:
+    """``x`` as strict JSON stores it: None where it is not finite."""
     return float(x) if math.isfinite(x) else None
 
 
