@@ -15,6 +15,12 @@ byte broadcast (rank 0's checkpoint and normaliser, so every rank starts from th
 without a shared file system), a barrier, and a final check that every rank holds rank 0's
 parameters. Only rank 0 logs and writes. A failed collective (a rank died, or hung longer than
 the timeout) becomes a :class:`~cc_motiongen.errors.DistributedError` naming this rank.
+
+Once one worker fails, torchrun sends SIGTERM to the others. A survivor that noticed the
+failure itself may be between the training loop (whose SIGTERM handler asks for a checkpoint)
+and its error message when the signal comes; so for the whole job a SIGTERM outside the loop
+first writes one line saying which rank it ended and why, then ends the process as SIGTERM does
+(status -15): every rank says why it stopped.
 """
 
 from __future__ import annotations
@@ -22,10 +28,13 @@ from __future__ import annotations
 import json
 import logging
 import os
+import signal
+import threading
 from collections.abc import Iterator, Mapping
 from contextlib import contextmanager
 from dataclasses import dataclass, field
 from datetime import timedelta
+from typing import Any
 
 import torch
 import torch.distributed as dist
@@ -223,6 +232,7 @@ def is_collective_failure(exc: BaseException) -> bool:
 def distributed(config: DistributedConfig, device: str) -> Iterator[DistContext]:
     """The process group for one run: set up, yielded, torn down; failures become clear errors."""
     ctx = setup(config, device)
+    previous = _say_why_on_sigterm(ctx)
     try:
         yield ctx
     except Exception as exc:
@@ -235,7 +245,33 @@ def distributed(config: DistributedConfig, device: str) -> Iterator[DistContext]
                 f"hung rank). Cause: {first}"
             ) from exc
         raise  # the process exits; the other ranks are stopped by torchrun
+    # only here: after a failure the handler stays until the process has said why and exited
+    if previous is not None:
+        signal.signal(signal.SIGTERM, previous)
     teardown(ctx)
+
+
+def sigterm_line(ctx: DistContext) -> str:
+    """What a rank writes when SIGTERM ends it outside the training loop."""
+    return (
+        f"error: rank {ctx.rank} of {ctx.world_size}: ended by SIGTERM (torchrun sends it to "
+        "every rank once one has failed; its failure summary names that one)\n"
+    )
+
+
+def _say_why_on_sigterm(ctx: DistContext) -> Any:
+    """Install the job's SIGTERM handler (main thread, several ranks); return the one it
+    replaced (None when nothing was installed)."""
+    if not ctx.enabled or threading.current_thread() is not threading.main_thread():
+        return None
+    line = sigterm_line(ctx).encode()
+
+    def on_sigterm(signum: int, frame: object) -> None:
+        os.write(2, line)  # not logging: a handler may interrupt a logging call
+        signal.signal(signal.SIGTERM, signal.SIG_DFL)
+        os.kill(os.getpid(), signal.SIGTERM)
+
+    return signal.signal(signal.SIGTERM, on_sigterm)
 
 
 def quiet_unless_main(environ: Mapping[str, str] | None = None) -> bool:

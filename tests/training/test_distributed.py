@@ -10,6 +10,7 @@ run folder).
 from __future__ import annotations
 
 import os
+import re
 import shutil
 import subprocess
 import sys
@@ -177,5 +178,22 @@ def test_a_killed_rank_ends_the_job_with_a_nonzero_status(corpus: Path, tmp_path
         job.communicate()
         raise AssertionError(f"the job did not end within {KILLED_JOB_BOUND_S} s") from None
     assert job.returncode != 0
-    assert "rank 0 of 2: a collective operation failed" in err  # the survivor says why
+    # the survivor says why: it saw the collective fail, or torchrun's SIGTERM came first
+    said = re.findall(r"rank 0 of 2: (a collective operation failed|ended by SIGTERM)", err)
+    assert said, err[-3000:]
     assert "Signal 9 (SIGKILL)" in err  # torchrun names the root cause: rank 1 was killed
+
+
+def test_sigterm_outside_the_training_loop_says_which_rank_it_ended() -> None:
+    script = (
+        "import os, signal, time\n"
+        "from cc_motiongen.distributed import DistContext, _say_why_on_sigterm\n"
+        "_say_why_on_sigterm(DistContext(rank=1, world_size=3, backend='gloo'))\n"
+        "os.kill(os.getpid(), signal.SIGTERM)\n"
+        "time.sleep(5)\n"
+        "print('still running')\n"
+    )
+    done = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True)
+    assert done.returncode == -15, done.stderr  # ended as SIGTERM ends a process
+    assert done.stderr.startswith("error: rank 1 of 3: ended by SIGTERM"), done.stderr
+    assert "still running" not in done.stdout
