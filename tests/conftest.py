@@ -19,6 +19,29 @@ os.environ.setdefault("NO_GCE_CHECK", "true")
 os.environ.setdefault("OMP_NUM_THREADS", "1")
 
 
+def pytest_sessionstart(session: pytest.Session) -> None:
+    """Under xdist, compile librosa's numba kernels once in the controller before any worker
+    starts. Numba keeps compiled kernels in an on-disk cache (``__pycache__`` beside librosa)
+    that is not safe for processes compiling the same kernel at the same time, which in a
+    fresh environment is every worker and every CLI subprocess at once; after this they only
+    read it. The compile happens once per environment; later runs load the cache."""
+    config = session.config
+    if hasattr(config, "workerinput") or not getattr(config.option, "numprocesses", None):
+        return
+    import librosa
+    import numpy as np
+
+    from cc_motiongen.config import AudioConfig
+    from cc_motiongen.data.features import analyze_signal
+    from cc_motiongen.data.synthetic import synth_music
+
+    audio = AudioConfig()
+    y, _ = synth_music(0, 120.0, 6.0, audio.sample_rate)
+    analyze_signal(np.asarray(y, dtype=np.float32), audio, progress=False)
+    librosa.beat.beat_track(y=y, sr=audio.sample_rate)
+    librosa.onset.onset_detect(y=y, sr=audio.sample_rate)
+
+
 @pytest.fixture(autouse=True)
 def _clean_ccmg_env(monkeypatch: pytest.MonkeyPatch) -> None:
     """No CCMG_* variable from the developer's shell leaks into a test."""
