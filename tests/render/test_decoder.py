@@ -16,14 +16,13 @@ from cc_motiongen.render.bvh_out import write_bvh
 from cc_motiongen.render.database import (
     CHECKSUM_NAME,
     DATABASE_NAME,
-    MotionDatabase,
     asset_path,
     load_database,
     read_database,
 )
 from cc_motiongen.render.decode import decode_motion
 from cc_motiongen.render.match_features import root_yaw
-from cc_motiongen.render.matching import BEAT_MULTIPLES, WARP, Schedule, match
+from cc_motiongen.render.matching import WARP, match
 from cc_motiongen.types import MotionDim
 from cc_motiongen.validation.body_beats import head_angle, measure_body
 
@@ -102,42 +101,19 @@ def test_segments_are_warped_within_range_and_land_on_the_beats(cmu_latent) -> N
     assert not np.isin(used, left_out).any()
 
 
-def beat_miss(db: MotionDatabase, z: np.ndarray, schedule: Schedule) -> np.ndarray:
-    """Per frame without a blend: how far (in capture beats) the capture's kinematic beat
-    count (``beat_count``), read where the schedule plays, is from the latent's unwrapped phase
-    times the multiple the segment follows, modulo one beat."""
+def test_the_captures_beats_as_played_follow_the_latents_phase() -> None:
+    """The capture's kinematic beats counted (``beat_count``), read where the schedule plays,
+    sit on the latent's phase modulo one beat: a median miss under 0.15 beat on the frames
+    without a blend (a schedule that only matched the latent's tempo missed by 0.3, about what
+    a random offset gives, 0.25)."""
+    db = load_database()
+    z = wild_latent(600).astype(np.float64)
+    schedule = match(db, z, 30.0)
     played = np.interp(schedule.current, np.arange(db.frames), db.beat_count)
     latent = np.unwrap(2 * np.pi * z[:, MotionDim.PHASE]) / (2 * np.pi)
-    miss = np.abs(np.mod(played - schedule.multiple * latent + 0.5, 1.0) - 0.5)
-    return miss[schedule.weight >= 1]
-
-
-@pytest.mark.parametrize("beats_per_s", [2.0, 2.5])
-def test_the_captures_beats_as_played_follow_the_latents_phase(beats_per_s: float) -> None:
-    """The capture's beats sit on the latent's: a median miss under 0.15 beat (a schedule that
-    only matched the latent's tempo missed by 0.3, about what a random offset gives, 0.25), at
-    120 bpm and at 150 bpm, where segments may follow every other beat."""
-    db = load_database()
-    z = wild_latent(600).astype(np.float64)
-    z[:, MotionDim.PHASE] = np.mod(beats_per_s * np.arange(600) / 30.0, 1.0)
-    schedule = match(db, z, 30.0)
-    assert np.median(beat_miss(db, z, schedule)) < 0.15
+    miss = np.abs(np.mod(played - latent + 0.5, 1.0) - 0.5)[schedule.weight >= 1]
+    assert np.median(miss) < 0.15, np.median(miss)
     assert WARP[0] - 1e-9 <= schedule.warp.min() and schedule.warp.max() <= WARP[1] + 1e-9
-    assert set(np.unique(schedule.multiple)) <= set(BEAT_MULTIPLES)
-
-
-def test_a_fast_tempo_is_danced_in_half_time_more_often_than_a_slow_one() -> None:
-    """Few captures reach 2.6 beats a second within the warp; half of it, many: the schedule
-    follows every other beat there on more frames than at 1.4 beats a second."""
-    db = load_database()
-    z = wild_latent(600).astype(np.float64)
-    share = {}
-    for pace in (1.4, 2.6):
-        z[:, MotionDim.PHASE] = np.mod(pace * np.arange(600) / 30.0, 1.0)
-        schedule = match(db, z, 30.0)
-        share[pace] = float(np.mean(schedule.multiple == 0.5))
-        assert np.median(beat_miss(db, z, schedule)) < 0.15
-    assert share[2.6] > share[1.4] + 0.2, share
 
 
 def test_two_songs_give_two_dances() -> None:

@@ -15,13 +15,6 @@ the body is scored by: minima of the mean joint speed) land on the latent's beat
 beat the rate brings the capture's count to the latent's unwrapped phase modulo one beat, and
 a new segment starts on the latent's position in the beat (``on_phase``). A switch
 cross-fades from the old segment, which plays on, to the new over ``BLEND_S``.
-
-At a fast tempo few capture frames can be warped to one kinematic beat per musical beat (at
-150 bpm an eighth of the database, against twice that at half the pace), and a dancer there
-often moves in half time: a candidate may follow every other beat (``BEAT_MULTIPLES``), its
-kinematic beats then on the latent's even beats (its count brought to half the unwrapped
-phase), whichever of the two its pace reaches with the smaller shortfall (``multiple``; ties
-go to every beat).
 """
 
 from __future__ import annotations
@@ -43,8 +36,6 @@ WARP = (0.8, 1.25)
 MIN_AHEAD_S = 1.2  # a candidate must have this much of its take left
 NEAR_S = 0.5  # frames this close to the playing one count as continuing
 PACE_WEIGHT = 20.0  # cost per squared warp factor (in log, over log WARP) beyond WARP
-BEAT_MULTIPLES = (1.0, 0.5)  # capture beats per latent beat a segment may follow
-HALF_TIME_COST = 1.0  # what following every other beat costs over every beat
 
 
 @dataclass(frozen=True)
@@ -58,7 +49,6 @@ class Schedule:
     searches: int
     switches: int
     warp: np.ndarray  # (F,) the playback rate
-    multiple: np.ndarray  # (F,) capture beats per latent beat the segment playing follows
 
 
 def search_frames(z: np.ndarray, fps: float) -> np.ndarray:
@@ -100,20 +90,6 @@ def pace_cost(db: MotionDatabase, latent_pace: float) -> np.ndarray:
     ask = np.abs(np.log(np.maximum(db.beat_pace, 1e-6) / max(latent_pace, 1e-6)))
     excess = np.maximum(ask - np.log(WARP[1]), 0.0) / np.log(WARP[1])
     return PACE_WEIGHT * excess**2
-
-
-def beat_costs(db: MotionDatabase, latent_pace: float) -> np.ndarray:
-    """``(len(BEAT_MULTIPLES), N)``: :func:`pace_cost` of following each multiple of the
-    latent's beats."""
-    return np.stack(
-        [pace_cost(db, latent_pace * m) + HALF_TIME_COST * (m != 1) for m in BEAT_MULTIPLES]
-    )
-
-
-def multiple(costs: np.ndarray, frame: int) -> float:
-    """The beat multiple database ``frame`` follows: the one of least pace cost (the first,
-    every beat, on a tie)."""
-    return BEAT_MULTIPLES[int(np.argmin(costs[:, frame]))]
 
 
 def _rate(db: MotionDatabase, start: float, frames: int, goal_phase: float, ratio: float) -> float:
@@ -168,29 +144,23 @@ def match(db: MotionDatabase, z: np.ndarray, fps: float, exclude: tuple[str, ...
     previous = np.zeros(frames)
     weight = np.ones(frames)
     warp = np.ones(frames)
-    follows = np.ones(frames)
     blend = max(2, round(BLEND_S * fps))
     pace = np.gradient(unwrapped) * fps  # the latent's beats per second
 
-    def fit(k: int) -> np.ndarray:  # (multiples, N): the paces a candidate at k could keep
-        return beat_costs(db, float(pace[k])) if tempo else np.zeros((1, db.frames))
+    def fit(k: int) -> np.ndarray | float:  # the pace a candidate at output frame k must keep
+        return pace_cost(db, float(pace[k])) if tempo else 0.0
 
-    costs = fit(0)
-    pos = float(np.argmin(_costs(db, query[0], None, valid) + costs.min(axis=0)))
-    follow = multiple(costs, int(pos)) if tempo else 1.0  # capture beats per latent beat
+    pos = float(np.argmin(_costs(db, query[0], None, valid) + fit(0)))
     if tempo:
-        pos = on_phase(db, int(pos), follow * unwrapped[0])
+        pos = on_phase(db, int(pos), unwrapped[0])
     last_switch, switches, rate = -blend, 0, 1.0
     bounds = np.append(stops, frames)
     for k, (a, b) in enumerate(itertools.pairwise(bounds)):
         if k > 0:
             playing = round(pos)
             ends = db.take_end[playing] - playing < (b - a + blend) * ratio * WARP[1]
-            costs = fit(a)
-            base = _costs(db, query[a], db.standard[1][playing], ~banned)
-            cost = base + costs.min(axis=0)
-            kept = BEAT_MULTIPLES.index(follow) if tempo else 0  # staying keeps its multiple
-            stay = np.inf if ends else base[playing] + costs[kept, playing]
+            cost = _costs(db, query[a], db.standard[1][playing], ~banned) + fit(a)
+            stay = np.inf if ends else cost[playing]
             near = (db.take_of == db.take_of[playing]) & (
                 np.abs(np.arange(db.frames) - playing) < NEAR_S * db.fps
             )
@@ -201,8 +171,7 @@ def match(db: MotionDatabase, z: np.ndarray, fps: float, exclude: tuple[str, ...
                 old, old_rate = pos, rate
                 pos, last_switch, switches = float(best), a, switches + 1
                 if tempo:
-                    follow = multiple(costs, best)
-                    pos = on_phase(db, best, follow * unwrapped[a])
+                    pos = on_phase(db, best, unwrapped[a])
                 n = min(blend, frames - a)
                 steps = np.arange(n)
                 previous[a : a + n] = np.minimum(
@@ -210,14 +179,13 @@ def match(db: MotionDatabase, z: np.ndarray, fps: float, exclude: tuple[str, ...
                 )
                 t = (steps + 1) / (blend + 1)
                 weight[a : a + n] = t * t * (3 - 2 * t)
-        goal = follow * unwrapped[min(b, frames - 1)]
+        goal = unwrapped[min(b, frames - 1)]
         rate = _rate(db, pos, b - a, goal, ratio) if tempo else 1.0
         steps = np.arange(b - a)
         current[a:b] = np.minimum(pos + steps * rate * ratio, db.take_end[int(pos)])
         warp[a:b] = rate
-        follows[a:b] = follow
         pos = min(pos + (b - a) * rate * ratio, float(db.take_end[int(pos)]))
-    return Schedule(current, previous, weight, len(stops), switches, warp, follows)
+    return Schedule(current, previous, weight, len(stops), switches, warp)
 
 
 def _base(name: str) -> str:
