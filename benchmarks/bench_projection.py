@@ -1,4 +1,4 @@
-"""Cost of the in-loop contract projection (model/contract.py) as a share of sampling time.
+"""Cost of the in-loop contract projection (model/projection.py) as a share of sampling time.
 
 Prints JSON lines: the device, then ``sampling_off_s`` (DDIM with the x0 clamp only, the
 sampler's hook when ``sampling.project_x0`` is false), ``sampling_on_s`` (clamp + projection at

@@ -1,7 +1,7 @@
 """The in-loop contract projection does nothing to ground truth beyond float rounding.
 
 Built-in corpus phrases and CMU takes encoded by data/mocap.py (alone and re-timed to real
-music) already obey the latent contract; projecting them (model/contract.py) with the bundled
+music) already obey the latent contract; projecting them (model/projection.py) with the bundled
 model's statistics and each phrase's tempo must give them back.
 """
 
@@ -19,7 +19,7 @@ from cc_motiongen.data.bvh import parse_bvh
 from cc_motiongen.data.features import analyze_audio
 from cc_motiongen.data.mocap import encode_take
 from cc_motiongen.data.normalize import Normalizer
-from cc_motiongen.model.contract import ContractProjection
+from cc_motiongen.model.projection import ContractProjection
 from cc_motiongen.types import MotionDim
 from real_data import shared_data
 

@@ -18,7 +18,7 @@ from cc_motiongen.config import RefineConfig, SanityConfig, load_settings
 from cc_motiongen.contract import derivative_operator, time_derivative
 from cc_motiongen.inference.proximal import ProximalRefiner
 from cc_motiongen.inference.select import Assessor, RefinementOutcome, max_change
-from cc_motiongen.model.contract import CoherentPath, channel_scale
+from cc_motiongen.model.projection import CoherentPath, channel_scale
 from cc_motiongen.types import Candidate, MotionDim
 from cc_motiongen.validation.beats import beat_alignment
 from cc_motiongen.validation.musicality import MusicalityScorer

@@ -22,7 +22,7 @@ from cc_motiongen.contract import time_derivative
 from cc_motiongen.data.latents import angular_velocity
 from cc_motiongen.data.normalize import Normalizer
 from cc_motiongen.inference.song import stitch
-from cc_motiongen.model.contract import ContractProjection
+from cc_motiongen.model.projection import ContractProjection
 from cc_motiongen.types import MotionDim
 from cc_motiongen.validation.sanity import SanityChecker
 

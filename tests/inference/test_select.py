@@ -11,7 +11,7 @@ from cc_motiongen.config import RefineConfig, load_settings
 from cc_motiongen.contract import time_derivative
 from cc_motiongen.inference.proximal import ProximalRefiner
 from cc_motiongen.inference.select import Assessor, decide, rank_candidates
-from cc_motiongen.model.contract import channel_scale
+from cc_motiongen.model.projection import channel_scale
 from cc_motiongen.types import MotionDim
 from cc_motiongen.validation.beats import beat_alignment_batch
 from cc_motiongen.validation.musicality import MusicalityScorer

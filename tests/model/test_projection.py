@@ -1,4 +1,4 @@
-"""The in-loop contract projection (model/contract.py): coherent, idempotent, batched.
+"""The in-loop contract projection (model/projection.py): coherent, idempotent, batched.
 
 Random x0 estimates (what a denoiser emits early in sampling: noise in every channel) are
 projected and then checked by the real sanity checker: the checks the projection satisfies by
@@ -16,12 +16,12 @@ import torch
 from torch import Tensor
 
 import cc_motiongen
-import cc_motiongen.model.contract as contract
+import cc_motiongen.model.projection as contract
 from cc_motiongen.config import SanityConfig
 from cc_motiongen.contract import angular_velocity, derivative_operator, time_derivative
 from cc_motiongen.data.normalize import Normalizer
 from cc_motiongen.errors import ShapeError
-from cc_motiongen.model.contract import ContractProjection, chain, steps_at_rate
+from cc_motiongen.model.projection import ContractProjection, chain, steps_at_rate
 from cc_motiongen.types import MotionDim
 from cc_motiongen.validation.sanity import SanityChecker
 

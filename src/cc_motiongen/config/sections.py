@@ -333,7 +333,7 @@ class SamplingConfig(Section):
     )
     project_x0: bool = Field(
         True,
-        description="project every x0 estimate onto the latent contract (model/contract.py); "
+        description="project every x0 estimate onto the latent contract (model/projection.py); "
         "false restores the clamp-only sampler bit for bit",
     )
     beat_phase: bool = Field(

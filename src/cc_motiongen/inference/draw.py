@@ -38,7 +38,7 @@ from cc_motiongen.config import SamplingConfig
 from cc_motiongen.data.augment import resample_motion
 from cc_motiongen.inference.plan import Plan
 from cc_motiongen.inference.select import Assessor
-from cc_motiongen.model.contract import Beats, ContractProjection
+from cc_motiongen.model.projection import Beats, ContractProjection
 from cc_motiongen.types import AudioCondition, SanityReport
 
 Inpaint = tuple[torch.Tensor, torch.Tensor]  # known (1, 25, G) normalised, mask (1, 1 or 25, G)

@@ -8,7 +8,7 @@ violations of the sanity checks plus a proximity term to the sample::
 
 ``x0`` is the sample, ``s`` the per-channel scale (the data's std when given, else the
 sample's own) and ``P`` the projection onto the latent contract, the one the sampler applies
-(:class:`~cc_motiongen.model.contract.ContractProjection`, in the metric ``s``): quaternions
+(:class:`~cc_motiongen.model.projection.ContractProjection`, in the metric ``s``): quaternions
 unit and sign-continuous, angular velocity and curvature derived, tension, momentum and
 stability in their ranges, phase monotone, at the tempo's rate when it is known, in [0, 1).
 For the sample itself, position, velocity and acceleration are replaced by the nearest coherent
@@ -33,7 +33,7 @@ from cc_motiongen.config import RefineConfig, SanityConfig
 from cc_motiongen.contract import jerk_magnitude, phase_steps, time_derivative
 from cc_motiongen.errors import ShapeError
 from cc_motiongen.inference.smoothing import least_smoothing
-from cc_motiongen.model.contract import ContractProjection, channel_scale, one_thread
+from cc_motiongen.model.projection import ContractProjection, channel_scale, one_thread
 from cc_motiongen.types import MotionDim
 
 JERK_TARGET = 0.5  # aim the jerk hinge at this fraction of the sanity percentile threshold

@@ -44,8 +44,8 @@ from cc_motiongen.inference.plan import plan
 from cc_motiongen.inference.proximal import ProximalRefiner
 from cc_motiongen.inference.select import Assessor, RefinementOutcome, rank_candidates, verdict
 from cc_motiongen.model.clamp import Clip, x0_clamp
-from cc_motiongen.model.contract import Beats, ContractProjection, chain
 from cc_motiongen.model.diffusion import GaussianDiffusion
+from cc_motiongen.model.projection import Beats, ContractProjection, chain
 from cc_motiongen.results import GenerationMetrics, GenerationResult
 from cc_motiongen.types import AudioCondition, Candidate, MotionDim, SanityReport, resample_time
 from cc_motiongen.validation.musicality import MusicalityScorer

@@ -49,8 +49,8 @@ from cc_motiongen.inference.sampler import MIN_FRAMES, SpeculativeSampler
 from cc_motiongen.inference.select import RefinementOutcome
 from cc_motiongen.inference.song_batch import draw_two_pass
 from cc_motiongen.model.conditioning import ContextInputs
-from cc_motiongen.model.contract import Beats, ContractProjection
 from cc_motiongen.model.denoiser import ContextDenoiser
+from cc_motiongen.model.projection import Beats, ContractProjection
 from cc_motiongen.results import (
     GenerationMetrics,
     GenerationResult,
