@@ -19,7 +19,6 @@ from cc_motiongen.inference.draw import (
     draw_jobs,
     phrase_sampling,
     phrase_seed,
-    resample_motion_frames,
     round_ends,
     round_seeds,
 )
@@ -103,18 +102,3 @@ def test_the_seed_rule() -> None:
     assert phrase_seed(7, 0) == 7 and phrase_seed(7, 3) == 3007
     sampling = load_settings(sampling={"seed": 5}).sampling
     assert phrase_sampling(sampling, 2).seed == 2005 and sampling.seed == 5
-
-
-def test_resampling_to_the_output_continues_past_the_last_grid_frame() -> None:
-    """128 grid frames -> 240 output frames of a steady walk: grid frame g sits at output
-    frame g * 240 / 128, so the last output frame is past the last grid frame; it keeps
-    moving at the walk's speed instead of holding (no frozen last frame)."""
-    grid, frames = 128, 240
-    motion = np.zeros((grid, MotionDim.CHANNELS), dtype=np.float32)
-    motion[:, MotionDim.QUATERNION.start] = 1.0
-    motion[:, MotionDim.POSITION.start] = 0.01 * np.arange(grid)  # 0.01 per grid frame
-    out = resample_motion_frames(motion, frames)
-    x = out[:, MotionDim.POSITION.start]
-    steps = np.diff(x)
-    np.testing.assert_allclose(steps, 0.01 * grid / frames, rtol=1e-3)  # the last step too
-    assert x[-1] > motion[-1, MotionDim.POSITION.start]  # past the last grid value

@@ -73,18 +73,12 @@ class PreparedPhrase:
 
 
 def resample_at(
-    x: np.ndarray,
-    fps: float,
-    times: np.ndarray,
-    kind: Literal["linear", "cubic"] = "linear",
-    extrapolate: bool = False,
+    x: np.ndarray, fps: float, times: np.ndarray, kind: Literal["linear", "cubic"] = "linear"
 ) -> np.ndarray:
     """Sample ``(T, C)`` recorded at ``fps`` at ``times`` (seconds) by SciPy linear interpolation.
 
     Both streams are sampled on the same clock, so audio and motion stay in sync whatever their
-    native rates; times past the last frame hold the last value, or with ``extrapolate``
-    continue the interpolant (for a fraction of a frame past the end, where holding would
-    freeze the motion).
+    native rates; times past the last frame hold the last value.
     """
     if x.ndim != 2 or x.shape[0] < 2:
         raise ShapeError("resampling needs (T >= 2, C)", expected="(T >= 2, C)", found=x.shape)
@@ -97,16 +91,14 @@ def resample_at(
         axis=0,
         kind=kind if x.shape[0] >= 4 else "linear",
         bounds_error=False,
-        fill_value="extrapolate" if extrapolate else (x[0], x[-1]),
+        fill_value=(x[0], x[-1]),
         assume_sorted=True,
         copy=False,
     )
     return np.asarray(f(times), dtype=np.float32)
 
 
-def resample_motion(
-    motion: np.ndarray, fps: float, times: np.ndarray, extrapolate: bool = False
-) -> np.ndarray:
+def resample_motion(motion: np.ndarray, fps: float, times: np.ndarray) -> np.ndarray:
     """:func:`resample_at` for ``(T, 25)`` latents that keeps their semantics.
 
     Linear interpolation across a phase wrap (0.97 -> 0.02) would invent a backward step to
@@ -117,7 +109,7 @@ def resample_motion(
     """
     src = motion.astype(np.float64, copy=True)
     src[:, MotionDim.PHASE] = np.unwrap(src[:, MotionDim.PHASE], period=1.0)
-    out = resample_at(src, fps, times, kind="cubic", extrapolate=extrapolate).astype(np.float64)
+    out = resample_at(src, fps, times, kind="cubic").astype(np.float64)
     out[:, MotionDim.PHASE] = np.mod(out[:, MotionDim.PHASE], 1.0)
     quat = out[:, MotionDim.QUATERNION]
     norm = np.linalg.norm(quat, axis=1, keepdims=True)

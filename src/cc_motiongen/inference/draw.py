@@ -309,11 +309,7 @@ def draw_round(
 
 def resample_motion_frames(motion: np.ndarray, frames: int) -> np.ndarray:
     """``(G, 25)`` motion spanning a phrase -> ``(frames, 25)`` over the same span, with the
-    data layer's semantics-preserving interpolation (phase unwrapped, quaternions unit).
-
-    Grid frame ``g`` sits at output frame ``g * frames / G`` (as the data layer samples a
-    phrase), so the last output frames lie up to one grid frame past the last grid frame: the
-    spline continues there rather than hold (a held value froze the phrase's last frames)."""
+    data layer's semantics-preserving interpolation (phase unwrapped, quaternions unit)."""
     grid = motion.shape[0]
     times = np.arange(frames) * (grid / frames)  # in grid frames, i.e. seconds at fps 1
-    return resample_motion(motion, 1.0, times, extrapolate=True)
+    return resample_motion(motion, 1.0, times)
