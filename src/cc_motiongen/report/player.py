@@ -29,7 +29,7 @@ import json
 from dataclasses import dataclass
 from importlib import resources
 from pathlib import Path
-from typing import TYPE_CHECKING, Any, TypedDict
+from typing import TYPE_CHECKING, TypedDict
 
 import numpy as np
 
@@ -220,7 +220,15 @@ def _asset(name: str) -> str:
 PLAYER_CSS = _asset("player.css")
 
 
-def _timeline(data: ReportData) -> dict[str, Any]:
+class Timeline(TypedDict):
+    """The timeline of the page's data: beats, bars and phrases (start, end), in seconds."""
+
+    beats: list[float]
+    bars: list[float]
+    phrases: list[list[float]]
+
+
+def _timeline(data: ReportData) -> Timeline:
     phrases = [[p.start_time, p.end_time] for p in data.result.phrases]
     return {
         "beats": np.asarray(data.arrays.get("beat_times", []), dtype=float).round(4).tolist(),
