@@ -4,23 +4,24 @@
 ``OUT/cv/``) an ``evaluate_fold`` that runs the same evaluation as without ``--cv``, restricted to
 the fold's held-out tracks. The document it returns has one set per fold (``fold-<i>``), so
 ``evaluation.json`` and ``evaluation.html`` read as for one model, plus ``cv`` (the folds and
-their status). Folds are drawn with ``data.split_seed``.
+their status); a fold reused from an earlier run is read back from its evaluation.json
+(``evaluation.document``). Folds are drawn with ``data.split_seed``.
 """
 
 from __future__ import annotations
 
 from dataclasses import replace
 from pathlib import Path
-from typing import Any
 
 from cc_motiongen.config import Settings
 from cc_motiongen.errors import ConfigError
 from cc_motiongen.evaluation.cv import run_cv
+from cc_motiongen.evaluation.document import EvaluationDoc, evaluation_from
 from cc_motiongen.evaluation.evaluate import EvaluateOptions, run_evaluation
 from cc_motiongen.evaluation.folds import Fold
 
 
-def cross_validate(opts: EvaluateOptions, settings: Settings, *, k: int, by: str) -> dict[str, Any]:
+def cross_validate(opts: EvaluateOptions, settings: Settings, *, k: int, by: str) -> EvaluationDoc:
     """Train and evaluate ``k`` fold models on ``opts.data``; the combined document."""
     if opts.data is None:
         raise ConfigError("--cv needs --data ROOT (a corpus with motion)", key="--data")
@@ -28,7 +29,7 @@ def cross_validate(opts: EvaluateOptions, settings: Settings, *, k: int, by: str
         raise ConfigError("--cv evaluates held-out tracks of --data only", key="--audio-dir")
     data = opts.data
 
-    def evaluate_fold(model_dir: Path, fold: Fold) -> dict[str, Any]:
+    def evaluate_fold(model_dir: Path, fold: Fold) -> EvaluationDoc:
         fold_opts = replace(
             opts,
             model=model_dir,
@@ -45,15 +46,10 @@ def cross_validate(opts: EvaluateOptions, settings: Settings, *, k: int, by: str
         by=by,
         seed=settings.data.split_seed,
         evaluate_fold=evaluate_fold,
+        read_fold=evaluation_from,
         progress=opts.progress,
     )
-    folds = cv["folds"]
-    first = folds[0]["evaluation"]
-    sets = {f"fold-{f['index']}": f["evaluation"]["sets"]["data"] for f in folds}
-    summary = {key: value for key, value in cv.items() if key != "folds"}
-    summary["folds"] = [{k2: v for k2, v in f.items() if k2 != "evaluation"} for f in folds]
-    return first | {
-        "model": f"{k} fold models (OUT/cv/fold-*/run/model)",
-        "sets": sets,
-        "cv": summary,
-    }
+    folds = zip(cv.summary.folds, cv.evaluations, strict=True)
+    sets = {f"fold-{fold.index}": evaluation.sets["data"] for fold, evaluation in folds}
+    model = f"{k} fold models (OUT/cv/fold-*/run/model)"
+    return replace(cv.evaluations[0], model=model, sets=sets, cv=cv.summary)
