@@ -29,12 +29,13 @@ import json
 from dataclasses import dataclass
 from importlib import resources
 from pathlib import Path
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING, TypedDict
 
 import numpy as np
 
 from cc_motiongen.errors import AudioError, CCMGError
 from cc_motiongen.output.folder import BEST_NAME, CANDIDATES_NAME, ReportData
+from cc_motiongen.output.record import ResultFile
 
 if TYPE_CHECKING:  # torch-heavy: imported when the player is built
     from cc_motiongen.render.decode import DecodedMotion
@@ -101,7 +102,26 @@ def shown_motions(
     return shown, notes
 
 
-def motion_payload(shown: Shown) -> dict[str, Any]:
+class CameraPayload(TypedDict):
+    """The fixed camera of the MP4, as the page's script reads it."""
+
+    eye: list[float]
+    basis: list[list[float]]
+    focal: float
+
+
+class MotionPayload(TypedDict):
+    """One motion of the page's data (see the module)."""
+
+    label: str
+    frames: int
+    joints: str  # int16 little-endian joints (F, J, 3), base64
+    offset: list[float]
+    scale: float
+    camera: CameraPayload
+
+
+def motion_payload(shown: Shown) -> MotionPayload:
     """One motion for the page: int16 joints in base64, offset and scale, the camera."""
     from cc_motiongen.render.video import camera_for
 
@@ -127,10 +147,10 @@ def motion_payload(shown: Shown) -> dict[str, Any]:
 # ---------------------------------------------------------------- music
 
 
-def music_file(out: Path, result: dict[str, Any]) -> Path | None:
+def music_file(out: Path, result: ResultFile) -> Path | None:
     """The song the folder was generated from (``input.audio`` as given, else beside the
     folder's files by its name); None for a generation from stored features or a lost file."""
-    given = (result.get("input") or {}).get("audio")
+    given = result.input.audio
     if not given:
         return None
     for path in (Path(given), out / Path(given).name):
@@ -184,7 +204,7 @@ def player_parts(out: Path, data: ReportData, best: DecodedMotion | None = None)
         except CCMGError as exc:
             notes.append(f"playing silently: {exc.message}")
     elif shown:
-        given = (data.result.get("input") or {}).get("audio")
+        given = data.result.input.audio
         why = f"the music file {given} is not found" if given else "generated from features"
         notes.append(f"playing silently ({why}: no song file)")
     return PlayerParts(shown, audio, notes)
@@ -200,8 +220,16 @@ def _asset(name: str) -> str:
 PLAYER_CSS = _asset("player.css")
 
 
-def _timeline(data: ReportData) -> dict[str, Any]:
-    phrases = [[p["start_time"], p["end_time"]] for p in data.result.get("phrases") or []]
+class Timeline(TypedDict):
+    """The timeline of the page's data: beats, bars and phrases (start, end), in seconds."""
+
+    beats: list[float]
+    bars: list[float]
+    phrases: list[list[float]]
+
+
+def _timeline(data: ReportData) -> Timeline:
+    phrases = [[p.start_time, p.end_time] for p in data.result.phrases]
     return {
         "beats": np.asarray(data.arrays.get("beat_times", []), dtype=float).round(4).tolist(),
         "bars": np.asarray(data.arrays.get("bar_times", []), dtype=float).round(4).tolist(),
