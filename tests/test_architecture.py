@@ -519,9 +519,8 @@ FREE_FORM = {
     # a manifest's header: the JSON fields its caller adds (kind, step, ...), written as given
     "cc_motiongen.manifest.manifest_doc": "**header",
 }
-# Not typed yet, and said so: the file belongs to the bucket-client change now in flight;
-# output.record.CatalogueRecord is the typed form of what it returns.
-NOT_YET_TYPED = {"cc_motiongen.commands.catalogue_store.catalogue_record": "return"}
+# Not typed yet, and said so ("module.function": part), each until its typed record lands.
+NOT_YET_TYPED: dict[str, str] = {}
 
 
 def _annotation(node: ast.expr | None) -> str:

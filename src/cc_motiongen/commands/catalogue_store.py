@@ -28,7 +28,7 @@ import shutil
 import tempfile
 from collections.abc import Iterator
 from contextlib import contextmanager
-from dataclasses import dataclass
+from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Any
 
@@ -54,6 +54,7 @@ from cc_motiongen.output.folder import (
     seal_generation,
     write_json,
 )
+from cc_motiongen.output.record import CatalogueRecord, FileRecord
 from cc_motiongen.storage import GCS_PROTOCOLS, WRITER_ROLE, failures, filesystem, is_local
 
 RECORD_KEY = "catalogue"  # result.json's record of a catalogue song, written last
@@ -114,19 +115,19 @@ def local_song(song: str) -> Iterator[Path]:
         yield target
 
 
-def catalogue_record(folder: Path, song: str, source: str) -> dict[str, Any]:
+def catalogue_record(folder: Path, song: str, source: str) -> CatalogueRecord:
     """The ``"catalogue"`` record of a finished folder: every other file's size and SHA-256."""
     sealed = (RESULT_NAME, MANIFEST_NAME)  # both rewritten after this record
     names = sorted(p.name for p in folder.iterdir() if p.is_file() and p.name not in sealed)
-    files = {name: file_entry((folder / name).read_bytes()) for name in names}
-    return {"song": song, "source": source, "files": files}
+    files = {name: FileRecord(**file_entry((folder / name).read_bytes())) for name in names}
+    return CatalogueRecord(song=song, source=source, files=files)
 
 
 def seal(folder: Path, song: str, source: str) -> None:
     """Rewrite ``folder/result.json`` last, with the source and the record of the other files."""
     doc = parse_json((folder / RESULT_NAME).read_bytes(), folder / RESULT_NAME)
     doc["input"] = {**doc.get("input", {}), "audio": source}
-    doc[RECORD_KEY] = catalogue_record(folder, song, source)
+    doc[RECORD_KEY] = asdict(catalogue_record(folder, song, source))
     write_json(folder / RESULT_NAME, doc)
     seal_generation(folder)  # the manifest over the rewritten result.json
 
