@@ -94,6 +94,8 @@ def create_file(fs: Any, local: Path, path: str) -> None:
     The precondition makes gcsfs's retries safe: when a retried request finds the object that
     its own first try had written, the object holds exactly ``local``'s bytes and the upload is
     done. An object of other content raises ``FileExistsError`` (someone else writes there).
+    The object is compared by size, then byte for byte (it is read back only in this rare
+    case), so the check holds on any filesystem, whatever checksums it lists.
     """
     try:
         fs.put_file(str(local), path, mode="create")
