@@ -457,6 +457,17 @@ def test_one_storage_client_serves_checkpoints_data_and_the_catalogue() -> None:
     assert all(STORAGE_MODULE in graph[user] for user in users)
 
 
+def test_the_formatter_formats_every_line_of_the_package() -> None:
+    """No ``fmt: skip`` / ``fmt: off`` in src: the layout is the formatter's, one for all."""
+    marks = [
+        f"{path.relative_to(PACKAGE)}:{n}"
+        for path in sorted(PACKAGE.rglob("*.py"))
+        for n, line in enumerate(path.read_text(encoding="utf-8").splitlines(), 1)
+        if "# fmt: skip" in line or "# fmt: off" in line
+    ]
+    assert not marks, "lines kept from the formatter: " + ", ".join(marks)
+
+
 def test_no_two_functions_of_the_package_have_the_same_body() -> None:
     groups = duplicate_bodies(PACKAGE)
     assert not groups, "functions with the same body (make one serve):\n" + "\n".join(

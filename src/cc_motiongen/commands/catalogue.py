@@ -208,8 +208,9 @@ def generate_song_folder(
     from cc_motiongen.commands.generation import generate_to_folder
 
     with local_song(song) as audio, destination.staging(stem) as staging:
-        result = generate_to_folder(staging, settings, options, audio=audio, loaded=loaded,
-                                    staged=False)  # fmt: skip
+        result = generate_to_folder(
+            staging, settings, options, audio=audio, loaded=loaded, staged=False
+        )
         seal(staging, song_name(song), song)
         destination.commit(staging, stem)
     return result.verdict.message

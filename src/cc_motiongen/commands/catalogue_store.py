@@ -265,8 +265,12 @@ class Destination:
         last = (RESULT_NAME, MANIFEST_NAME)
         if self.fs.exists(target):
             old = self.fs.find(target, **self._fresh())
-            old.sort(key=lambda name: (not name.endswith(f"/{MANIFEST_NAME}"),
-                                       not name.endswith(f"/{RESULT_NAME}")))  # fmt: skip
+            old.sort(
+                key=lambda name: (
+                    not name.endswith(f"/{MANIFEST_NAME}"),
+                    not name.endswith(f"/{RESULT_NAME}"),
+                )
+            )
             for name in old:  # the manifest first: from then on the folder is not done
                 self.fs.rm_file(name)
         names = sorted(p.name for p in staging.iterdir() if p.name not in last)

@@ -75,25 +75,43 @@ def generate_command(
     from cc_motiongen.commands.generation import generate_to_folder
     from cc_motiongen.inference.generation import GenerateOptions, edit_request
 
-    options = GenerateOptions(model=model, store_all=all_candidates, refine=refine,
-                              num_candidates=candidates, steps=steps, guidance_scale=guidance,
-                              eta=eta, seed=seed, min_passing=min_passing,
-                              max_candidates=max_candidates)  # fmt: skip
+    options = GenerateOptions(
+        model=model,
+        store_all=all_candidates,
+        refine=refine,
+        num_candidates=candidates,
+        steps=steps,
+        guidance_scale=guidance,
+        eta=eta,
+        seed=seed,
+        min_passing=min_passing,
+        max_candidates=max_candidates,
+    )
     if audio_dir is not None:  # a catalogue of songs: commands/catalogue.py
         if (bvh, mp4) != (None, None):
-            raise ConfigError("--bvh and --mp4 name one song's files: not with --audio-dir",
-                              key="--bvh/--mp4")  # fmt: skip
+            raise ConfigError(
+                "--bvh and --mp4 name one song's files: not with --audio-dir", key="--bvh/--mp4"
+            )
         from cc_motiongen.commands.catalogue import catalogue_command
 
-        exit_with(catalogue_command(audio_dir, out, settings_for(config),
-                                    (features, audio, edit), options))  # fmt: skip
+        exit_with(
+            catalogue_command(
+                audio_dir, out, settings_for(config), (features, audio, edit), options
+            )
+        )
     request = edit_request(edit, start, end, keep_channels, path)
     bvh_path = dance_path(out, bvh, DEFAULT_BVH, "--bvh")
     mp4_path = dance_path(out, mp4, DEFAULT_MP4, "--mp4")
     result = generate_to_folder(
-        out, settings_for(config), options, features=features, audio=audio, edit=request,
-        bvh=bvh_path, mp4=mp4_path,
-    )  # fmt: skip
+        out,
+        settings_for(config),
+        options,
+        features=features,
+        audio=audio,
+        edit=request,
+        bvh=bvh_path,
+        mp4=mp4_path,
+    )
     verdict, *lines = summary_lines(result, out, bvh=bvh_path, mp4=mp4_path)
     passed = result.metrics.selected_passed
     echo(verdict if passed else f"warning: {verdict}", err=not passed)

@@ -38,9 +38,18 @@ def generate_to_folder(
 ) -> GenerationResult:
     """``cc-motiongen generate``: :func:`generate_and_decode` without the decoded motion it
     also returns."""
-    return generate_and_decode(out, settings, options, features=features, audio=audio,
-                               edit=edit, loaded=loaded, staged=staged, bvh=bvh,
-                               mp4=mp4)[0]  # fmt: skip
+    return generate_and_decode(
+        out,
+        settings,
+        options,
+        features=features,
+        audio=audio,
+        edit=edit,
+        loaded=loaded,
+        staged=staged,
+        bvh=bvh,
+        mp4=mp4,
+    )[0]
 
 
 def generate_and_decode(
@@ -74,8 +83,16 @@ def generate_and_decode(
     check_request(out, features=features, audio=audio, edit=edit)
     if staged:
         check_generation_target(out)  # before any work: a generation is never lost to its folder
-    made = generate(settings, options, features=features, audio=audio, edit=edit,
-                    loaded=loaded, audio_as=audio_as, source=str(out))  # fmt: skip
+    made = generate(
+        settings,
+        options,
+        features=features,
+        audio=audio,
+        edit=edit,
+        loaded=loaded,
+        audio_as=audio_as,
+        source=str(out),
+    )
     views = Views(Path(out), bvh, mp4, None if audio is None else Path(audio))
     if not staged:
         _write_folder(Path(out), made, options.store_all, report, views)

@@ -143,8 +143,9 @@ def fold_dir(out: str | Path, index: int) -> Path:
 
 def fold_definition(fold: Fold, *, k: int, by: str, seed: int, digest: str) -> FoldDefinition:
     """What a fold's records must agree on for its model and evaluation to be reused."""
-    return FoldDefinition(fold.index, k, by, seed, fold.train_tracks, fold.test_tracks,
-                          fold.test_styles, digest)  # fmt: skip
+    return FoldDefinition(
+        fold.index, k, by, seed, fold.train_tracks, fold.test_tracks, fold.test_styles, digest
+    )
 
 
 def check_definition(recorded: object, definition: FoldDefinition, file: Path) -> None:
@@ -342,5 +343,6 @@ def _train_fold(root: Path, folder: Path, run_dir: Path, settings: Settings, fol
 
 
 def _entry(fold: Fold, status: str, start: int, model_step: int) -> FoldSummary:
-    return FoldSummary(fold.index, fold.train_tracks, fold.test_tracks, fold.test_styles,
-                       status, start, model_step)  # fmt: skip
+    return FoldSummary(
+        fold.index, fold.train_tracks, fold.test_tracks, fold.test_styles, status, start, model_step
+    )

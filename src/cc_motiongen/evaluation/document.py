@@ -52,8 +52,12 @@ class Metric:
 
     @classmethod
     def read(cls, doc: Fields) -> Metric:
-        return cls(doc.optional_number("value"), doc.optional_number("low"),
-                   doc.optional_number("high"), doc.integer("n"))  # fmt: skip
+        return cls(
+            doc.optional_number("value"),
+            doc.optional_number("low"),
+            doc.optional_number("high"),
+            doc.integer("n"),
+        )
 
 
 Metrics = Mapping[str, Metric]
@@ -105,16 +109,26 @@ class CellRecord:
         return CellKey(self.candidates, self.steps, self.guidance)
 
     def to_json(self) -> Json:
-        return {**self.key.to_json(), "ablation": self.ablation, "wall_s": self.wall_s,
-                "seconds_per_minute": self.seconds_per_minute,
-                "metrics": _metrics_json(self.metrics)}  # fmt: skip
+        return {
+            **self.key.to_json(),
+            "ablation": self.ablation,
+            "wall_s": self.wall_s,
+            "seconds_per_minute": self.seconds_per_minute,
+            "metrics": _metrics_json(self.metrics),
+        }
 
     @classmethod
     def read(cls, doc: Fields) -> CellRecord:
         key = CellKey.read(doc)
-        return cls(key.candidates, key.steps, key.guidance, doc.optional_text("ablation"),
-                   doc.number("wall_s"), doc.number("seconds_per_minute"),
-                   _read_metrics(doc.node("metrics")))  # fmt: skip
+        return cls(
+            key.candidates,
+            key.steps,
+            key.guidance,
+            doc.optional_text("ablation"),
+            doc.number("wall_s"),
+            doc.number("seconds_per_minute"),
+            _read_metrics(doc.node("metrics")),
+        )
 
 
 Values = Mapping[str, tuple[float | None, ...]]
@@ -207,9 +221,12 @@ class ProxyRecord:
     points: tuple[ProxyPoints, ...]
 
     def to_json(self) -> Json:
-        return {**_metrics_json(self.estimates), "candidates": self.candidates,
-                "body_bounds": dict(self.body_bounds),
-                "points": [p.to_json() for p in self.points]}  # fmt: skip
+        return {
+            **_metrics_json(self.estimates),
+            "candidates": self.candidates,
+            "body_bounds": dict(self.body_bounds),
+            "points": [p.to_json() for p in self.points],
+        }
 
     @classmethod
     def read(cls, doc: Fields) -> ProxyRecord:
@@ -292,16 +309,27 @@ class FoldSummary:
     model_step: int
 
     def to_json(self) -> Json:
-        return {"index": self.index, "train_tracks": list(self.train_tracks),
-                "test_tracks": list(self.test_tracks), "test_styles": list(self.test_styles),
-                "status": self.status, "start_step": self.start_step,
-                "model_step": self.model_step}  # fmt: skip
+        return {
+            "index": self.index,
+            "train_tracks": list(self.train_tracks),
+            "test_tracks": list(self.test_tracks),
+            "test_styles": list(self.test_styles),
+            "status": self.status,
+            "start_step": self.start_step,
+            "model_step": self.model_step,
+        }
 
     @classmethod
     def read(cls, doc: Fields) -> FoldSummary:
-        return cls(doc.integer("index"), doc.texts("train_tracks"), doc.texts("test_tracks"),
-                   doc.texts("test_styles"), doc.text("status"), doc.integer("start_step"),
-                   doc.integer("model_step"))  # fmt: skip
+        return cls(
+            doc.integer("index"),
+            doc.texts("train_tracks"),
+            doc.texts("test_tracks"),
+            doc.texts("test_styles"),
+            doc.text("status"),
+            doc.integer("start_step"),
+            doc.integer("model_step"),
+        )
 
 
 @dataclass(frozen=True)
@@ -317,15 +345,25 @@ class CvSummary:
     folds: tuple[FoldSummary, ...]
 
     def to_json(self) -> Json:
-        return {"k": self.k, "by": self.by, "seed": self.seed, "data": self.data,
-                "tracks_without_motion": list(self.tracks_without_motion),
-                "folds": [f.to_json() for f in self.folds]}  # fmt: skip
+        return {
+            "k": self.k,
+            "by": self.by,
+            "seed": self.seed,
+            "data": self.data,
+            "tracks_without_motion": list(self.tracks_without_motion),
+            "folds": [f.to_json() for f in self.folds],
+        }
 
     @classmethod
     def read(cls, doc: Fields) -> CvSummary:
-        return cls(doc.integer("k"), doc.text("by"), doc.integer("seed"), doc.text("data"),
-                   doc.texts("tracks_without_motion"),
-                   tuple(FoldSummary.read(f) for f in doc.nodes("folds")))  # fmt: skip
+        return cls(
+            doc.integer("k"),
+            doc.text("by"),
+            doc.integer("seed"),
+            doc.text("data"),
+            doc.texts("tracks_without_motion"),
+            tuple(FoldSummary.read(f) for f in doc.nodes("folds")),
+        )
 
 
 @dataclass(frozen=True)
@@ -385,9 +423,23 @@ class EvaluationDoc:
 
 
 KNOWN_KEYS = (
-    "schema_version", "model", "compare", "device", "created", "command", "grid", "base_cell",
-    "ablations", "seeds", "bas", "reference", "body_reference", "sets", "wall_s", "cv",
-)  # fmt: skip
+    "schema_version",
+    "model",
+    "compare",
+    "device",
+    "created",
+    "command",
+    "grid",
+    "base_cell",
+    "ablations",
+    "seeds",
+    "bas",
+    "reference",
+    "body_reference",
+    "sets",
+    "wall_s",
+    "cv",
+)
 
 
 def read_evaluation(
@@ -404,8 +456,9 @@ def evaluation_from(doc: Fields) -> EvaluationDoc:
     """The document of ``doc`` (evaluation.json, or a fold's ``evaluation`` under ``--cv``)."""
     version = doc.integer("schema_version")
     if version != SCHEMA_VERSION:
-        raise doc.fail("schema_version", str(SCHEMA_VERSION), str(version),
-                       "evaluation.json of another schema")  # fmt: skip
+        raise doc.fail(
+            "schema_version", str(SCHEMA_VERSION), str(version), "evaluation.json of another schema"
+        )
     grid, bas, ref = doc.node("grid"), doc.node("bas"), doc.node("reference")
     compare = doc.node("compare")
     sets = doc.node("sets")

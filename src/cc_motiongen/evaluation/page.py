@@ -206,10 +206,13 @@ def _anchor(name: str) -> str:
 
 
 def _set_html(name: str, record: SetRecord) -> str:
-    about: dict[str, object] = {"source": record.source, "n_phrases": record.n_phrases,
-                                "music_s": record.music_s,
-                                "has_ground_truth": record.has_ground_truth,
-                                "cells": len(record.cells)}  # fmt: skip
+    about: dict[str, object] = {
+        "source": record.source,
+        "n_phrases": record.n_phrases,
+        "music_s": record.music_s,
+        "has_ground_truth": record.has_ground_truth,
+        "cells": len(record.cells),
+    }
     parts = [
         f'<section id="{_anchor(name)}"><h2>Set {html.escape(name)}</h2>',
         f"<p>{record.n_phrases} phrases from {html.escape(record.source)}</p>",

@@ -84,9 +84,16 @@ def sampling_with(
     return_all: bool | None = None,
 ) -> SamplingConfig:
     """``base`` with the given (non-None) fields replaced, validated like the config file."""
-    given = dict(num_candidates=num_candidates, steps=steps, guidance_scale=guidance_scale,
-                 eta=eta, seed=seed, min_passing=min_passing, max_candidates=max_candidates,
-                 return_all=return_all)  # fmt: skip
+    given = dict(
+        num_candidates=num_candidates,
+        steps=steps,
+        guidance_scale=guidance_scale,
+        eta=eta,
+        seed=seed,
+        min_passing=min_passing,
+        max_candidates=max_candidates,
+        return_all=return_all,
+    )
     update = {k: v for k, v in given.items() if v is not None}
     try:
         return SamplingConfig(**{**base.model_dump(), **update})

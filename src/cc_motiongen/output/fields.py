@@ -38,9 +38,12 @@ class Fields:
     def __init__(self, doc: object, file: str | Path, where: str = "") -> None:
         if not isinstance(doc, dict):
             raise DataError(
-                "a JSON object is expected here", file=file, key=where or None,
-                expected="an object", found=_found(doc),
-            )  # fmt: skip
+                "a JSON object is expected here",
+                file=file,
+                key=where or None,
+                expected="an object",
+                found=_found(doc),
+            )
         self.doc: dict[str, object] = doc
         self.file = file
         self.where = where
@@ -52,8 +55,9 @@ class Fields:
     def fail(self, name: str, expected: str, found: str, why: str = "") -> DataError:
         """The error of field ``name``: the file, its path, what was expected and found."""
         message = why or "a field is missing or of the wrong type"
-        return DataError(message, file=self.file, key=self.key(name), expected=expected,
-                         found=found)  # fmt: skip
+        return DataError(
+            message, file=self.file, key=self.key(name), expected=expected, found=found
+        )
 
     def has(self, name: str) -> bool:
         return name in self.doc
@@ -104,8 +108,9 @@ class Fields:
 
     def number(self, name: str) -> float:
         """A number; ``null`` (a non-finite float as strict JSON stores it) is NaN."""
-        return _as_number(self.raw(name, "a number"), lambda: self.fail(
-            name, "a number", _found(self.doc[name])))  # fmt: skip
+        return _as_number(
+            self.raw(name, "a number"), lambda: self.fail(name, "a number", _found(self.doc[name]))
+        )
 
     def optional_number(self, name: str) -> float | None:
         value = self.raw(name, "a number or null")

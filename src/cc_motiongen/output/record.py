@@ -290,8 +290,12 @@ def _optional(record: object) -> object:
 
 
 def _beat_json(beat: BeatConfidence) -> Json:
-    return {"confidence": beat.confidence, "level": beat.level, "steady": beat.steady,
-            "unreliable": list(beat.unreliable)}  # fmt: skip
+    return {
+        "confidence": beat.confidence,
+        "level": beat.level,
+        "steady": beat.steady,
+        "unreliable": list(beat.unreliable),
+    }
 
 
 # ---------------------------------------------------------------- from a generation
@@ -366,10 +370,29 @@ def candidate_record(rank: int, candidate: Candidate) -> CandidateRecord:
 # ---------------------------------------------------------------- reading it back
 
 KNOWN_KEYS = (
-    "schema_version", "status", "message", "fps", "frames", "selected", "metrics",
-    "refinement", "details", "beat", "body_beat", "condition", "input", "model", "sampling",
-    "refine", "sanity", "musicality", "edit", "phrases", "candidates", "catalogue",
-)  # fmt: skip
+    "schema_version",
+    "status",
+    "message",
+    "fps",
+    "frames",
+    "selected",
+    "metrics",
+    "refinement",
+    "details",
+    "beat",
+    "body_beat",
+    "condition",
+    "input",
+    "model",
+    "sampling",
+    "refine",
+    "sanity",
+    "musicality",
+    "edit",
+    "phrases",
+    "candidates",
+    "catalogue",
+)
 
 
 def read_result(source: str | Path | bytes, file: str | Path = "result.json") -> ResultFile:
@@ -380,8 +403,9 @@ def read_result(source: str | Path | bytes, file: str | Path = "result.json") ->
     doc = Fields(manifest.parse_json(source, file, DataError), file)
     version = doc.integer("schema_version")
     if version != SCHEMA_VERSION:
-        raise doc.fail("schema_version", str(SCHEMA_VERSION), str(version),
-                       "result.json of another schema")  # fmt: skip
+        raise doc.fail(
+            "schema_version", str(SCHEMA_VERSION), str(version), "result.json of another schema"
+        )
     status = doc.text("status")
     if status not in STATUSES:
         raise doc.fail("status", " | ".join(STATUSES), repr(status), "unknown status")
@@ -476,8 +500,10 @@ def _condition(doc: Fields) -> ConditionRecord:
 
 
 def _info(doc: Fields) -> GenerationInfo:
-    sections = {n: doc.scalar_map(n) if doc.has(n) else None
-                for n in ("sampling", "refine", "sanity", "musicality")}  # fmt: skip
+    sections = {
+        n: doc.scalar_map(n) if doc.has(n) else None
+        for n in ("sampling", "refine", "sanity", "musicality")
+    }
     model = doc.node("model") if doc.has("model") else None
     edit = doc.node("edit") if doc.has("edit") else None
     return GenerationInfo(

@@ -87,8 +87,10 @@ def _candidate_html(result: ResultFile) -> str:
         components = {} if score is None else score.components
         row += [_cell(fmt(components.get(n))) for n in comp_names]
         bas = c.beat_alignment
-        row += [_cell(fmt(None if bas is None else bas.music_to_motion)),
-                _cell(fmt(None if bas is None else bas.motion_to_music))]  # fmt: skip
+        row += [
+            _cell(fmt(None if bas is None else bas.music_to_motion)),
+            _cell(fmt(None if bas is None else bas.motion_to_music)),
+        ]
         rows.append(row)
     return _html_table([html.escape(h) for h in header], rows)
 
