@@ -35,6 +35,7 @@ class MotionDim:
     PHASE: ClassVar[int] = 22
     RESERVED: ClassVar[slice] = slice(23, 25)
     CHANNELS: ClassVar[int] = 25
+    STYLE: ClassVar[tuple[int, ...]] = (16, 17, 21)  # tension, momentum, stability: the manner
 
     GROUPS: ClassVar[dict[str, slice]] = {
         "position": POSITION,

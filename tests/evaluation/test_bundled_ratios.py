@@ -1,13 +1,12 @@
 """The bundled model reproduces its data: ``cc-motiongen evaluate`` on held-out built-in tracks.
 
 The ratios of set medians (``evaluation/ratios.py``) of the returned motion to the ground truth
-of the same phrases, as a user gets them from ``evaluate``: the root travels as the data's
-(within [0.8, 1.25]) and its stability sits within 25 % of the data's. A model that regresses
-to the mean (a dancer who barely leaves the spot: root speed 0.20-0.22x, the x0 model shipped
-before the v parameterisation) fails it. What the shipped model does not reach yet is pinned
-where it stands, so that it cannot slip unseen: the turn rate (target [0.8, 1.25], measured
-0.69-0.80), tension (target within 25 %, measured 0.60-0.74) and momentum (1.21-1.32);
-docs/results.md has the figures and what was tried.
+of the same phrases, as a user gets them from ``evaluate``: the root travels and turns as the
+data's (within [0.8, 1.25]), tension and stability sit within 25 % of the data's. A model that
+regresses to the mean (a dancer who barely leaves the spot: root speed 0.20-0.22x, the x0 model
+shipped before the v parameterisation) fails it, and so does guidance of the style channels at
+the path's scale (tension 0.58-0.74x: docs/model.md). Momentum, which this small set puts at
+1.07-1.37, is pinned where it stands (target within 25 %); docs/results.md has the figures.
 """
 
 from __future__ import annotations
@@ -36,8 +35,8 @@ def test_the_bundled_model_travels_turns_and_moves_as_its_data(tmp_path: Path) -
     metrics = cell["metrics"]
     found = {name: metrics[name]["value"] for name in (*TRAVEL, *CHANNELS)}
     assert 0.8 <= found["root_speed_ratio"] <= 1.25, found
+    assert 0.8 <= found["turn_rate_ratio"] <= 1.25, found
+    assert 0.75 <= found["channel_median_ratio.tension"] <= 1.25, found
     assert 0.75 <= found["channel_median_ratio.stability"] <= 1.25, found
-    assert 0.6 <= found["turn_rate_ratio"] <= 1.25, found  # the target is >= 0.8
-    assert 0.5 <= found["channel_median_ratio.tension"] <= 1.25, found  # target >= 0.75
     assert 0.75 <= found["channel_median_ratio.momentum"] <= 1.45, found  # target <= 1.25
     assert metrics["root_speed_ratio"]["n"] == doc["sets"]["data"]["n_phrases"] >= 8

@@ -30,6 +30,7 @@ from cc_motiongen.inference.generation import BUNDLED_MODEL
 from cc_motiongen.inference.plan import plan
 from cc_motiongen.inference.sampler import SpeculativeSampler
 from cc_motiongen.inference.select import rank_candidates
+from cc_motiongen.model.guidance import sampling_scales
 from cc_motiongen.output.folder import jsonable
 from cc_motiongen.types import AudioCondition, MotionDim
 
@@ -202,7 +203,7 @@ def test_projection_off_is_the_clamp_only_sampler_bit_for_bit() -> None:
         generators=[torch.Generator().manual_seed(s) for s in (0, 1)],
         steps=5,
         eta=cfg.eta,
-        guidance_scale=cfg.guidance_scale,
+        guidance_scale=sampling_scales(cfg),
         clip=sampler.clip,
         precision=sampler.precision,
     )

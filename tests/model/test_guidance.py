@@ -1,5 +1,6 @@
 """Classifier-free guidance: the limits w = 1 and w = 0, one batched [cond, uncond] forward, the
-candidate expansion of the condition, and autocast around the forward only."""
+candidate expansion of the condition, autocast around the forward only, and a scale per channel
+(the style channels' own)."""
 
 from __future__ import annotations
 
@@ -8,7 +9,9 @@ import torch
 from model_fixtures import AUDIO
 
 from cc_motiongen.errors import ShapeError
-from cc_motiongen.model.guidance import Guidance, expand_batch
+from cc_motiongen.config import SamplingConfig
+from cc_motiongen.model.guidance import Guidance, expand_batch, sampling_scales
+from cc_motiongen.types import MotionDim
 from diffusion_reference import guided_prediction
 
 
@@ -74,3 +77,29 @@ def test_a_condition_batch_is_one_or_the_candidate_count() -> None:
     assert expand_batch(torch.zeros(1, 4, 8), 3, "audio").shape == (3, 4, 8)
     with pytest.raises(ShapeError, match="audio batch must be 1 or the candidate count"):
         expand_batch(torch.zeros(2, 4, 8), 3, "audio")
+
+
+def test_a_scale_per_channel_guides_each_channel_by_its_own() -> None:
+    model, x = Recorder(), torch.randn(2, 25, 8)
+    audio = torch.randn(1, AUDIO, 8)
+    scale = torch.linspace(0.0, 4.0, 25)
+    out = Guidance(model, audio, None, scale, n=2)(x, 3)
+    shift = audio.mean(dim=1, keepdim=True)  # cond - uncond of the recorder, every channel
+    torch.testing.assert_close(out, x + scale.view(1, 25, 1) * shift)
+    assert len(model.calls) == 1  # still one batched forward
+    ones = Recorder()
+    Guidance(ones, audio, None, torch.ones(25), n=2)(x, 3)
+    assert [c[0].shape[0] for c in ones.calls] == [2]  # all ones: one plain forward
+    with pytest.raises(ShapeError, match="one guidance scale per channel"):
+        Guidance(Recorder(), audio, None, torch.full((24,), 2.0), n=2)(x, 3)
+
+
+def test_the_style_channels_take_their_own_scale() -> None:
+    scale = sampling_scales(SamplingConfig(guidance_scale=2.5, style_guidance_scale=1.0))
+    assert isinstance(scale, torch.Tensor) and scale.shape == (MotionDim.CHANNELS,)
+    style = list(MotionDim.STYLE)
+    assert scale[style].tolist() == [1.0, 1.0, 1.0]
+    assert [MotionDim.TENSION, MotionDim.MOMENTUM, MotionDim.STABILITY] == style
+    rest = [c for c in range(MotionDim.CHANNELS) if c not in style]
+    assert (scale[rest] == 2.5).all()
+    assert sampling_scales(SamplingConfig(guidance_scale=3.0, style_guidance_scale=3.0)) == 3.0

@@ -317,6 +317,9 @@ class SamplingConfig(Section):
     num_candidates: int = Field(16, gt=0)
     steps: int = Field(20, gt=0)
     guidance_scale: float = Field(2.5, ge=0)
+    style_guidance_scale: float = Field(
+        1.0, ge=0, description="guidance of tension, momentum and stability (docs/model.md)"
+    )
     eta: float = Field(0.0, ge=0, le=1)
     seed: int = 0
     max_batch: int = Field(16, gt=0)

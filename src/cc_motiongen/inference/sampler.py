@@ -45,6 +45,7 @@ from cc_motiongen.inference.proximal import ProximalRefiner
 from cc_motiongen.inference.select import Assessor, RefinementOutcome, rank_candidates, verdict
 from cc_motiongen.model.clamp import Clip, x0_clamp
 from cc_motiongen.model.diffusion import GaussianDiffusion
+from cc_motiongen.model.guidance import sampling_scales
 from cc_motiongen.model.projection import Beats, ContractProjection, chain
 from cc_motiongen.results import GenerationMetrics, GenerationResult
 from cc_motiongen.types import AudioCondition, Candidate, MotionDim, SanityReport, resample_time
@@ -276,7 +277,7 @@ class SpeculativeSampler:
             generators=generators,
             steps=cfg.steps,
             eta=cfg.eta,
-            guidance_scale=cfg.guidance_scale,
+            guidance_scale=sampling_scales(cfg),
             clip=self.x0_hook(cfg, frames, span_frames or frames, tempo, beats),
             context=context,
             inpaint=inpaint,

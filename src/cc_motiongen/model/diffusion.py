@@ -37,7 +37,7 @@ from cc_motiongen.config import DiffusionConfig
 from cc_motiongen.device import precision_context
 from cc_motiongen.errors import ConfigError, ShapeError
 from cc_motiongen.model.clamp import Clip
-from cc_motiongen.model.guidance import Denoiser, Guidance, expand_batch
+from cc_motiongen.model.guidance import Denoiser, Guidance, Scale, expand_batch
 from cc_motiongen.model.noise import CandidateNoise, check_sample_shape
 from cc_motiongen.model.solvers import Solver, SolverHooks, get_solver
 
@@ -92,7 +92,7 @@ class SampleInputs(NamedTuple):
 
     audio: Tensor | None
     generators: list[torch.Generator]
-    guidance_scale: float
+    guidance_scale: Scale  # one, or one per channel (C,)
     clip: Clip | None
     context: Tensor | None
     inpaint: tuple[Tensor, Tensor] | None
@@ -211,7 +211,7 @@ class GaussianDiffusion(nn.Module):
         generators: list[torch.Generator],
         steps: int,
         eta: float,
-        guidance_scale: float,
+        guidance_scale: Scale,
         clip: Clip | None,
         context: Tensor | None = None,
         inpaint: tuple[Tensor, Tensor] | None = None,
@@ -221,10 +221,12 @@ class GaussianDiffusion(nn.Module):
         """Samples ``shape = (N, C, T)`` in normalised units, one generator per candidate, by
         ``solver`` (``model/solvers.py``: ``ddim``, ``dpmpp_2m``) over ``steps`` DDIM timesteps.
 
-        ``audio`` is ``(N or 1, D, T)`` or None (unconditional); ``inpaint = (known x0 (N or 1,
-        C, T), mask (N or 1, 1 or C, T))``: after every step the masked part of x is replaced by
-        ``q_sample(known, t_prev)`` (by ``known`` itself at the end). ``precision`` (float32,
-        bfloat16, float16) autocasts the denoiser only; None leaves the caller's autocast as is.
+        ``audio`` is ``(N or 1, D, T)`` or None (unconditional); ``guidance_scale`` one number
+        or one per channel ``(C,)`` (:class:`~cc_motiongen.model.guidance.Guidance`);
+        ``inpaint = (known x0 (N or 1, C, T), mask (N or 1, 1 or C, T))``: after every step the
+        masked part of x is replaced by ``q_sample(known, t_prev)`` (by ``known`` itself at the
+        end). ``precision`` (float32, bfloat16, float16) autocasts the denoiser only; None
+        leaves the caller's autocast as is.
         Timesteps follow ``diffusion.timestep_spacing``.
         """
         update = get_solver(solver)

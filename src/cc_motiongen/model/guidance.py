@@ -7,6 +7,12 @@ test's analytic model): ``(x_t (B, C, T), t (B,), audio (B, D, T) | None, contex
 over ``[cond, uncond]``, split with ``chunk(2)``, ``uncond + w (cond - uncond)``; ``w = 1`` is
 purely conditional (one plain forward). The unconditional half has zero audio and the same
 context, which is what conditioning dropout with zeros trains.
+
+``w`` is one number or one per channel (``(C,)``). :func:`sampling_scales` gives the latent's
+style channels (``MotionDim.STYLE``: tension, momentum, stability) their own scale: the
+unconditional model stands still and tense (tension 1.47x the data's median, root speed
+0.39x), so guidance that pulls the path off it also pushes tension below the data's
+(docs/model.md has the measurement).
 """
 
 from __future__ import annotations
@@ -17,7 +23,11 @@ from typing import Protocol
 import torch
 from torch import Tensor
 
+from cc_motiongen.config import SamplingConfig
 from cc_motiongen.errors import ShapeError
+from cc_motiongen.types import MotionDim
+
+Scale = float | Tensor  # one guidance scale, or one per channel (C,)
 
 
 class Denoiser(Protocol):
@@ -32,9 +42,10 @@ class Denoiser(Protocol):
 class Guidance:
     """Classifier-free guidance for ``n`` candidates, one batched forward over ``[cond, uncond]``.
 
-    ``audio`` and ``context`` have a batch of 1 or ``n``. With ``scale = 1`` or no audio, one
-    plain forward. ``autocast`` (e.g. the sampler's precision context) is entered around each
-    forward only; the guidance arithmetic stays float32.
+    ``audio`` and ``context`` have a batch of 1 or ``n``; ``scale`` is one number or one per
+    channel ``(C,)``. With every scale 1 or no audio, one plain forward. ``autocast`` (e.g. the
+    sampler's precision context) is entered around each forward only; the guidance arithmetic
+    stays float32.
     """
 
     def __init__(
@@ -42,13 +53,16 @@ class Guidance:
         model: Denoiser,
         audio: Tensor | None,
         context: Tensor | None,
-        scale: float,
+        scale: Scale,
         n: int,
         autocast: contextlib.AbstractContextManager | None = None,
     ) -> None:
-        self.model, self.scale, self.n = model, float(scale), n
+        self.model, self.n = model, n
+        self.scale: Scale = (
+            float(scale) if not isinstance(scale, Tensor) else scale.float().view(1, -1, 1)
+        )  # (1, C, 1): broadcast over candidates and time
         self.autocast = contextlib.nullcontext() if autocast is None else autocast
-        self.guided = audio is not None and self.scale != 1.0
+        self.guided = audio is not None and not _all_one(self.scale)
         audio = None if audio is None else expand_batch(audio, n, "audio")
         context = None if context is None else expand_batch(context, n, "context")
         if audio is not None and self.guided:
@@ -66,7 +80,31 @@ class Guidance:
         if not self.guided:
             return out
         cond, uncond = out.chunk(2)
-        return torch.lerp(uncond, cond, self.scale)  # uncond + w (cond - uncond), one pass
+        weight = self.scale
+        if isinstance(weight, Tensor):
+            if weight.shape[1] != out.shape[1]:
+                raise ShapeError(
+                    "one guidance scale per channel",
+                    expected=out.shape[1],
+                    found=weight.shape[1],
+                )
+            weight = self.scale = weight.to(out.device)
+        return torch.lerp(uncond, cond, weight)  # uncond + w (cond - uncond), one pass
+
+
+def sampling_scales(sampling: SamplingConfig) -> Scale:
+    """``sampling.guidance_scale`` for every channel but the style channels
+    (``MotionDim.STYLE``), which take ``sampling.style_guidance_scale``: ``(C,)``, or the one
+    number when the two agree."""
+    if sampling.style_guidance_scale == sampling.guidance_scale:
+        return sampling.guidance_scale
+    scale = torch.full((MotionDim.CHANNELS,), sampling.guidance_scale)
+    scale[list(MotionDim.STYLE)] = sampling.style_guidance_scale
+    return scale
+
+
+def _all_one(scale: Scale) -> bool:
+    return bool((scale == 1.0).all()) if isinstance(scale, Tensor) else scale == 1.0
 
 
 def expand_batch(x: Tensor, n: int, name: str) -> Tensor:

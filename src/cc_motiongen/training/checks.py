@@ -16,6 +16,7 @@ from cc_motiongen.config import SamplingConfig
 from cc_motiongen.device import autocast
 from cc_motiongen.errors import CCMGError
 from cc_motiongen.model.diffusion import GaussianDiffusion
+from cc_motiongen.model.guidance import sampling_scales
 from cc_motiongen.training.data_order import STREAM_SAMPLING, sample_seed, validation_keys
 from cc_motiongen.training.train_data import collate_draws
 
@@ -79,7 +80,7 @@ def sample_check(
         generators=gens,
         steps=min(sampling.steps, SAMPLE_CHECK_STEPS),
         eta=sampling.eta,
-        guidance_scale=sampling.guidance_scale,
+        guidance_scale=sampling_scales(sampling),
         clip=None,
     )
     if tuple(x.shape) != shape:
