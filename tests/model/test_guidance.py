@@ -8,8 +8,8 @@ import pytest
 import torch
 from model_fixtures import AUDIO
 
-from cc_motiongen.errors import ShapeError
 from cc_motiongen.config import SamplingConfig
+from cc_motiongen.errors import ShapeError
 from cc_motiongen.model.guidance import Guidance, expand_batch, sampling_scales
 from cc_motiongen.types import MotionDim
 from diffusion_reference import guided_prediction
@@ -99,7 +99,7 @@ def test_the_style_channels_take_their_own_scale() -> None:
     assert isinstance(scale, torch.Tensor) and scale.shape == (MotionDim.CHANNELS,)
     style = list(MotionDim.STYLE)
     assert scale[style].tolist() == [1.0, 1.0, 1.0]
-    assert [MotionDim.TENSION, MotionDim.MOMENTUM, MotionDim.STABILITY] == style
+    assert style == [MotionDim.TENSION, MotionDim.MOMENTUM, MotionDim.STABILITY]
     rest = [c for c in range(MotionDim.CHANNELS) if c not in style]
     assert (scale[rest] == 2.5).all()
     assert sampling_scales(SamplingConfig(guidance_scale=3.0, style_guidance_scale=3.0)) == 3.0
