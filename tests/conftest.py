@@ -21,25 +21,30 @@ os.environ.setdefault("OMP_NUM_THREADS", "1")
 
 def pytest_sessionstart(session: pytest.Session) -> None:
     """Under xdist, compile librosa's numba kernels once in the controller before any worker
-    starts. Numba keeps compiled kernels in an on-disk cache (``__pycache__`` beside librosa)
-    that is not safe for processes compiling the same kernel at the same time, which in a
-    fresh environment is every worker and every CLI subprocess at once; after this they only
-    read it. The compile happens once per environment; later runs load the cache."""
+    starts. The tests use librosa as the independent reference (the package's audio front end
+    is NumPy/SciPy). Numba keeps compiled kernels in an on-disk cache (``__pycache__`` beside
+    librosa) that is not safe for processes compiling the same kernel at the same time, which
+    in a fresh environment is every worker and every CLI subprocess importing librosa at once;
+    after this they only read it. Importing librosa compiles its typed kernels; the calls
+    below compile the lazy ones the tests reach."""
     config = session.config
     if hasattr(config, "workerinput") or not getattr(config.option, "numprocesses", None):
         return
     import librosa
     import numpy as np
 
-    from cc_motiongen.config import AudioConfig
-    from cc_motiongen.data.features import analyze_signal
     from cc_motiongen.data.synthetic import synth_music
 
-    audio = AudioConfig()
-    y, _ = synth_music(0, 120.0, 6.0, audio.sample_rate)
-    analyze_signal(np.asarray(y, dtype=np.float32), audio, progress=False)
-    librosa.beat.beat_track(y=y, sr=audio.sample_rate)
-    librosa.onset.onset_detect(y=y, sr=audio.sample_rate)
+    sr = 22050
+    y, _ = synth_music(0, 120.0, 6.0, sr)
+    y = np.asarray(y, dtype=np.float32)
+    power = np.abs(librosa.stft(y)) ** 2
+    mel = librosa.power_to_db(librosa.feature.melspectrogram(S=power, sr=sr))
+    librosa.feature.chroma_stft(S=power, sr=sr)
+    librosa.feature.mfcc(S=mel, n_mfcc=20)
+    librosa.onset.onset_strength(S=mel, sr=sr)
+    librosa.onset.onset_detect(y=y, sr=sr)
+    librosa.beat.beat_track(y=y, sr=sr)
 
 
 @pytest.fixture(autouse=True)
