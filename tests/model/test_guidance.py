@@ -94,7 +94,7 @@ def test_a_scale_per_channel_guides_each_channel_by_its_own() -> None:
         Guidance(Recorder(), audio, None, torch.full((24,), 2.0), n=2)(x, 3)
 
 
-def test_the_style_channels_take_their_own_scale() -> None:
+def test_the_style_channels_are_guided_at_most_at_their_cap() -> None:
     scale = sampling_scales(SamplingConfig(guidance_scale=2.5, style_guidance_scale=1.0))
     assert isinstance(scale, torch.Tensor) and scale.shape == (MotionDim.CHANNELS,)
     style = list(MotionDim.STYLE)
@@ -103,3 +103,8 @@ def test_the_style_channels_take_their_own_scale() -> None:
     rest = [c for c in range(MotionDim.CHANNELS) if c not in style]
     assert (scale[rest] == 2.5).all()
     assert sampling_scales(SamplingConfig(guidance_scale=3.0, style_guidance_scale=3.0)) == 3.0
+    # a cap: guidance 0 is the unconditional model and 1 the conditional one on every channel
+    assert sampling_scales(SamplingConfig(guidance_scale=0.0, style_guidance_scale=1.0)) == 0.0
+    assert sampling_scales(SamplingConfig(guidance_scale=1.0, style_guidance_scale=1.0)) == 1.0
+    half = sampling_scales(SamplingConfig(guidance_scale=0.5, style_guidance_scale=1.0))
+    assert half == 0.5

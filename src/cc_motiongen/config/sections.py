@@ -318,7 +318,7 @@ class SamplingConfig(Section):
     steps: int = Field(20, gt=0)
     guidance_scale: float = Field(2.5, ge=0)
     style_guidance_scale: float = Field(
-        1.0, ge=0, description="guidance of tension, momentum and stability (docs/model.md)"
+        1.0, ge=0, description="most guidance of tension, momentum, stability (docs/model.md)"
     )
     eta: float = Field(0.0, ge=0, le=1)
     seed: int = 0

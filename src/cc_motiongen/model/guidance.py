@@ -8,8 +8,8 @@ over ``[cond, uncond]``, split with ``chunk(2)``, ``uncond + w (cond - uncond)``
 purely conditional (one plain forward). The unconditional half has zero audio and the same
 context, which is what conditioning dropout with zeros trains.
 
-``w`` is one number or one per channel (``(C,)``). :func:`sampling_scales` gives the latent's
-style channels (``MotionDim.STYLE``: tension, momentum, stability) their own scale: the
+``w`` is one number or one per channel (``(C,)``). :func:`sampling_scales` caps the guidance of
+the latent's style channels (``MotionDim.STYLE``: tension, momentum, stability): the
 unconditional model stands still and tense (tension 1.47x the data's median, root speed
 0.39x), so guidance that pulls the path off it also pushes tension below the data's
 (docs/model.md has the measurement).
@@ -94,12 +94,14 @@ class Guidance:
 
 def sampling_scales(sampling: SamplingConfig) -> Scale:
     """``sampling.guidance_scale`` for every channel but the style channels
-    (``MotionDim.STYLE``), which take ``sampling.style_guidance_scale``: ``(C,)``, or the one
-    number when the two agree."""
-    if sampling.style_guidance_scale == sampling.guidance_scale:
+    (``MotionDim.STYLE``), which are guided at most at ``sampling.style_guidance_scale``:
+    ``(C,)``, or the one number when the two agree. A cap, not a second scale, so that
+    guidance 0 stays the unconditional model and 1 the conditional one on every channel."""
+    style = min(sampling.style_guidance_scale, sampling.guidance_scale)
+    if style == sampling.guidance_scale:
         return sampling.guidance_scale
     scale = torch.full((MotionDim.CHANNELS,), sampling.guidance_scale)
-    scale[list(MotionDim.STYLE)] = sampling.style_guidance_scale
+    scale[list(MotionDim.STYLE)] = style
     return scale
 
 
