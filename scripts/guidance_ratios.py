@@ -16,7 +16,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import platform
 import time
 from pathlib import Path
 
@@ -24,10 +23,10 @@ import numpy as np
 
 from cc_motiongen.checkpoint.exported import load_model
 from cc_motiongen.data.loader import PhraseLoader
+from cc_motiongen.device import cpu_name
 from cc_motiongen.evaluation.ratios import median_ratios
 from cc_motiongen.inference.generation import BUNDLED_MODEL
 from cc_motiongen.inference.sampler import SpeculativeSampler
-from cc_motiongen.types import AudioCondition
 
 KEYS = (
     "root_speed_ratio",
@@ -36,16 +35,6 @@ KEYS = (
     "channel_median_ratio.momentum",
     "channel_median_ratio.stability",
 )
-
-
-def cpu_name() -> str:
-    """The CPU's model name (Linux), else what ``platform`` knows."""
-    cpuinfo = Path("/proc/cpuinfo")
-    if cpuinfo.exists():
-        for line in cpuinfo.read_text().splitlines():
-            if line.startswith("model name"):
-                return line.split(":", 1)[1].strip()
-    return platform.processor() or platform.machine()
 
 
 def main() -> None:
@@ -79,10 +68,7 @@ def main() -> None:
             )
             start, returned, truth, passes = time.perf_counter(), [], [], []
             for ph in phrases:
-                condition = AudioCondition(
-                    ph.audio.stack(), ph.audio.fps, ph.tempo, ph.beat_times, ph.bar_times
-                )
-                result = sampler.generate(condition, ph.motion.shape[0], cfg)
+                result = sampler.generate(ph.to_condition(), ph.motion.shape[0], cfg)
                 returned.append([result.best.motion])
                 truth.append(ph.motion)
                 passes.append(result.metrics.sanity_pass_rate)
