@@ -58,9 +58,12 @@ class Guidance:
         autocast: contextlib.AbstractContextManager | None = None,
     ) -> None:
         self.model, self.n = model, n
-        self.scale: Scale = (
-            float(scale) if not isinstance(scale, Tensor) else scale.float().view(1, -1, 1)
-        )  # (1, C, 1): broadcast over candidates and time
+        self.scale: Scale
+        if isinstance(scale, Tensor):  # (1, C, 1): broadcast over candidates and time
+            device = scale.device if audio is None else audio.device
+            self.scale = scale.float().view(1, -1, 1).to(device)
+        else:
+            self.scale = float(scale)
         self.autocast = contextlib.nullcontext() if autocast is None else autocast
         self.guided = audio is not None and not _all_one(self.scale)
         audio = None if audio is None else expand_batch(audio, n, "audio")
@@ -80,16 +83,11 @@ class Guidance:
         if not self.guided:
             return out
         cond, uncond = out.chunk(2)
-        weight = self.scale
-        if isinstance(weight, Tensor):
-            if weight.shape[1] != out.shape[1]:
-                raise ShapeError(
-                    "one guidance scale per channel",
-                    expected=out.shape[1],
-                    found=weight.shape[1],
-                )
-            weight = self.scale = weight.to(out.device)
-        return torch.lerp(uncond, cond, weight)  # uncond + w (cond - uncond), one pass
+        if isinstance(self.scale, Tensor) and self.scale.shape[1] != out.shape[1]:
+            raise ShapeError(
+                "one guidance scale per channel", expected=out.shape[1], found=self.scale.shape[1]
+            )
+        return torch.lerp(uncond, cond, self.scale)  # uncond + w (cond - uncond), one pass
 
 
 def sampling_scales(sampling: SamplingConfig) -> Scale:
